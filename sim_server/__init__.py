@@ -1,0 +1,1 @@
+"""shearloop simulation server: the particle engine and (later) its Zenoh service."""

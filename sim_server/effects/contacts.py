@@ -1,0 +1,74 @@
+"""Frictional contacts (Cundall-Strack springs with Coulomb sliding), see :mod:`sim_server.kernels.contacts`."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..kernels import contacts as k
+from ..neighbours import carry_pair_state
+from .base import Frame
+
+#: stiffness unit of the scene files: 6 pi eta a rate_ref (LF_DEM's convention), in engine units
+STIFFNESS_UNIT = 6.0 * math.pi
+
+
+class Contacts:
+    """Contacts with normal stiffness ``kn``, tangential ``kt`` (scene units, x 6 pi) and friction ``mu``.
+
+    ``mu = 0`` (or ``kt = 0``) means frictionless: no tangential springs are stored or updated.
+    """
+
+    name = "contacts"
+
+    def __init__(self, kn: float, kt: float, mu: float):
+        self.kn = float(kn) * STIFFNESS_UNIT
+        self.mu = float(mu)
+        self.frictional = self.mu > 0.0 and kt > 0.0
+        self.kt = float(kt) * STIFFNESS_UNIT if self.frictional else 0.0
+        self.spring = np.zeros((0, 3))
+        self.sliding = np.zeros(0, dtype=np.int8)
+        self._slip = np.zeros((0, 4))
+        self._force = np.zeros((0, 3))
+        self.energy = 0.0
+        self.n_contacts = 0
+        self.max_overlap = 0.0
+
+    def on_pairs_rebuilt(self, old_keys: np.ndarray, new_keys: np.ndarray) -> None:
+        m = new_keys.shape[0]
+        if self.frictional:
+            self.spring = carry_pair_state(old_keys, self.spring, new_keys)
+            self._slip = np.zeros((m, 4))
+        self.sliding = np.zeros(m, dtype=np.int8)
+        self._force = np.zeros((m, 3))
+
+    def prepare(self, f: Frame) -> float:
+        """Turn and clip springs to the current geometry; return the sliding dissipation (energy)."""
+        if not self.frictional:
+            return 0.0
+        return k.prepare_springs(f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, self.mu,
+                                 self.spring, self.sliding)
+
+    def assemble(self, f: Frame) -> None:
+        self.energy, self.n_contacts, self.max_overlap = k.contact_forces(
+            f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, f.dof, self.spring, f.rhs,
+            f.stress_contact, self._force)
+
+    def slip(self, f: Frame, vel: np.ndarray) -> float:
+        """Compute the slip velocities for ``advance``; return the largest slip speed."""
+        if not self.frictional:
+            return 0.0
+        return k.slip_velocities(f.pi, f.pj, f.sep, f.dist, f.radii, f.dof, vel, f.omega_inf,
+                                 f.rate_xy, f.rate_zy, self._slip)
+
+    def slip_snapshot(self) -> np.ndarray:
+        return self._slip.copy()
+
+    def advance(self, f: Frame, dt: float, slip: np.ndarray | None = None) -> None:
+        if self.frictional:
+            k.advance_springs(f.pi, f.pj, f.sep, f.dist, f.radii, self.spring,
+                              self._slip if slip is None else slip, dt)
+
+    @property
+    def n_sliding(self) -> int:
+        return int(self.sliding.sum())

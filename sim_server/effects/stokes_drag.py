@@ -1,0 +1,35 @@
+"""One-body Stokes drag relative to the background flow: ``6 pi a`` (translation), ``8 pi a^3`` (rotation)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .base import Frame
+
+
+class StokesDrag:
+    """Diagonal drag, ``weight`` times the isolated-sphere values (eta = 1)."""
+
+    name = "stokes_drag"
+
+    def __init__(self, weight: float = 1.0):
+        self.weight = float(weight)
+
+    def diagonal(self, radii: np.ndarray, dof: int) -> np.ndarray:
+        """Constant diagonal blocks (n, dof, dof)."""
+        blocks = np.zeros((radii.shape[0], dof, dof))
+        for a in range(3):
+            blocks[:, a, a] = 6.0 * math.pi * self.weight * radii
+        if dof == 6:
+            for a in range(3, 6):
+                blocks[:, a, a] = 8.0 * math.pi * self.weight * radii**3
+        return blocks
+
+    def dissipation(self, frame: Frame, vel: np.ndarray) -> float:
+        """Power dissipated by the drag, ``sum 6 pi a |U'|^2 + 8 pi a^3 |Omega'|^2``."""
+        a = frame.radii
+        d = 6.0 * math.pi * self.weight * float(np.sum(a * np.einsum("ij,ij->i", vel[:, :3], vel[:, :3])))
+        if frame.dof == 6:
+            d += 8.0 * math.pi * self.weight * float(np.sum(a**3 * np.einsum("ij,ij->i", vel[:, 3:], vel[:, 3:])))
+        return d

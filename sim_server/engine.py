@@ -1,0 +1,270 @@
+"""The inertia-free particle engine: state, effects, velocity solve and time stepping.
+
+Step order (fixed, per force evaluation): pair list (rebuilt only when the skin may be crossed) ->
+pair geometry -> springs to the geometry (``prepare``) -> resistance and right-hand side
+(``assemble``) -> solve ``(R_drag + R_lub) U' = F_contact - R_lub U_inf`` for the non-affine
+velocities -> stress and dissipation (``measure``). Then the time step is chosen so that no particle
+moves more than ``disp_max`` relative to the background flow (and never more than
+``disp_max / peak_rate`` in time, nor past the protocol's next phase boundary or the next sample),
+particles move, strains advance by ``rate * dt``, positions wrap through the Lees-Edwards boundaries,
+and tangential springs advance. ``midpoint`` is the predictor-corrector (Heun) variant: a second
+evaluation at the predicted state, then the average of both velocities.
+
+Units: a = 1 (small radius), eta = 1, time in 1/rate_ref; stress in eta * rate_ref.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocols.flows import Flow, SteadyShear
+
+from .effects import Contacts, Lubrication, StokesDrag
+from .effects.base import Frame
+from .geometry import le_shift, pair_geometry, wrap_positions
+from .kernels.blocks import block_apply, block_inverse, pcg, to_csc
+from .neighbours import PairList
+
+
+@dataclass(frozen=True)
+class StepSettings:
+    """Numerical settings of the stepper (validated at the scene edge)."""
+
+    disp_max: float = 1e-3
+    integrator: str = "euler"  # or "midpoint"
+    solver: str = "cg"  # or "direct"
+    tol: float = 1e-6
+    max_iter: int = 2000
+    skin: float = 0.3
+
+
+@dataclass
+class Evaluation:
+    """Velocities and measurements of one force evaluation."""
+
+    vel: np.ndarray  # (n, dof) non-affine velocities
+    stress_hydro: np.ndarray  # (3, 3) per volume
+    stress_contact: np.ndarray  # (3, 3) per volume
+    diss_lub: float  # power per volume
+    diss_drag: float
+    elastic: float  # elastic energy per volume
+    contacts: int
+    sliding: int
+    max_overlap: float
+    vmax: float  # largest non-affine speed (translation, a * rotation, contact slip)
+    iterations: int
+    rate_xy: float
+    rate_zy: float
+    slip: np.ndarray | None
+
+
+class Engine:
+    """One periodic box of bidisperse spheres under a flow protocol.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64, length
+    radii : (n,) float64, length
+    box : (3,) float64, length
+    effects : list of effect objects (:mod:`sim_server.effects`); StokesDrag is required
+    rotation : bool, angular unknowns on (else rotations follow the vorticity)
+    flow : protocol object with ``rates(t)`` and ``next_boundary(t)``
+    settings : StepSettings
+    """
+
+    def __init__(self, positions, radii, box, effects, rotation: bool, flow: Flow, settings: StepSettings,
+                 rate_ref: float = 1.0):
+        self.pos = np.array(positions, dtype=np.float64)
+        self.radii = np.array(radii, dtype=np.float64)
+        self.box = np.array(box, dtype=np.float64)
+        self.n = self.pos.shape[0]
+        self.dof = 6 if rotation else 3
+        self.settings = settings
+        self.flow = flow
+        self.rate_ref = float(rate_ref)
+        self.time = 0.0  # time since the flow started
+        self.strain_xy = 0.0
+        self.strain_zy = 0.0
+        self.steps = 0
+        self.volume = float(np.prod(self.box))
+        self.drag = next((e for e in effects if isinstance(e, StokesDrag)), None)
+        if self.drag is None:
+            raise ValueError("stokes_drag is required: it is the only resistance of an isolated particle")
+        self.lub = next((e for e in effects if isinstance(e, Lubrication)), None)
+        self.contacts = next((e for e in effects if isinstance(e, Contacts)), None)
+        reach = self.lub.reach if self.lub else 1.0
+        self.pairs = PairList(reach=reach, skin=settings.skin)
+        self.frame = Frame(radii=self.radii, dof=self.dof, has_offdiagonal=self.lub is not None)
+        self._drag_diag = self.drag.diagonal(self.radii, self.dof)
+        self._drag_inv = np.empty_like(self._drag_diag)
+        block_inverse(self._drag_diag, self._drag_inv)
+        self._dinv = np.empty_like(self._drag_diag)
+        self.vel = np.zeros((self.n, self.dof))  # warm start of the iterative solve
+        self.solver_failures = 0
+        wrap_positions(self.pos, self.box, self.shift)
+
+    # -- geometry -------------------------------------------------------------------------------
+    @property
+    def shift(self) -> np.ndarray:
+        return le_shift(self.box, self.strain_xy, self.strain_zy)
+
+    def _update_pairs(self) -> None:
+        if not self.pairs.needs_rebuild():
+            return
+        old_keys = self.pairs.keys(self.n)
+        self.pairs.build(self.pos, self.radii, self.box, self.shift)
+        self.frame.resize_pairs(self.pairs.pi, self.pairs.pj)
+        if self.contacts is not None:
+            self.contacts.on_pairs_rebuilt(old_keys, self.pairs.keys(self.n))
+
+    # -- one force evaluation --------------------------------------------------------------------
+    def evaluate(self, pos: np.ndarray, strain_xy: float, strain_zy: float, t: float) -> Evaluation:
+        """Solve the velocities at configuration ``pos`` (pair list must be valid) and measure."""
+        f = self.frame
+        f.rate_xy, f.rate_zy = self.flow.rates(t)
+        pair_geometry(pos, self.radii, self.box, le_shift(self.box, strain_xy, strain_zy),
+                      f.pi, f.pj, f.sep, f.dist, f.gap)
+        f.diag = self._drag_diag.copy()
+        f.rhs = np.zeros(self.n * self.dof)
+        f.stress_hydro[:] = 0.0
+        f.stress_contact[:] = 0.0
+        sliding_energy = 0.0
+        if self.contacts is not None:
+            sliding_energy = self.contacts.prepare(f)
+            self.contacts.assemble(f)
+        iterations = 0
+        if self.lub is not None:
+            f.off[:] = 0.0
+            self.lub.assemble(f)
+            x = self.vel.reshape(-1).copy()
+            iterations = self._solve(f, x)
+            vel = x.reshape(self.n, self.dof)
+        else:
+            x = np.empty(self.n * self.dof)
+            block_apply(self._drag_inv, f.rhs, x)
+            vel = x.reshape(self.n, self.dof)
+        diss_lub = self.lub.measure(f, vel) if self.lub is not None else 0.0
+        diss_drag = self.drag.dissipation(f, vel)
+        vmax = float(np.sqrt(np.einsum("ij,ij->i", vel[:, :3], vel[:, :3]).max()))
+        if self.dof == 6:
+            vmax = max(vmax, float(np.sqrt((self.radii**2 * np.einsum("ij,ij->i", vel[:, 3:], vel[:, 3:])).max())))
+        c = self.contacts
+        slip = None
+        if c is not None and c.frictional:
+            vmax = max(vmax, c.slip(f, vel))
+            slip = c.slip_snapshot()
+        v = self.volume
+        self._sliding_energy = sliding_energy
+        return Evaluation(
+            vel=vel, stress_hydro=f.stress_hydro / v, stress_contact=f.stress_contact / v,
+            diss_lub=diss_lub / v, diss_drag=diss_drag / v,
+            elastic=(c.energy / v) if c else 0.0, contacts=c.n_contacts if c else 0,
+            sliding=c.n_sliding if c else 0, max_overlap=c.max_overlap if c else 0.0,
+            vmax=vmax, iterations=iterations, rate_xy=f.rate_xy, rate_zy=f.rate_zy, slip=slip)
+
+    def _solve(self, f: Frame, x: np.ndarray) -> int:
+        s = self.settings
+        if s.solver == "direct":
+            from scipy.sparse.linalg import spsolve
+
+            x[:] = spsolve(to_csc(f.diag, f.off, f.pi, f.pj), f.rhs)
+            return 1
+        block_inverse(f.diag, self._dinv)
+        # only pairs inside the lubrication cut-off couple particles: pass those alone
+        act = np.flatnonzero(self.lub.active)
+        it, _ = pcg(f.diag, f.off[act], f.pi[act], f.pj[act], self._dinv, f.rhs, x, s.tol, s.max_iter)
+        if it < 0:
+            # Not converged: fall back to the exact solve rather than move on a wrong velocity.
+            from scipy.sparse.linalg import spsolve
+
+            self.solver_failures += 1
+            x[:] = spsolve(to_csc(f.diag, f.off, f.pi, f.pj), f.rhs)
+            return -it
+        return it
+
+    # -- stepping -----------------------------------------------------------------------------
+    def _affine(self, pos: np.ndarray, rate_xy: float, rate_zy: float) -> np.ndarray:
+        u = np.zeros((self.n, 3))
+        u[:, 0] = rate_xy * pos[:, 1]
+        u[:, 2] = rate_zy * pos[:, 1]
+        return u
+
+    def peak_rate(self) -> float:
+        """Upper bound of |rate| over the protocol, for the time-step cap (at least ``rate_ref``)."""
+        p = self.flow.params()
+        gamma0 = float(p.get("gamma0", 0.0))
+        peak = max(self.rate_ref, gamma0 * float(getattr(self.flow, "angular_frequency", 0.0)))
+        peak = max(peak, float(p.get("rate", 0.0)) + gamma0 * float(getattr(self.flow, "angular_frequency_pri", 0.0)))
+        if "alpha" in p:
+            peak = max(peak, float(getattr(self.flow, "primary_rate", 0.0)))
+        return peak
+
+    def step(self, t_limit: float = math.inf) -> tuple[float, Evaluation, float]:
+        """Advance one adaptive step, not past ``t_limit``; return ``(dt, evaluation, sliding energy)``.
+
+        The returned evaluation holds the step's velocities and its stress (the average of both
+        evaluations for the midpoint scheme); the sliding energy is what Coulomb clipping removed.
+        """
+        s = self.settings
+        self._update_pairs()
+        ev0 = self.evaluate(self.pos, self.strain_xy, self.strain_zy, self.time)
+        slid = self._sliding_energy
+        self.vel = ev0.vel.copy()
+        dt = s.disp_max / max(ev0.vmax, 1e-300)
+        dt = min(dt, s.disp_max / self.peak_rate())
+        dt = min(dt, self.flow.next_boundary(self.time) - self.time, t_limit - self.time)
+        dt = max(dt, 0.0)
+        disp0 = (self._affine(self.pos, ev0.rate_xy, ev0.rate_zy) + ev0.vel[:, :3]) * dt
+        if s.integrator == "midpoint":
+            pos1 = self.pos + disp0
+            sxy1, szy1 = self.strain_xy + ev0.rate_xy * dt, self.strain_zy + ev0.rate_zy * dt
+            spring0 = self.contacts.spring.copy() if self.contacts is not None and self.contacts.frictional else None
+            if spring0 is not None:
+                self.contacts.advance(self.frame, dt, ev0.slip)
+            # rates at the end of the step, but from inside the same protocol phase
+            t1 = self.time + dt
+            ev1 = self.evaluate(pos1, sxy1, szy1, math.nextafter(t1, -math.inf) if dt > 0 else t1)
+            slid += self._sliding_energy
+            disp1 = (self._affine(pos1, ev1.rate_xy, ev1.rate_zy) + ev1.vel[:, :3]) * dt
+            self.pos += 0.5 * (disp0 + disp1)
+            self.strain_xy += 0.5 * (ev0.rate_xy + ev1.rate_xy) * dt
+            self.strain_zy += 0.5 * (ev0.rate_zy + ev1.rate_zy) * dt
+            if spring0 is not None:
+                # springs: geometry of the final state is applied by the next prepare()
+                self.contacts.spring[:] = spring0
+                self.contacts.advance(self.frame, dt, 0.5 * (ev0.slip + ev1.slip))
+            vel = 0.5 * (ev0.vel + ev1.vel)
+            ev = _average(ev0, ev1, vel)
+            self.vel = ev1.vel.copy()
+        else:
+            self.pos += disp0
+            self.strain_xy += ev0.rate_xy * dt
+            self.strain_zy += ev0.rate_zy * dt
+            if self.contacts is not None:
+                self.contacts.advance(self.frame, dt, ev0.slip)
+            ev = ev0
+        wrap_positions(self.pos, self.box, self.shift)
+        self.pairs.advance(float(np.sqrt(np.einsum("ij,ij->i", ev.vel[:, :3], ev.vel[:, :3]).max())) * dt,
+                           (abs(ev.rate_xy) + abs(ev.rate_zy)) * dt)
+        self.time += dt
+        self.steps += 1
+        return dt, ev, slid
+
+
+def _average(a: Evaluation, b: Evaluation, vel: np.ndarray) -> Evaluation:
+    h = 0.5
+    return Evaluation(
+        vel=vel, stress_hydro=h * (a.stress_hydro + b.stress_hydro),
+        stress_contact=h * (a.stress_contact + b.stress_contact),
+        diss_lub=h * (a.diss_lub + b.diss_lub), diss_drag=h * (a.diss_drag + b.diss_drag),
+        elastic=b.elastic, contacts=b.contacts, sliding=b.sliding,
+        max_overlap=max(a.max_overlap, b.max_overlap), vmax=max(a.vmax, b.vmax),
+        iterations=a.iterations + b.iterations, rate_xy=h * (a.rate_xy + b.rate_xy),
+        rate_zy=h * (a.rate_zy + b.rate_zy), slip=None)
+
+
+def steady_preshear(rate: float) -> Flow:
+    """The flow used for the preshear stage."""
+    return SteadyShear(rate=rate)

@@ -1,0 +1,140 @@
+"""Block-sparse symmetric matrices and a block-Jacobi preconditioned conjugate gradient.
+
+The resistance matrix is stored as ``diag`` (n, d, d), one block per particle, and ``off``
+(m, d, d), the i-j block of each listed pair ``(pi[p], pj[p])`` (the j-i block is its transpose).
+Pairs whose block is zero (outside the lubrication cut-off) cost a little bandwidth and nothing else.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def block_inverse(diag, out):
+    """``out[i] = inv(diag[i])`` for the (n, d, d) diagonal blocks (each symmetric positive definite)."""
+    for i in range(diag.shape[0]):
+        out[i] = np.linalg.inv(diag[i])
+
+
+@njit(cache=True)
+def block_matvec(diag, off, pi, pj, x, y):
+    """``y = A x`` for x, y (n * d,)."""
+    n, d = diag.shape[0], diag.shape[1]
+    xb = x.reshape(n, d)
+    yb = y.reshape(n, d)
+    for i in range(n):
+        di = diag[i]
+        xi = xb[i]
+        for a in range(d):
+            s = 0.0
+            for b in range(d):
+                s += di[a, b] * xi[b]
+            yb[i, a] = s
+    for p in range(pi.shape[0]):
+        i, j = pi[p], pj[p]
+        blk = off[p]
+        xi = xb[i]
+        xj = xb[j]
+        for a in range(d):
+            s_i = 0.0
+            s_j = 0.0
+            for b in range(d):
+                s_i += blk[a, b] * xj[b]
+                s_j += blk[b, a] * xi[b]
+            yb[i, a] += s_i
+            yb[j, a] += s_j
+
+
+@njit(cache=True)
+def block_apply(blocks, x, y):
+    """``y_i = blocks[i] x_i`` (block-diagonal product)."""
+    n, d = blocks.shape[0], blocks.shape[1]
+    for i in range(n):
+        for a in range(d):
+            s = 0.0
+            for b in range(d):
+                s += blocks[i, a, b] * x[i * d + b]
+            y[i * d + a] = s
+
+
+@njit(cache=True)
+def pcg(diag, off, pi, pj, dinv, b, x, tol, max_iter):
+    """Solve ``A x = b`` in place from the initial guess ``x`` (warm start).
+
+    Stops when ``|b - A x| <= tol |b|``. Returns ``(iterations, relative residual)``; a negative
+    iteration count means no convergence within ``max_iter``.
+    """
+    size = b.shape[0]
+    r = np.empty(size)
+    z = np.empty(size)
+    q = np.empty(size)
+    block_matvec(diag, off, pi, pj, x, q)
+    bnorm = 0.0
+    for k in range(size):
+        r[k] = b[k] - q[k]
+        bnorm += b[k] * b[k]
+    bnorm = np.sqrt(bnorm)
+    if bnorm == 0.0:
+        x[:] = 0.0
+        return 0, 0.0
+    target = tol * bnorm
+    block_apply(dinv, r, z)
+    p = z.copy()
+    rz = 0.0
+    rr = 0.0
+    for k in range(size):
+        rz += r[k] * z[k]
+        rr += r[k] * r[k]
+    if np.sqrt(rr) <= target:
+        return 0, np.sqrt(rr) / bnorm
+    for it in range(1, max_iter + 1):
+        block_matvec(diag, off, pi, pj, p, q)
+        pq = 0.0
+        for k in range(size):
+            pq += p[k] * q[k]
+        alpha = rz / pq
+        rr = 0.0
+        for k in range(size):
+            x[k] += alpha * p[k]
+            r[k] -= alpha * q[k]
+            rr += r[k] * r[k]
+        if np.sqrt(rr) <= target:
+            return it, np.sqrt(rr) / bnorm
+        block_apply(dinv, r, z)
+        rz_new = 0.0
+        for k in range(size):
+            rz_new += r[k] * z[k]
+        beta = rz_new / rz
+        rz = rz_new
+        for k in range(size):
+            p[k] = z[k] + beta * p[k]
+    return -max_iter, np.sqrt(rr) / bnorm
+
+
+def to_dense_np(diag, off, pi, pj) -> np.ndarray:
+    """Dense (n d, n d) matrix of the block-sparse storage (numpy twin, for tests and small systems)."""
+    n, d = diag.shape[0], diag.shape[1]
+    a = np.zeros((n * d, n * d))
+    for i in range(n):
+        a[i * d:(i + 1) * d, i * d:(i + 1) * d] += diag[i]
+    for p, (i, j) in enumerate(zip(pi, pj)):
+        a[i * d:(i + 1) * d, j * d:(j + 1) * d] += off[p]
+        a[j * d:(j + 1) * d, i * d:(i + 1) * d] += off[p].T
+    return a
+
+
+def to_csc(diag, off, pi, pj):
+    """The same matrix as a scipy CSC matrix (for the direct solver)."""
+    import scipy.sparse as sp
+
+    n, d = diag.shape[0], diag.shape[1]
+    ii = np.arange(n)
+    rows_d = (ii[:, None, None] * d + np.arange(d)[None, :, None]) + 0 * np.arange(d)[None, None, :]
+    cols_d = (ii[:, None, None] * d + np.arange(d)[None, None, :]) + 0 * np.arange(d)[None, :, None]
+    rows_o = (pi[:, None, None] * d + np.arange(d)[None, :, None]) + 0 * np.arange(d)[None, None, :]
+    cols_o = (pj[:, None, None] * d + np.arange(d)[None, None, :]) + 0 * np.arange(d)[None, :, None]
+    rows = np.concatenate([rows_d.ravel(), rows_o.ravel(), cols_o.ravel()])
+    cols = np.concatenate([cols_d.ravel(), cols_o.ravel(), rows_o.ravel()])
+    vals = np.concatenate([diag.ravel(), off.ravel(), off.ravel()])
+    return sp.csc_matrix((vals, (rows, cols)), shape=(n * d, n * d))

@@ -1,0 +1,305 @@
+"""Near-field lubrication between two unequal spheres, as three frame-invariant dissipative modes.
+
+Leading singular terms of Jeffrey & Onishi (1984), with ``lambda = a_j / a_i``, gap
+``h = 2 (r - a_i - a_j) / (a_i + a_j)`` regularised to ``h_eff = max(h, 0) + delta`` and cut off at
+``h >= cutoff``. Dimensional (eta = 1) coefficients:
+
+* squeeze   ``beta_X = 6 pi a_i g1(lambda) / h_eff``                        (X^A ~ 1/h)
+* shear     ``beta_Y = 6 pi a_i g2_YA(lambda) L``,  ``L = max(log(1 / h_eff), 0)``   (Y^A, Y^B)
+* rolling   ``beta_R = [8 pi a_i^3 g2_YC(lambda) - 6 pi a_i g2_YA(lambda) c_i^2] L``    (rest of Y^C)
+
+The pair dissipates ``D = beta_X v_X^2 + beta_Y |v_Y|^2 + beta_R |v_R|^2`` with mode velocities,
+in *total* (lab) velocities, n the unit vector from i to j and P = I - n n:
+
+* ``v_X = n . (U_j - U_i)``                                          normal approach
+* ``v_Y = P (U_j - U_i) + c_i n x Omega_i + c_j n x Omega_j``              gap shear
+* ``v_R = P (Omega_i - Omega_j)``                                     rolling
+
+The lever arms ``c_i = r * c^_i / (c^_i + c^_j)``, ``c^_i = (2/3) a_i |g2_YB(lambda)| / g2_YA(lambda)``
+reproduce JO's Y^B exactly; JO's own coefficients satisfy ``c^_i + c^_j = a_i + a_j``, and scaling the
+sum to the current ``r`` makes a rigid rotation of the pair dissipate nothing. With these three modes the
+pair resistance ``M = sum_k beta_k g_k^T g_k`` equals JO's leading X^A, Y^A, Y^B, Y^C matrices at contact
+(checked in tests), is symmetric positive semi-definite by construction, and rigid translations and
+rotations are in its null space (Ball & Melrose 1997 use the same relative-surface-velocity idea).
+The background flow enters only through the affine mode velocities ``v_X^inf = r n.E.n`` and
+``v_Y^inf = r P E n`` (``v_R^inf = 0``), so the pair sees the relative, not absolute, affine motion.
+
+Layout: a particle's unknowns are ``[U (3), Omega (3)]`` when rotation is on (``dof = 6``), else
+``[U (3)]`` (``dof = 3``, rotations slaved to the vorticity). The pair's 12 (or 6) unknowns are
+``[i-block, j-block]``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# --- Jeffrey-Onishi leading-order functions (lambda = a_j / a_i) -----------------------------------
+
+
+@njit(cache=True)
+def g1_xa(lam):
+    return 2.0 * lam * lam / (1.0 + lam) ** 3
+
+
+@njit(cache=True)
+def g2_ya(lam):
+    return (4.0 / 15.0) * lam * (2.0 + lam + 2.0 * lam * lam) / (1.0 + lam) ** 3
+
+
+@njit(cache=True)
+def g2_yb(lam):
+    return -(1.0 / 5.0) * lam * (4.0 + lam) / (1.0 + lam) ** 2
+
+
+@njit(cache=True)
+def g2_yc(lam):
+    return (2.0 / 5.0) * lam / (1.0 + lam)
+
+
+@njit(cache=True)
+def g4_yc(lam):
+    return (4.0 / 5.0) * lam * lam / (1.0 + lam) ** 4
+
+
+N_MODES = 7  # rows of the mode operator: 1 squeeze + 3 shear + 3 rolling
+
+
+@njit(cache=True)
+def pair_coefficients(ai, aj, r, gap, delta, full):
+    """Return ``(beta_X, beta_Y, beta_R, c_i, c_j)`` for one pair (``beta_Y = beta_R = 0`` if not full)."""
+    lam = aj / ai
+    h_eff = max(gap, 0.0) + delta
+    beta_x = 6.0 * math.pi * ai * g1_xa(lam) / h_eff
+    if not full:
+        return beta_x, 0.0, 0.0, 0.0, 0.0
+    log_term = max(math.log(1.0 / h_eff), 0.0)
+    ya = 6.0 * math.pi * ai * g2_ya(lam)
+    chat_i = (2.0 / 3.0) * ai * abs(g2_yb(lam)) / g2_ya(lam)
+    chat_j = (2.0 / 3.0) * aj * abs(g2_yb(1.0 / lam)) / g2_ya(1.0 / lam)
+    beta_y = ya * log_term
+    beta_r = (8.0 * math.pi * ai ** 3 * g2_yc(lam) - ya * chat_i * chat_i) * log_term
+    scale = r / (chat_i + chat_j)
+    return beta_x, beta_y, max(beta_r, 0.0), chat_i * scale, chat_j * scale
+
+
+@njit(cache=True)
+def mode_operator(nx, ny, nz, bx, by, br, ci, cj, dof, g):
+    """Fill ``g`` (7, 2 dof) with the mode rows scaled by sqrt(beta): ``M = g^T g``."""
+    g[:, :] = 0.0
+    n = (nx, ny, nz)
+    sx, sy, sr = math.sqrt(bx), math.sqrt(by), math.sqrt(br)
+    for a in range(3):
+        g[0, a] = -sx * n[a]
+        g[0, dof + a] = sx * n[a]
+    if by == 0.0:
+        return
+    # shear rows: P (U_j - U_i) + c_i n x Om_i + c_j n x Om_j
+    for a in range(3):
+        for b in range(3):
+            p_ab = (1.0 if a == b else 0.0) - n[a] * n[b]
+            g[1 + a, b] = -sy * p_ab
+            g[1 + a, dof + b] = sy * p_ab
+    if dof == 6:
+        # (n x w)_a = N_ab w_b with N = [[0,-nz,ny],[nz,0,-nx],[-ny,nx,0]]
+        nmat = ((0.0, -nz, ny), (nz, 0.0, -nx), (-ny, nx, 0.0))
+        for a in range(3):
+            for b in range(3):
+                g[1 + a, 3 + b] = sy * ci * nmat[a][b]
+                g[1 + a, 9 + b] = sy * cj * nmat[a][b]
+                p_ab = (1.0 if a == b else 0.0) - n[a] * n[b]
+                g[4 + a, 3 + b] = sr * p_ab
+                g[4 + a, 9 + b] = -sr * p_ab
+
+
+@njit(cache=True)
+def affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, bx, by, w):
+    """Fill ``w`` (7,) with sqrt(beta) * affine mode velocities for ``u = (rate_xy y, 0, rate_zy y)``."""
+    # E n with E_xy = E_yx = rate_xy/2, E_zy = E_yz = rate_zy/2
+    enx = 0.5 * rate_xy * ny
+    eny = 0.5 * (rate_xy * nx + rate_zy * nz)
+    enz = 0.5 * rate_zy * ny
+    nen = nx * enx + ny * eny + nz * enz
+    w[:] = 0.0
+    w[0] = math.sqrt(bx) * r * nen
+    sy = math.sqrt(by)
+    w[1] = sy * r * (enx - nen * nx)
+    w[2] = sy * r * (eny - nen * ny)
+    w[3] = sy * r * (enz - nen * nz)
+
+
+@njit(cache=True)
+def assemble_lubrication(pi, pj, sep, dist, gap, radii, delta, cutoff, full, dof,
+                         rate_xy, rate_zy, diag, off, rhs, active):
+    """Add the lubrication resistance of every listed pair within the cut-off.
+
+    ``diag`` (n, dof, dof) gets the i-i and j-j blocks, ``off`` (m, dof, dof) the i-j block
+    (the j-i block is its transpose), ``rhs`` (n * dof,) gets ``-M U_inf`` (the force the affine
+    flow exerts through the pair), ``active`` (m,) is set to 1 for pairs inside the cut-off.
+    """
+    g = np.empty((N_MODES, 2 * dof))
+    w = np.empty(N_MODES)
+    for p in range(pi.shape[0]):
+        off[p, :, :] = 0.0
+        if gap[p] >= cutoff:
+            active[p] = 0
+            continue
+        active[p] = 1
+        i, j = pi[p], pj[p]
+        r = dist[p]
+        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
+        bx, by, br, ci, cj = pair_coefficients(radii[i], radii[j], r, gap[p], delta, full)
+        mode_operator(nx, ny, nz, bx, by, br, ci, cj, dof, g)
+        affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, bx, by, w)
+        nrow = N_MODES if full else 1
+        for a in range(2 * dof):
+            # rhs: -g^T w
+            s = 0.0
+            for k in range(nrow):
+                s += g[k, a] * w[k]
+            if a < dof:
+                rhs[i * dof + a] -= s
+            else:
+                rhs[j * dof + a - dof] -= s
+            for b in range(2 * dof):
+                m_ab = 0.0
+                for k in range(nrow):
+                    m_ab += g[k, a] * g[k, b]
+                if a < dof and b < dof:
+                    diag[i, a, b] += m_ab
+                elif a >= dof and b >= dof:
+                    diag[j, a - dof, b - dof] += m_ab
+                elif a < dof and b >= dof:
+                    off[p, a, b - dof] = m_ab
+
+
+@njit(cache=True)
+def lubrication_forces(pi, pj, sep, dist, gap, radii, delta, cutoff, full, dof,
+                       rate_xy, rate_zy, vel, stress, force_i):
+    """Pair forces, stresslets and dissipation from the solved non-affine velocities ``vel`` (n, dof).
+
+    Adds ``sym(F_i (x) (x_j - x_i))`` to ``stress`` (3, 3) (divide by the volume outside),
+    writes the force on i, ``force_i`` (m, 3) (zero outside the cut-off; the force on j is its
+    negative) and returns the dissipated power ``sum_k beta_k v_k^2`` (total velocities).
+    """
+    g = np.empty((N_MODES, 2 * dof))
+    w = np.empty(N_MODES)
+    diss = 0.0
+    for p in range(pi.shape[0]):
+        force_i[p, 0] = 0.0
+        force_i[p, 1] = 0.0
+        force_i[p, 2] = 0.0
+        if gap[p] >= cutoff:
+            continue
+        i, j = pi[p], pj[p]
+        r = dist[p]
+        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
+        bx, by, br, ci, cj = pair_coefficients(radii[i], radii[j], r, gap[p], delta, full)
+        mode_operator(nx, ny, nz, bx, by, br, ci, cj, dof, g)
+        affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, bx, by, w)
+        nrow = N_MODES if full else 1
+        for k in range(nrow):
+            s = w[k]
+            for b in range(dof):
+                s += g[k, b] * vel[i, b] + g[k, dof + b] * vel[j, b]
+            w[k] = s
+            diss += s * s
+        for a in range(3):
+            f = 0.0
+            for k in range(nrow):
+                f -= g[k, a] * w[k]
+            force_i[p, a] = f
+        for a in range(3):
+            for b in range(3):
+                stress[a, b] += 0.5 * (force_i[p, a] * sep[p, b] + force_i[p, b] * sep[p, a])
+    return diss
+
+
+# --- numpy twins (reference for tests) -------------------------------------------------------------
+
+
+def pair_coefficients_np(ai, aj, r, gap, delta, full=True):
+    """Numpy twin of :func:`pair_coefficients`."""
+    lam = aj / ai
+    h_eff = max(gap, 0.0) + delta
+    g1 = 2 * lam**2 / (1 + lam) ** 3
+    bx = 6 * np.pi * ai * g1 / h_eff
+    if not full:
+        return bx, 0.0, 0.0, 0.0, 0.0
+    ya_f = lambda l: 4 / 15 * l * (2 + l + 2 * l * l) / (1 + l) ** 3  # noqa: E731
+    yb_f = lambda l: -1 / 5 * l * (4 + l) / (1 + l) ** 2  # noqa: E731
+    log_term = max(np.log(1 / h_eff), 0.0)
+    ya = 6 * np.pi * ai * ya_f(lam)
+    chat_i = 2 / 3 * ai * abs(yb_f(lam)) / ya_f(lam)
+    chat_j = 2 / 3 * aj * abs(yb_f(1 / lam)) / ya_f(1 / lam)
+    yc = 2 / 5 * lam / (1 + lam)
+    br = (8 * np.pi * ai**3 * yc - ya * chat_i**2) * log_term
+    s = r / (chat_i + chat_j)
+    return bx, ya * log_term, max(br, 0.0), chat_i * s, chat_j * s
+
+
+def pair_resistance_np(sep, ai, aj, delta=1e-3, full=True, dof=6):
+    """The pair's resistance matrix ``M`` ((2 dof, 2 dof)) built from explicit mode vectors."""
+    sep = np.asarray(sep, dtype=float)
+    r = np.linalg.norm(sep)
+    n = sep / r
+    gap = 2 * (r - ai - aj) / (ai + aj)
+    bx, by, br, ci, cj = pair_coefficients_np(ai, aj, r, gap, delta, full)
+    proj = np.eye(3) - np.outer(n, n)
+    cross = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
+    zero = np.zeros((3, 3))
+    gx = np.concatenate([-n, np.zeros(3), n, np.zeros(3)])[None, :]
+    gy = np.hstack([-proj, ci * cross, proj, cj * cross])
+    gr = np.hstack([zero, proj, zero, -proj])
+    m = bx * gx.T @ gx + (by * gy.T @ gy + br * gr.T @ gr if full else 0.0)
+    if dof == 3:
+        keep = [0, 1, 2, 6, 7, 8]
+        m = m[np.ix_(keep, keep)]
+    return m
+
+
+def jeffrey_onishi_matrix_np(sep, ai, aj, delta=1e-3):
+    """JO's leading singular resistance matrix (12, 12) written term by term (reference for tests).
+
+    Uses the textbook structure ``A = X^A nn + Y^A (I - nn)``, ``B~ = Y^B eps.n``, ``C = Y^C (I - nn)``
+    with JO's normalisations (6 pi a_i, 4 pi a_i^2, 8 pi a_i^3 for 11; 3 pi (a_i+a_j),
+    pi (a_i+a_j)^2, pi (a_i+a_j)^3 for 12), and the symmetry relations for 21 and 22.
+    """
+    sep = np.asarray(sep, dtype=float)
+    r = np.linalg.norm(sep)
+    n = sep / r
+    lam = aj / ai
+    h_eff = max(2 * (r - ai - aj) / (ai + aj), 0.0) + delta
+    inv, log_term = 1 / h_eff, max(np.log(1 / h_eff), 0.0)
+    g1 = lambda l: 2 * l**2 / (1 + l) ** 3  # noqa: E731
+    ya = lambda l: 4 / 15 * l * (2 + l + 2 * l * l) / (1 + l) ** 3  # noqa: E731
+    yb = lambda l: -1 / 5 * l * (4 + l) / (1 + l) ** 2  # noqa: E731
+    yc = lambda l: 2 / 5 * l / (1 + l)  # noqa: E731
+    y4c = lambda l: 4 / 5 * l**2 / (1 + l) ** 4  # noqa: E731
+    nn = np.outer(n, n)
+    proj = np.eye(3) - nn
+    eps_n = np.array([[0, n[2], -n[1]], [-n[2], 0, n[0]], [n[1], -n[0], 0]])  # (eps . n)_{ab} = eps_abk n_k
+    s = ai + aj
+    # translation-translation
+    a11 = 6 * np.pi * ai * (g1(lam) * inv * nn + ya(lam) * log_term * proj)
+    a22 = 6 * np.pi * aj * (g1(1 / lam) * inv * nn + ya(1 / lam) * log_term * proj)
+    a12 = 3 * np.pi * s * (-2 / (1 + lam)) * (g1(lam) * inv * nn + ya(lam) * log_term * proj)
+    # rotation-translation: torque on alpha from U_beta is B^(alpha beta) = Y^B_{alpha beta} eps.n,
+    # with Y^B_11 = 4 pi a_i^2 g2_YB(l), Y^B_12 = -pi s^2 (4/(1+l)^2) g2_YB(l),
+    # Y^B_22 = -4 pi a_j^2 g2_YB(1/l), Y^B_21 = pi s^2 (4/(1+1/l)^2) g2_YB(1/l) * (-1)^... via symmetry.
+    yb11 = 4 * np.pi * ai**2 * yb(lam) * log_term
+    yb22 = -4 * np.pi * aj**2 * yb(1 / lam) * log_term
+    yb12 = np.pi * s**2 * (-4 / (1 + lam) ** 2) * yb(lam) * log_term
+    yb21 = -np.pi * s**2 * (-4 / (1 + 1 / lam) ** 2) * yb(1 / lam) * log_term
+    b11, b12, b21, b22 = yb11 * eps_n, yb12 * eps_n, yb21 * eps_n, yb22 * eps_n
+    c11 = 8 * np.pi * ai**3 * yc(lam) * log_term * proj
+    c22 = 8 * np.pi * aj**3 * yc(1 / lam) * log_term * proj
+    c12 = np.pi * s**3 * y4c(lam) * log_term * proj
+    m = np.zeros((12, 12))
+    # unknowns [U_i, Om_i, U_j, Om_j]; forces [F_i, T_i, F_j, T_j]
+    m[0:3, 0:3], m[0:3, 6:9], m[6:9, 0:3], m[6:9, 6:9] = a11, a12, a12.T, a22
+    m[3:6, 0:3], m[3:6, 6:9], m[9:12, 0:3], m[9:12, 6:9] = b11, b12, b21, b22
+    m[0:3, 3:6], m[0:3, 9:12], m[6:9, 3:6], m[6:9, 9:12] = b11.T, b21.T, b12.T, b22.T
+    m[3:6, 3:6], m[3:6, 9:12], m[9:12, 3:6], m[9:12, 9:12] = c11, c12, c12.T, c22
+    return m

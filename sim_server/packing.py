@@ -1,0 +1,875 @@
+"""Initial states: overlap-free random packings of bidisperse spheres.
+
+Units
+-----
+Lengths are in units of the small-particle radius ``a = 1``.  A packing is
+``n`` spheres of radius ``1`` (small) or ``size_ratio`` (large) in a periodic
+cube of edge ``L``, chosen so that the solid volume fraction is exactly the
+requested ``phi``::
+
+    phi = sum_i (4/3) pi a_i**3 / L**3
+
+Method (:func:`random_packing`)
+-------------------------------
+1. **Radii and box.**  :func:`bidisperse_radii` gives the radii (small first,
+   then large); :func:`box_edge` gives the cube edge ``L`` for ``phi``.  The box
+   never changes afterwards.
+2. **Random start.**  Positions are drawn uniformly in ``[0, L)^3`` with
+   ``numpy.random.default_rng(seed)``; this is the only place random numbers
+   are used (never inside the compiled kernels), so the result is a
+   deterministic function of the arguments.
+3. **Growth.**  All radii are scaled by a common factor ``s <= 1`` so that the
+   volume fraction starts at ``phi_0 = min(0.3, phi)``; ``s`` is then raised in
+   steps (volume-fraction increments of :data:`_PHI_STEP`, i.e. ``s**3``
+   grows linearly in ``phi``) until ``s = 1``.
+4. **Relaxation.**  After every growth step the overlaps are relaxed by
+   minimising the harmonic soft-sphere energy::
+
+       U = sum_{i<j} (1/2) max(0, a_i + a_j - r_ij)**2
+
+   with FIRE 2.0 (Bitzek et al., PRL 97, 170201 (2006); Guenole et al.,
+   Comput. Mater. Sci. 175, 109584 (2020)), unit masses, semi-implicit Euler
+   steps and minimum-image distances on the periodic cube.  Intermediate
+   stages are relaxed until the largest overlap is below
+   ``_STAGE_TOL * s`` (a small fraction of the current small radius); the
+   final stage (``s = 1``) is relaxed until it is below ``max_overlap``
+   (strictly, with a 10 % margin).  Below jamming (``phi_J`` ~ 0.64-0.65 for
+   the 1:1.4 mixture) a zero-energy state exists and FIRE finds it.
+5. **Retries.**  If an attempt exhausts its step budget (a finite system that
+   happened to jam early, which is only likely for very small ``n`` near
+   ``phi = 0.62``), fresh random positions are drawn from the *same* generator
+   and the growth restarts, at most :data:`_MAX_ATTEMPTS` times; then a
+   :class:`RuntimeError` reports the volume fraction and overlap reached.
+
+The pair forces, energy and largest overlap come from the compiled kernel
+:func:`_overlap_forces` (numba, linear-cost cell list with at least 3 cells per
+side, falling back to all pairs in small boxes); :func:`_overlap_forces_numpy`
+is its plain-numpy all-pairs twin used to test it.  Kernels fill caller-owned
+arrays, never allocate per call, never raise and never draw random numbers.
+
+Limits
+------
+``phi`` must lie in ``(0, PHI_MAX)`` with ``PHI_MAX = 0.64``: random close
+packing of the 1:1.4 bidisperse mixture is ``phi_rcp`` ~ 0.64-0.65, above
+which no disordered overlap-free state exists to be found by this method (and
+just below it the relaxation time diverges).  ``phi = 0.62`` is reached
+reliably for ``2 <= n <= 4000``.  A sphere must also fit in the box without
+touching its own periodic image (``2 a_max <= L``), which only matters for
+``n`` of one or two.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "PHI_MAX",
+    "Packing",
+    "bidisperse_radii",
+    "box_edge",
+    "max_overlap",
+    "random_packing",
+]
+
+#: Upper limit (exclusive) on the target volume fraction; see module docstring.
+PHI_MAX = 0.64
+
+#: Volume fraction at which the growth starts (or the target, if lower).
+_PHI_START = 0.3
+#: Volume-fraction increment per growth stage.
+_PHI_STEP = 0.02
+#: Intermediate stages stop when the largest overlap < _STAGE_TOL * (scaled small radius).
+_STAGE_TOL = 1e-2
+#: Final-stage margin: relax until the largest overlap < _FINAL_MARGIN * max_overlap.
+_FINAL_MARGIN = 0.9
+#: FIRE step budget of one attempt (all stages together).
+_MAX_STEPS_PER_ATTEMPT = 200_000
+#: Number of attempts (fresh random positions) before giving up.
+_MAX_ATTEMPTS = 4
+
+# FIRE 2.0 parameters (time in units where the harmonic stiffness and masses are 1).
+_FIRE_DT_START = 0.05
+_FIRE_DT_MAX = 0.3
+_FIRE_DT_MIN = 1e-4
+_FIRE_N_DELAY = 5
+_FIRE_F_INC = 1.1
+_FIRE_F_DEC = 0.5
+_FIRE_ALPHA_START = 0.1
+_FIRE_F_ALPHA = 0.99
+#: Largest displacement of one particle in one step, in units of the scaled small radius.
+_FIRE_MAX_MOVE = 0.1
+
+_MIXTURES = ("equal-volume", "equal-number")
+
+
+@dataclass(frozen=True)
+class Packing:
+    """An overlap-free configuration of spheres in a periodic cube.
+
+    Attributes
+    ----------
+    positions : numpy.ndarray, shape (n, 3), float64
+        Sphere centres in units of the small radius ``a = 1``; every
+        coordinate lies in ``[0, L)``.
+    radii : numpy.ndarray, shape (n,), float64
+        Sphere radii in units of ``a``: ``1.0`` (small) or ``size_ratio``
+        (large), small ones first.
+    box : numpy.ndarray, shape (3,), float64
+        Edge lengths ``(Lx, Ly, Lz)`` of the periodic cube in units of ``a``;
+        all three are equal.
+
+    Notes
+    -----
+    The dataclass is frozen (attributes cannot be rebound) but the arrays
+    are ordinary writable arrays owned by this object; copy them before
+    modifying them in place if the packing is shared.
+    """
+
+    positions: np.ndarray
+    radii: np.ndarray
+    box: np.ndarray
+
+    def __post_init__(self) -> None:
+        positions = np.ascontiguousarray(self.positions, dtype=np.float64)
+        radii = np.ascontiguousarray(self.radii, dtype=np.float64)
+        box = np.ascontiguousarray(self.box, dtype=np.float64)
+        if positions.ndim != 2 or positions.shape[1] != 3:
+            raise ValueError(f"positions must have shape (n, 3), got {positions.shape}")
+        if radii.shape != (positions.shape[0],):
+            raise ValueError(
+                f"radii must have shape ({positions.shape[0]},), got {radii.shape}"
+            )
+        if box.shape != (3,):
+            raise ValueError(f"box must have shape (3,), got {box.shape}")
+        object.__setattr__(self, "positions", positions)
+        object.__setattr__(self, "radii", radii)
+        object.__setattr__(self, "box", box)
+
+    @property
+    def n(self) -> int:
+        """Number of particles."""
+        return int(self.radii.shape[0])
+
+    @property
+    def phi(self) -> float:
+        """Solid volume fraction ``sum (4/3) pi a_i^3 / (Lx Ly Lz)``."""
+        return float(4.0 / 3.0 * math.pi * np.sum(self.radii**3) / np.prod(self.box))
+
+
+# --------------------------------------------------------------------------- #
+# argument checking
+# --------------------------------------------------------------------------- #
+
+
+def _check_int(name: str, value, minimum: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    value = int(value)
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return value
+
+
+def _check_real(name: str, value) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    return value
+
+
+def _check_size_ratio(size_ratio) -> float:
+    size_ratio = _check_real("size_ratio", size_ratio)
+    if size_ratio < 1.0:
+        raise ValueError(f"size_ratio must be >= 1 (large/small radius), got {size_ratio}")
+    return size_ratio
+
+
+def _check_mixture(mixture) -> str:
+    if mixture not in _MIXTURES:
+        raise ValueError(f"mixture must be one of {_MIXTURES}, got {mixture!r}")
+    return mixture
+
+
+def _check_phi(phi, upper: float) -> float:
+    phi = _check_real("phi", phi)
+    if not 0.0 < phi < upper:
+        raise ValueError(f"phi must satisfy 0 < phi < {upper}, got {phi}")
+    return phi
+
+
+# --------------------------------------------------------------------------- #
+# radii and box
+# --------------------------------------------------------------------------- #
+
+
+def bidisperse_radii(
+    n: int, size_ratio: float = 1.4, mixture: str = "equal-volume"
+) -> np.ndarray:
+    """Radii of a bidisperse mixture, small particles first.
+
+    Parameters
+    ----------
+    n : int
+        Number of particles, ``n >= 1``.
+    size_ratio : float, optional
+        Large-to-small radius ratio ``r >= 1`` (default 1.4).
+    mixture : {"equal-volume", "equal-number"}, optional
+        ``"equal-volume"`` (default): the two species occupy equal total
+        volume as nearly as integers allow,
+        ``n_small = round(n r^3 / (1 + r^3))``.  ``"equal-number"``:
+        ``n // 2`` small particles, the rest large.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,), float64
+        ``n_small`` entries ``1.0`` followed by ``n - n_small`` entries
+        ``size_ratio``, in units of the small radius.
+
+    Raises
+    ------
+    ValueError
+        If ``n < 1``, ``size_ratio < 1`` (or not finite) or ``mixture`` is
+        unknown; the message names the argument.
+    """
+    n = _check_int("n", n, 1)
+    size_ratio = _check_size_ratio(size_ratio)
+    mixture = _check_mixture(mixture)
+    if mixture == "equal-volume":
+        r3 = size_ratio**3
+        n_small = int(round(n * r3 / (1.0 + r3)))
+    else:
+        n_small = n // 2
+    n_small = min(max(n_small, 0), n)
+    radii = np.full(n, size_ratio, dtype=np.float64)
+    radii[:n_small] = 1.0
+    return radii
+
+
+def box_edge(radii: np.ndarray, phi: float) -> float:
+    """Edge of the cube in which spheres of the given radii fill fraction ``phi``.
+
+    Parameters
+    ----------
+    radii : array_like, shape (n,)
+        Sphere radii in units of the small radius, all positive.
+    phi : float
+        Target volume fraction, ``0 < phi < 1``.
+
+    Returns
+    -------
+    float
+        ``L = (sum_i (4/3) pi a_i^3 / phi)^(1/3)`` in units of the small
+        radius, so that ``sum (4/3) pi a^3 / L^3 == phi`` to rounding
+        (relative error ~1e-16).
+
+    Raises
+    ------
+    ValueError
+        If ``radii`` is empty, not one-dimensional or not positive and
+        finite, or ``phi`` is outside ``(0, 1)``.
+    """
+    radii = np.asarray(radii, dtype=np.float64)
+    if radii.ndim != 1 or radii.size == 0:
+        raise ValueError(f"radii must be a non-empty 1-D array, got shape {radii.shape}")
+    if not np.all(np.isfinite(radii)) or np.any(radii <= 0.0):
+        raise ValueError("radii must be positive and finite")
+    phi = _check_phi(phi, 1.0)
+    volume = 4.0 / 3.0 * math.pi * float(np.sum(radii**3))
+    return float(np.cbrt(volume / phi))
+
+
+# --------------------------------------------------------------------------- #
+# kernels
+# --------------------------------------------------------------------------- #
+
+
+def _cells_per_side(box_length: float, cutoff: float, n: int) -> int:
+    """Cell-list cells per side (>= 3) for a cube, or 0 for all pairs.
+
+    Cells are at least ``cutoff`` wide; with 3 or more per side the 27
+    neighbour cells of any cell are distinct and contain every pair within
+    ``cutoff`` (which is then < L/2, so the minimum image is unique).  The
+    number of cells is capped near ``n`` (wider cells stay correct), so the
+    scratch stays O(n) even for tiny radii in a big box.
+    """
+    m = int(math.floor(box_length / cutoff))
+    m = min(m, max(3, int(round((2.0 * n) ** (1.0 / 3.0)))))
+    if m < 3:
+        return 0
+    # Guard against float rounding making the cells a hair narrower than the cutoff.
+    while m >= 3 and box_length / m < cutoff:
+        m -= 1
+    return m if m >= 3 else 0
+
+
+@njit(cache=True)
+def _wrap_positions(pos, box_length):
+    """Map every coordinate of ``pos`` (n, 3) into ``[0, box_length)`` in place."""
+    n = pos.shape[0]
+    for i in range(n):
+        for k in range(3):
+            x = pos[i, k]
+            x -= box_length * math.floor(x / box_length)
+            if x >= box_length or x < 0.0:
+                x = 0.0
+            pos[i, k] = x
+
+
+@njit(cache=True)
+def _pair(pos, radii, box_length, i, j, forces):
+    """Accumulate the harmonic force of pair (i, j); return its overlap (<= 0 if none)."""
+    dx = pos[i, 0] - pos[j, 0]
+    dy = pos[i, 1] - pos[j, 1]
+    dz = pos[i, 2] - pos[j, 2]
+    dx -= box_length * math.floor(dx / box_length + 0.5)
+    dy -= box_length * math.floor(dy / box_length + 0.5)
+    dz -= box_length * math.floor(dz / box_length + 0.5)
+    contact = radii[i] + radii[j]
+    r2 = dx * dx + dy * dy + dz * dz
+    if r2 >= contact * contact:
+        return -1.0
+    r = math.sqrt(r2)
+    delta = contact - r
+    if r > 0.0:
+        f = delta / r
+        fx = f * dx
+        fy = f * dy
+        fz = f * dz
+        forces[i, 0] += fx
+        forces[i, 1] += fy
+        forces[i, 2] += fz
+        forces[j, 0] -= fx
+        forces[j, 1] -= fy
+        forces[j, 2] -= fz
+    return delta
+
+
+@njit(cache=True)
+def _pair_images(pos, radii, box_length, i, j, forces):
+    """Like :func:`_pair` but over the 27 images around the minimum image.
+
+    Returns ``(energy, max_delta)`` of the pair (``max_delta`` is that of the
+    nearest image, ``0.0`` if no image overlaps).
+    """
+    dx0 = pos[i, 0] - pos[j, 0]
+    dy0 = pos[i, 1] - pos[j, 1]
+    dz0 = pos[i, 2] - pos[j, 2]
+    dx0 -= box_length * math.floor(dx0 / box_length + 0.5)
+    dy0 -= box_length * math.floor(dy0 / box_length + 0.5)
+    dz0 -= box_length * math.floor(dz0 / box_length + 0.5)
+    contact = radii[i] + radii[j]
+    c2 = contact * contact
+    energy = 0.0
+    max_delta = 0.0
+    for sx in range(-1, 2):
+        dx = dx0 + sx * box_length
+        for sy in range(-1, 2):
+            dy = dy0 + sy * box_length
+            for sz in range(-1, 2):
+                dz = dz0 + sz * box_length
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 >= c2:
+                    continue
+                r = math.sqrt(r2)
+                delta = contact - r
+                energy += 0.5 * delta * delta
+                if delta > max_delta:
+                    max_delta = delta
+                if r > 0.0:
+                    f = delta / r
+                    fx = f * dx
+                    fy = f * dy
+                    fz = f * dz
+                    forces[i, 0] += fx
+                    forces[i, 1] += fy
+                    forces[i, 2] += fz
+                    forces[j, 0] -= fx
+                    forces[j, 1] -= fy
+                    forces[j, 2] -= fz
+    return energy, max_delta
+
+
+@njit(cache=True)
+def _overlap_forces(pos, radii, box_length, ncell, head, nxt, forces):
+    """Harmonic soft-sphere forces, energy and largest overlap on a periodic cube.
+
+    Parameters
+    ----------
+    pos : float64 array, shape (n, 3)
+        Positions, every coordinate in ``[0, box_length)``.
+    radii : float64 array, shape (n,)
+        Interaction radii (same length unit).
+    box_length : float
+        Cube edge ``L``.
+    ncell : int
+        Cells per side of the cell list, ``>= 3`` with ``L / ncell`` at least
+        ``2 max(radii)``; ``0`` (or anything below 3) means all pairs.
+    head : int64 array, shape (>= ncell**3,)
+        Scratch: first particle of each cell.
+    nxt : int64 array, shape (n,)
+        Scratch: next particle in the same cell.
+    forces : float64 array, shape (n, 3)
+        Output, overwritten: ``F_i = -dU/dr_i`` with
+        ``U = sum_{i<j} (1/2) max(0, a_i + a_j - r_ij)^2``.
+
+    Returns
+    -------
+    energy : float
+        ``U``.
+    max_delta : float
+        Largest overlap ``a_i + a_j - r_ij`` over pairs, ``0.0`` if none.
+    """
+    n = pos.shape[0]
+    for i in range(n):
+        forces[i, 0] = 0.0
+        forces[i, 1] = 0.0
+        forces[i, 2] = 0.0
+    energy = 0.0
+    max_delta = 0.0
+    if ncell < 3:
+        # All pairs.  In a box narrower than twice the largest contact
+        # distance a pair can touch through several periodic images; sum them
+        # all (shifts of -1, 0, 1 box lengths from the minimum image suffice
+        # because a_i + a_j <= L is required) so the energy stays smooth.
+        rmax = 0.0
+        for i in range(n):
+            if radii[i] > rmax:
+                rmax = radii[i]
+        if 4.0 * rmax >= box_length:
+            for i in range(n):
+                for j in range(i + 1, n):
+                    e, d = _pair_images(pos, radii, box_length, i, j, forces)
+                    energy += e
+                    if d > max_delta:
+                        max_delta = d
+        else:
+            for i in range(n):
+                for j in range(i + 1, n):
+                    d = _pair(pos, radii, box_length, i, j, forces)
+                    if d > 0.0:
+                        energy += 0.5 * d * d
+                        if d > max_delta:
+                            max_delta = d
+        return energy, max_delta
+
+    m = ncell
+    ncells = m * m * m
+    for c in range(ncells):
+        head[c] = -1
+    inv = m / box_length
+    for i in range(n):
+        cx = int(pos[i, 0] * inv)
+        cy = int(pos[i, 1] * inv)
+        cz = int(pos[i, 2] * inv)
+        cx = min(max(cx, 0), m - 1)
+        cy = min(max(cy, 0), m - 1)
+        cz = min(max(cz, 0), m - 1)
+        c = (cx * m + cy) * m + cz
+        nxt[i] = head[c]
+        head[c] = i
+
+    for cx in range(m):
+        for cy in range(m):
+            for cz in range(m):
+                c = (cx * m + cy) * m + cz
+                i = head[c]
+                while i >= 0:
+                    for ox in range(-1, 2):
+                        nx = cx + ox
+                        if nx < 0:
+                            nx += m
+                        elif nx >= m:
+                            nx -= m
+                        for oy in range(-1, 2):
+                            ny = cy + oy
+                            if ny < 0:
+                                ny += m
+                            elif ny >= m:
+                                ny -= m
+                            for oz in range(-1, 2):
+                                nz = cz + oz
+                                if nz < 0:
+                                    nz += m
+                                elif nz >= m:
+                                    nz -= m
+                                j = head[(nx * m + ny) * m + nz]
+                                while j >= 0:
+                                    if j > i:
+                                        d = _pair(pos, radii, box_length, i, j, forces)
+                                        if d > 0.0:
+                                            energy += 0.5 * d * d
+                                            if d > max_delta:
+                                                max_delta = d
+                                    j = nxt[j]
+                    i = nxt[i]
+    return energy, max_delta
+
+
+def _overlap_forces_numpy(
+    pos: np.ndarray, radii: np.ndarray, box_length: float
+) -> tuple[np.ndarray, float, float]:
+    """All-pairs numpy twin of :func:`_overlap_forces` (O(n^2) memory and time).
+
+    Sums every pair ``i < j`` over the 27 periodic images around its minimum
+    image, which is what the kernel computes (in boxes wider than four times
+    the largest radius only the minimum image can overlap).
+
+    Parameters
+    ----------
+    pos : numpy.ndarray, shape (n, 3)
+        Positions (any real values; minimum image is applied).
+    radii : numpy.ndarray, shape (n,)
+        Interaction radii, with ``2 max(radii) <= box_length``.
+    box_length : float
+        Cube edge ``L``.
+
+    Returns
+    -------
+    forces : numpy.ndarray, shape (n, 3)
+        ``-dU/dr_i``.
+    energy : float
+        ``U = sum_{i<j} sum_images (1/2) max(0, a_i + a_j - r_ij)^2``.
+    max_delta : float
+        Largest overlap ``a_i + a_j - r_ij`` (nearest image), ``0.0`` if none.
+    """
+    pos = np.asarray(pos, dtype=np.float64)
+    radii = np.asarray(radii, dtype=np.float64)
+    n = pos.shape[0]
+    forces = np.zeros((n, 3), dtype=np.float64)
+    d0 = pos[:, None, :] - pos[None, :, :]
+    d0 -= box_length * np.floor(d0 / box_length + 0.5)
+    contact = radii[:, None] + radii[None, :]
+    upper = np.triu(np.ones((n, n), dtype=bool), k=1)
+    energy = 0.0
+    max_delta = 0.0
+    for sx in (-1, 0, 1):
+        for sy in (-1, 0, 1):
+            for sz in (-1, 0, 1):
+                d = d0 + box_length * np.array([sx, sy, sz], dtype=np.float64)
+                r = np.sqrt(np.sum(d * d, axis=-1))
+                delta = contact - r
+                hit = upper & (delta > 0.0)
+                if not hit.any():
+                    continue
+                energy += float(0.5 * np.sum(delta[hit] ** 2))
+                max_delta = max(max_delta, float(delta[hit].max()))
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    f = np.where(hit & (r > 0.0), delta / r, 0.0)
+                fij = f[:, :, None] * d  # force on i from j, pairs i < j only
+                forces += fij.sum(axis=1)
+                forces -= fij.sum(axis=0)
+    return forces, energy, max_delta
+
+
+@njit(cache=True)
+def _fire_relax(
+    pos,
+    radii,
+    box_length,
+    ncell,
+    head,
+    nxt,
+    forces,
+    vel,
+    tol,
+    max_steps,
+    max_move,
+    dt_start,
+    dt_max,
+    dt_min,
+    n_delay,
+    f_inc,
+    f_dec,
+    alpha_start,
+    f_alpha,
+):
+    """Minimise the overlap energy with FIRE 2.0 until the largest overlap < ``tol``.
+
+    ``pos`` (n, 3) is updated in place and kept inside ``[0, box_length)``;
+    ``forces`` and ``vel`` (n, 3) are scratch (``vel`` is zeroed on entry);
+    ``head`` and ``nxt`` are the cell-list scratch of :func:`_overlap_forces`.
+    ``max_move`` caps the displacement of any particle in one step.
+
+    Returns
+    -------
+    steps : int
+        Number of FIRE steps taken (``<= max_steps``).
+    energy : float
+        Final overlap energy.
+    max_delta : float
+        Final largest overlap; ``< tol`` on success, otherwise the step
+        budget ran out.
+    """
+    n = pos.shape[0]
+    for i in range(n):
+        vel[i, 0] = 0.0
+        vel[i, 1] = 0.0
+        vel[i, 2] = 0.0
+    energy, max_delta = _overlap_forces(pos, radii, box_length, ncell, head, nxt, forces)
+    if max_delta < tol:
+        return 0, energy, max_delta
+    dt = dt_start
+    alpha = alpha_start
+    n_pos = 0
+    steps = 0
+    while steps < max_steps:
+        steps += 1
+        power = 0.0
+        for i in range(n):
+            power += (
+                forces[i, 0] * vel[i, 0] + forces[i, 1] * vel[i, 1] + forces[i, 2] * vel[i, 2]
+            )
+        if power > 0.0:
+            n_pos += 1
+            if n_pos > n_delay:
+                dt = min(dt * f_inc, dt_max)
+                alpha *= f_alpha
+        else:
+            n_pos = 0
+            if steps > n_delay:
+                dt = max(dt * f_dec, dt_min)
+                alpha = alpha_start
+            # step back half a step and stop
+            for i in range(n):
+                for k in range(3):
+                    pos[i, k] -= 0.5 * dt * vel[i, k]
+                    vel[i, k] = 0.0
+        # semi-implicit Euler velocity update, then FIRE mixing
+        vnorm2 = 0.0
+        fnorm2 = 0.0
+        for i in range(n):
+            for k in range(3):
+                vel[i, k] += dt * forces[i, k]
+                vnorm2 += vel[i, k] * vel[i, k]
+                fnorm2 += forces[i, k] * forces[i, k]
+        if power > 0.0 and fnorm2 > 0.0:
+            scale = math.sqrt(vnorm2 / fnorm2)
+            for i in range(n):
+                for k in range(3):
+                    vel[i, k] = (1.0 - alpha) * vel[i, k] + alpha * scale * forces[i, k]
+        # position update with a per-particle displacement cap
+        for i in range(n):
+            sx = dt * vel[i, 0]
+            sy = dt * vel[i, 1]
+            sz = dt * vel[i, 2]
+            s2 = sx * sx + sy * sy + sz * sz
+            if s2 > max_move * max_move:
+                c = max_move / math.sqrt(s2)
+                sx *= c
+                sy *= c
+                sz *= c
+            pos[i, 0] += sx
+            pos[i, 1] += sy
+            pos[i, 2] += sz
+        _wrap_positions(pos, box_length)
+        energy, max_delta = _overlap_forces(pos, radii, box_length, ncell, head, nxt, forces)
+        if max_delta < tol:
+            break
+    return steps, energy, max_delta
+
+
+# --------------------------------------------------------------------------- #
+# public functions
+# --------------------------------------------------------------------------- #
+
+
+def _check_configuration(positions, radii, box) -> tuple[np.ndarray, np.ndarray, float]:
+    positions = np.asarray(positions, dtype=np.float64)
+    radii = np.asarray(radii, dtype=np.float64)
+    box = np.asarray(box, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise ValueError(f"positions must have shape (n, 3), got {positions.shape}")
+    n = positions.shape[0]
+    if radii.shape != (n,):
+        raise ValueError(f"radii must have shape ({n},), got {radii.shape}")
+    if box.shape != (3,):
+        raise ValueError(f"box must have shape (3,), got {box.shape}")
+    if not (np.all(np.isfinite(box)) and np.all(box > 0.0)):
+        raise ValueError(f"box must be positive and finite, got {box}")
+    if not (box[0] == box[1] == box[2]):
+        raise ValueError(f"box must be a cube (equal edges), got {box}")
+    if not np.all(np.isfinite(positions)):
+        raise ValueError("positions must be finite")
+    if n and not (np.all(np.isfinite(radii)) and np.all(radii > 0.0)):
+        raise ValueError("radii must be positive and finite")
+    return positions, radii, float(box[0])
+
+
+def max_overlap(positions: np.ndarray, radii: np.ndarray, box: np.ndarray) -> float:
+    """Largest pair overlap in a periodic cube, relative to the small radius.
+
+    Parameters
+    ----------
+    positions : array_like, shape (n, 3)
+        Sphere centres (any real values; they are wrapped into the box).
+    radii : array_like, shape (n,)
+        Sphere radii, same length unit as ``positions``.
+    box : array_like, shape (3,)
+        Cube edges ``(L, L, L)``; must be equal.
+
+    Returns
+    -------
+    float
+        ``max over pairs i<j of (a_i + a_j - r_ij) / a_small``, where
+        ``r_ij`` is the plain minimum-image distance and
+        ``a_small = min(radii)`` (``1`` for packings made here); ``0.0``
+        if no pair overlaps or ``n < 2``.  Self-images are not considered.
+
+    Raises
+    ------
+    ValueError
+        On inconsistent shapes, a non-cubic box, or non-finite input.
+    """
+    positions, radii, box_length = _check_configuration(positions, radii, box)
+    n = positions.shape[0]
+    if n < 2:
+        return 0.0
+    pos = np.ascontiguousarray(positions, dtype=np.float64).copy()
+    rad = np.ascontiguousarray(radii, dtype=np.float64)
+    _wrap_positions(pos, box_length)
+    ncell = _cells_per_side(box_length, 2.0 * float(rad.max()), n)
+    head = np.empty(max(ncell, 1) ** 3, dtype=np.int64)
+    nxt = np.empty(n, dtype=np.int64)
+    forces = np.empty((n, 3), dtype=np.float64)
+    _, max_delta = _overlap_forces(pos, rad, box_length, ncell, head, nxt, forces)
+    return float(max_delta) / float(rad.min())
+
+
+def _growth_schedule(phi: float) -> list[float]:
+    """Volume fractions of the growth stages, ending exactly at ``phi``."""
+    phi0 = min(_PHI_START, phi)
+    stages = [phi0]
+    k = 1
+    while phi0 + k * _PHI_STEP < phi - 1e-9:
+        stages.append(phi0 + k * _PHI_STEP)
+        k += 1
+    if stages[-1] != phi:
+        stages.append(phi)
+    return stages
+
+
+def random_packing(
+    n: int,
+    phi: float,
+    size_ratio: float = 1.4,
+    mixture: str = "equal-volume",
+    seed: int = 0,
+    max_overlap: float = 1e-3,
+) -> Packing:
+    """Random overlap-free bidisperse packing at volume fraction ``phi``.
+
+    See the module docstring for the method (random start, radius growth,
+    FIRE relaxation of a harmonic overlap energy, retries).
+
+    Parameters
+    ----------
+    n : int
+        Number of particles, ``n >= 1``.
+    phi : float
+        Target solid volume fraction, ``0 < phi < PHI_MAX`` (0.64).
+    size_ratio : float, optional
+        Large-to-small radius ratio, ``>= 1`` (default 1.4).
+    mixture : {"equal-volume", "equal-number"}, optional
+        Species split, see :func:`bidisperse_radii`.
+    seed : int, optional
+        Seed (``>= 0``) of ``numpy.random.default_rng``; the same arguments
+        always give a bit-identical result.
+    max_overlap : float, optional
+        Upper bound (exclusive, ``> 0``) on the largest pair overlap of the
+        result, in units of the small radius (default ``1e-3``).
+
+    Returns
+    -------
+    Packing
+        ``positions`` (n, 3) in ``[0, L)``, ``radii`` (n,) from
+        :func:`bidisperse_radii` and ``box = (L, L, L)`` from
+        :func:`box_edge`, so the volume fraction is ``phi`` to rounding.
+
+    Raises
+    ------
+    ValueError
+        For a bad argument (the message names it), or if ``phi`` is so high
+        for tiny ``n`` that a sphere would overlap its own periodic image.
+    RuntimeError
+        If no attempt converges within the step budget; the message gives
+        the volume fraction and overlap reached.
+    """
+    n = _check_int("n", n, 1)
+    phi = _check_phi(phi, PHI_MAX)
+    size_ratio = _check_size_ratio(size_ratio)
+    mixture = _check_mixture(mixture)
+    seed = _check_int("seed", seed, 0)
+    tol = _check_real("max_overlap", max_overlap)
+    if tol <= 0.0:
+        raise ValueError(f"max_overlap must be > 0, got {tol}")
+
+    radii = bidisperse_radii(n, size_ratio, mixture)
+    box_length = box_edge(radii, phi)
+    a_small = float(radii.min())
+    a_large = float(radii.max())
+    if 2.0 * a_large > box_length:
+        raise ValueError(
+            f"phi={phi} is too high for n={n}: the box edge {box_length:.4g} is smaller "
+            f"than the largest diameter {2.0 * a_large:.4g} (a sphere would overlap its "
+            "own periodic image); use more particles or a lower phi"
+        )
+    box = np.full(3, box_length, dtype=np.float64)
+
+    rng = np.random.default_rng(seed)
+    stages = _growth_schedule(phi)
+    scale0 = (stages[0] / phi) ** (1.0 / 3.0)
+    # cell scratch sized for the smallest radii (most cells)
+    ncell_max = _cells_per_side(box_length, 2.0 * a_large * scale0, n)
+    head = np.empty(max(ncell_max, 1) ** 3, dtype=np.int64)
+    nxt = np.empty(n, dtype=np.int64)
+    forces = np.empty((n, 3), dtype=np.float64)
+    vel = np.empty((n, 3), dtype=np.float64)
+    scaled = np.empty(n, dtype=np.float64)
+
+    final_tol = _FINAL_MARGIN * tol * a_small
+    best = (0.0, math.inf)  # (phi reached, overlap at that stage / a_small)
+    for _attempt in range(_MAX_ATTEMPTS):
+        pos = rng.uniform(0.0, box_length, size=(n, 3))
+        _wrap_positions(pos, box_length)
+        budget = _MAX_STEPS_PER_ATTEMPT
+        reached_phi = 0.0
+        last_overlap = math.inf
+        converged = False
+        for k, phi_k in enumerate(stages):
+            final = k == len(stages) - 1
+            scale = 1.0 if final else (phi_k / phi) ** (1.0 / 3.0)
+            np.multiply(radii, scale, out=scaled)
+            ncell = _cells_per_side(box_length, 2.0 * a_large * scale, n)
+            stage_tol = final_tol if final else _STAGE_TOL * a_small * scale
+            steps, _energy, delta = _fire_relax(
+                pos, scaled, box_length, ncell, head, nxt, forces, vel,
+                stage_tol, budget, _FIRE_MAX_MOVE * a_small * scale,
+                _FIRE_DT_START, _FIRE_DT_MAX, _FIRE_DT_MIN, _FIRE_N_DELAY,
+                _FIRE_F_INC, _FIRE_F_DEC, _FIRE_ALPHA_START, _FIRE_F_ALPHA,
+            )  # fmt: skip
+            budget -= steps
+            last_overlap = delta / (a_small * scale)
+            if delta >= stage_tol:
+                break
+            reached_phi = phi_k
+            if final:
+                converged = True
+        if converged:
+            return Packing(positions=pos, radii=radii, box=box)
+        if reached_phi > best[0] or (reached_phi == best[0] and last_overlap < best[1]):
+            best = (reached_phi, last_overlap)
+
+    raise RuntimeError(
+        f"random_packing did not converge: n={n}, phi={phi}, size_ratio={size_ratio}, "
+        f"mixture={mixture!r}, seed={seed}; after {_MAX_ATTEMPTS} attempts of "
+        f"{_MAX_STEPS_PER_ATTEMPT} FIRE steps the best attempt relaxed up to "
+        f"phi={best[0]:.4f} and then stalled with largest overlap "
+        f"{best[1]:.3g} (relative to the small radius; requested < {tol:g})"
+    )

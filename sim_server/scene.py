@@ -1,0 +1,789 @@
+"""Scene files: TOML descriptions of a simulation, validated once at load.
+
+A *scene* says which particles are simulated (``[system]``), which physical
+effects act on them (``[physics.*]``), how the box is deformed
+(``[protocol]``) and how the run is integrated and sampled (``[run]``).
+Units: small-particle radius a = 1, solvent viscosity 1, time in units of
+1/rate_ref.
+
+Scenes are read from TOML, optionally modified by dotted-key overrides
+(``physics.contacts.mu=0.5``), and validated into frozen, typed values
+(:class:`Scene`).  Every problem is reported as a :class:`SceneError` whose
+message names the scene, the dotted key and the problem in plain words::
+
+    scene 'steady-shear': physics.contacts.mu: must be >= 0, got -1
+
+Public API
+----------
+``list_scenes()``                     built-in scenes as (name, description), sorted
+``load_scene(name_or_path, overrides=())``   built-in name or .toml path -> Scene
+``scene_from_dict(data, name, overrides=())`` validate an in-memory scene table
+``parse_override("a.b=1")``           -> (["a", "b"], 1)
+``dumps_toml(table)``                 minimal TOML writer (used by Scene.to_toml)
+``Scene.to_dict()`` / ``Scene.to_toml()`` / ``Scene.effects()``
+
+Physics effects (``lubrication``, ``stokes_drag``, ``contacts``, ``rotation``)
+are present only when the scene says so: a missing table, a table with
+``present = false`` or the value ``false`` in place of the table all mean
+"absent"; ``true`` in place of the table means "present with defaults".
+Keys in a table whose ``present = false`` are still checked, so typos are
+caught and re-enabling it (``--set physics.lubrication.present=true``) uses
+them.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import re
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal, Mapping, Optional, Sequence
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictInt,
+    StrictStr,
+    ValidationError,
+    model_validator,
+)
+
+__all__ = [
+    "SceneError",
+    "Scene",
+    "SystemConfig",
+    "LubricationConfig",
+    "StokesDragConfig",
+    "ContactsConfig",
+    "ProtocolConfig",
+    "RunConfig",
+    "PROTOCOL_PARAMS",
+    "EFFECTS",
+    "list_scenes",
+    "load_scene",
+    "scene_from_dict",
+    "parse_override",
+    "dumps_toml",
+]
+
+
+class SceneError(ValueError):
+    """A scene could not be loaded.
+
+    ``str(err)`` is the user-facing message.  ``err.scene`` is the scene label
+    (e.g. ``"scene 'steady-shear'"``) and ``err.problems`` a list of
+    ``(dotted_key, problem)`` pairs (empty for file-level errors).
+    """
+
+    def __init__(self, message: str, *, scene: str = "", problems: Sequence[tuple[str, str]] = ()):
+        super().__init__(message)
+        self.scene = scene
+        self.problems = list(problems)
+
+
+# ---------------------------------------------------------------------------
+# field types
+# ---------------------------------------------------------------------------
+
+def _num(**constraints: Any) -> Any:
+    """A finite float (ints accepted and converted; bools and strings rejected)."""
+    return Annotated[float, Field(allow_inf_nan=False, **constraints)]
+
+
+def _int(**constraints: Any) -> Any:
+    return Annotated[StrictInt, Field(**constraints)]
+
+
+_STRICT = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+class _Model(BaseModel):
+    model_config = _STRICT
+
+
+# ---------------------------------------------------------------------------
+# validated value types
+# ---------------------------------------------------------------------------
+
+class SystemConfig(_Model):
+    """Particles: n spheres, bidisperse with radii 1 and size_ratio."""
+
+    n: _int(ge=2) = 500
+    phi: _num(gt=0, le=0.64) = 0.55
+    size_ratio: _num(ge=1) = 1.4
+    mixture: Literal["equal-volume", "equal-number"] = "equal-volume"
+    seed: _int(ge=0) = 1
+
+
+class LubricationConfig(_Model):
+    """Pairwise hydrodynamic lubrication (regularised 1/(gap+delta))."""
+
+    model: Literal["full", "squeeze"] = "full"
+    delta: _num(gt=0) = 1e-3
+    cutoff: _num(gt=0) = 0.5
+
+
+class StokesDragConfig(_Model):
+    """One-body Stokes drag on each particle, scaled by ``weight``."""
+
+    weight: _num(gt=0) = 1.0
+
+
+class ContactsConfig(_Model):
+    """Linear spring contacts; stiffness in units of 6 pi eta a rate_ref.
+
+    ``kt`` defaults to ``kn / 2``; ``mu = 0`` means frictionless (no
+    tangential springs).
+    """
+
+    kn: _num(gt=0) = 1e4
+    kt: _num(ge=0) = 5e3
+    mu: _num(ge=0) = 1.0
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_kt(cls, data: Any) -> Any:
+        if isinstance(data, Mapping) and "kt" not in data:
+            kn = data.get("kn", 1e4)
+            if isinstance(kn, (int, float)) and not isinstance(kn, bool) and math.isfinite(kn):
+                data = {**data, "kt": float(kn) / 2}
+        return data
+
+    @property
+    def frictional(self) -> bool:
+        return self.mu > 0
+
+
+class RunConfig(_Model):
+    """Run length, step control, sampling and velocity-solver settings."""
+
+    strain: _num(gt=0) = 5.0
+    preshear: _num(ge=0) = 1.0
+    disp_max: _num(gt=0) = 1e-3
+    sample_every: _num(gt=0) = 0.01
+    integrator: Literal["euler", "midpoint"] = "euler"
+    solver: Literal["cg", "direct"] = "cg"
+    tol: _num(gt=0) = 1e-6
+    max_iter: _int(ge=1) = 2000
+
+
+ProtocolName = Literal["SS", "SO", "biaxial", "AO", "oscillation", "controlled"]
+
+#: Parameters each protocol takes (``make_flow(name, **params)``), in order.
+PROTOCOL_PARAMS: dict[str, tuple[str, ...]] = {
+    "SS": ("rate",),
+    "SO": ("rate", "gamma0", "omega"),
+    "biaxial": ("rate", "gamma0", "omega", "omega_pri", "delta"),
+    "AO": ("rate", "gamma0", "Gamma", "n", "alpha"),
+    "oscillation": ("rate", "gamma0", "omega"),
+    "controlled": ("rate", "gamma0", "omega"),
+}
+
+#: Effect names in the order ``Scene.effects()`` reports them.
+EFFECTS = ("lubrication", "stokes_drag", "contacts", "friction", "rotation")
+
+
+class ProtocolConfig(_Model):
+    """Deformation protocol: ``name`` plus only the parameters it uses.
+
+    ``params`` is meant to be passed on as ``make_flow(name, **params)``;
+    treat it as read-only.
+    """
+
+    name: ProtocolName = "SS"
+    params: dict[str, float | int] = Field(default_factory=lambda: {"rate": 1.0})
+
+    def __hash__(self) -> int:
+        return hash((self.name, tuple(sorted(self.params.items()))))
+
+
+class Scene(_Model):
+    """A fully validated scene.  Absent effects are ``None`` (rotation: False)."""
+
+    name: StrictStr
+    description: StrictStr = ""
+    system: SystemConfig
+    lubrication: Optional[LubricationConfig] = None
+    stokes_drag: Optional[StokesDragConfig] = None
+    contacts: Optional[ContactsConfig] = None
+    rotation: StrictBool = False
+    protocol: ProtocolConfig
+    run: RunConfig
+    source: StrictStr = ""
+
+    def __hash__(self) -> int:
+        return hash(dumps_toml(self.to_dict()))
+
+    def effects(self) -> list[str]:
+        """Names of the present effects, e.g. ["lubrication", "contacts", "friction"]."""
+        out = []
+        if self.lubrication is not None:
+            out.append("lubrication")
+        if self.stokes_drag is not None:
+            out.append("stokes_drag")
+        if self.contacts is not None:
+            out.append("contacts")
+            if self.contacts.mu > 0:
+                out.append("friction")
+        if self.rotation:
+            out.append("rotation")
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fully resolved scene as a plain, TOML-serialisable dict.
+
+        Every key is written out (defaults filled); absent effects are
+        ``False``.  Loading it again gives an equal scene.
+        """
+        physics: dict[str, Any] = {}
+        for key in ("lubrication", "stokes_drag", "contacts"):
+            cfg = getattr(self, key)
+            physics[key] = cfg.model_dump() if cfg is not None else False
+        physics["rotation"] = {"present": True} if self.rotation else False
+        return {
+            "name": self.name,
+            "description": self.description,
+            "system": self.system.model_dump(),
+            "physics": physics,
+            "protocol": {"name": self.protocol.name, **self.protocol.params},
+            "run": self.run.model_dump(),
+        }
+
+    def to_toml(self) -> str:
+        """``to_dict()`` written as TOML text (loadable by ``load_scene``)."""
+        return dumps_toml(self.to_dict())
+
+
+# ---------------------------------------------------------------------------
+# input (file) schema: the same tables plus the ``present`` switch
+# ---------------------------------------------------------------------------
+
+class _LubricationTable(LubricationConfig):
+    present: StrictBool = True
+
+
+class _StokesDragTable(StokesDragConfig):
+    present: StrictBool = True
+
+
+class _ContactsTable(ContactsConfig):
+    present: StrictBool = True
+
+
+class _RotationTable(_Model):
+    present: StrictBool = True
+
+
+class _PhysicsTable(_Model):
+    lubrication: Optional[_LubricationTable] = None
+    stokes_drag: Optional[_StokesDragTable] = None
+    contacts: Optional[_ContactsTable] = None
+    rotation: Optional[_RotationTable] = None
+
+
+class _ProtocolTable(_Model):
+    name: ProtocolName = "SS"
+    rate: _num(gt=0) = 1.0
+    gamma0: _num(ge=0) = 0.01
+    omega: _num(ge=0) = 1.0  # reduced frequency omega * gamma0 / rate
+    omega_pri: _num(ge=0) = 0.0  # biaxial: reduced frequency of the primary axis
+    delta: _num() = 0.0  # biaxial: phase (rad)
+    n: _int(ge=1) = 1  # AO
+    alpha: _num(gt=0, lt=1) = 0.5  # AO
+    Gamma: _num(gt=0) = 0.01  # AO
+
+
+class _SceneFile(_Model):
+    name: Annotated[StrictStr, Field(min_length=1)]
+    description: StrictStr = ""
+    system: SystemConfig = SystemConfig()
+    physics: _PhysicsTable = _PhysicsTable()
+    protocol: _ProtocolTable = _ProtocolTable()
+    run: RunConfig = RunConfig()
+
+
+_PHYSICS_EFFECTS = tuple(_PhysicsTable.model_fields)
+_SECTION_ORDER = tuple(_SceneFile.model_fields)
+
+# keys allowed at each table, for "did you mean" suggestions
+_KEYS: dict[tuple[str, ...], tuple[str, ...]] = {
+    (): tuple(_SceneFile.model_fields),
+    ("system",): tuple(SystemConfig.model_fields),
+    ("physics",): _PHYSICS_EFFECTS,
+    ("physics", "lubrication"): tuple(_LubricationTable.model_fields),
+    ("physics", "stokes_drag"): tuple(_StokesDragTable.model_fields),
+    ("physics", "contacts"): tuple(_ContactsTable.model_fields),
+    ("physics", "rotation"): tuple(_RotationTable.model_fields),
+    ("protocol",): tuple(_ProtocolTable.model_fields),
+    ("run",): tuple(RunConfig.model_fields),
+}
+
+
+# ---------------------------------------------------------------------------
+# error messages
+# ---------------------------------------------------------------------------
+
+def _fmt_value(v: Any) -> str:
+    """A value as the user wrote it (TOML-ish)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return repr(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, Mapping):
+        return "a table"
+    if isinstance(v, list):
+        return "an array"
+    return repr(v)
+
+
+def _fmt_got(v: Any) -> str:
+    if isinstance(v, bool):
+        return f"boolean {_fmt_value(v)}"
+    if isinstance(v, str):
+        return f"string {_fmt_value(v)}"
+    return _fmt_value(v)
+
+
+def _fmt_bound(x: Any) -> str:
+    if isinstance(x, float) and x.is_integer():
+        return str(int(x))
+    return str(x)
+
+
+def _suggest(word: str, options: Sequence[str]) -> str | None:
+    match = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    if match:
+        return match[0]
+    lowered = {o.lower(): o for o in options}
+    match = difflib.get_close_matches(word.lower(), list(lowered), n=1, cutoff=0.6)
+    return lowered[match[0]] if match else None
+
+
+def _only_used_by(param: str) -> list[str]:
+    return [p for p, names in PROTOCOL_PARAMS.items() if param in names]
+
+
+def _quote_list(items: Sequence[str]) -> str:
+    q = [f"'{i}'" for i in items]
+    return q[0] if len(q) == 1 else ", ".join(q[:-1]) + " and " + q[-1]
+
+
+def _describe(err: Mapping[str, Any]) -> str:
+    """One pydantic error in plain words (without the key)."""
+    kind = err["type"]
+    loc = tuple(str(p) for p in err["loc"])
+    got = err.get("input")
+    ctx = err.get("ctx") or {}
+    if kind == "extra_forbidden":
+        options = _KEYS.get(loc[:-1], ())
+        hint = _suggest(loc[-1], options)
+        if hint:
+            return f"unknown key (did you mean '{hint}'?)"
+        if options:
+            return f"unknown key (allowed: {', '.join(options)})"
+        return "unknown key"
+    if kind == "missing":
+        return "required key is missing"
+    if kind in ("float_type", "float_parsing"):
+        return f"must be a number, got {_fmt_got(got)}"
+    if kind in ("int_type", "int_parsing", "int_from_float"):
+        return f"must be an integer, got {_fmt_got(got)}"
+    if kind in ("bool_type", "bool_parsing"):
+        return f"must be true or false, got {_fmt_got(got)}"
+    if kind == "string_type":
+        return f"must be a string, got {_fmt_got(got)}"
+    if kind == "string_too_short":
+        return "must not be empty"
+    if kind == "finite_number":
+        return f"must be a finite number, got {_fmt_value(got)}"
+    if kind in ("model_type", "dict_type", "model_attributes_type"):
+        if len(loc) == 2 and loc[0] == "physics":
+            return f"must be a table or true/false, got {_fmt_got(got)}"
+        return f"must be a table, got {_fmt_got(got)}"
+    if kind == "literal_error":
+        expected = ctx.get("expected", "")
+        msg = f"must be {expected}, got {_fmt_got(got)}"
+        if isinstance(got, str):
+            hint = _suggest(got, re.findall(r"'([^']*)'", expected))
+            if hint:
+                msg += f" (did you mean '{hint}'?)"
+        return msg
+    bounds = {
+        "greater_than": (">", "gt"),
+        "greater_than_equal": (">=", "ge"),
+        "less_than": ("<", "lt"),
+        "less_than_equal": ("<=", "le"),
+    }
+    if kind in bounds:
+        op, name = bounds[kind]
+        return f"must be {op} {_fmt_bound(ctx.get(name))}, got {_fmt_value(got)}"
+    msg = str(err.get("msg", kind))
+    return msg[:1].lower() + msg[1:]
+
+
+def _raise(label: str, problems: list[tuple[str, str]]) -> None:
+    if len(problems) == 1:
+        key, msg = problems[0]
+        text = f"{label}: {key}: {msg}" if key else f"{label}: {msg}"
+    else:
+        lines = [f"{key}: {msg}" if key else msg for key, msg in problems]
+        text = f"{label}: {len(problems)} problems:\n  " + "\n  ".join(lines)
+    raise SceneError(text, scene=label, problems=problems)
+
+
+# ---------------------------------------------------------------------------
+# overrides
+# ---------------------------------------------------------------------------
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def parse_override(text: str) -> tuple[list[str], object]:
+    """Parse ``"physics.contacts.mu=0.5"`` into ``(["physics", "contacts", "mu"], 0.5)``.
+
+    The value is read as a TOML value (``0.5``, ``true``, ``"full"``,
+    ``[1, 2]``); a bare word that is not valid TOML is taken as a string
+    (``protocol.name=SO``).  Raises SceneError if there is no '=' or the key
+    is not a dotted sequence of bare TOML keys.
+    """
+    if not isinstance(text, str) or "=" not in text:
+        raise SceneError(
+            f"override {text!r}: expected KEY=VALUE, e.g. physics.contacts.mu=0.5"
+        )
+    key, raw = text.split("=", 1)
+    key, raw = key.strip(), raw.strip()
+    parts = [p.strip() for p in key.split(".")]
+    if not key or any(not p for p in parts):
+        raise SceneError(f"override {text!r}: the key has an empty part (write e.g. physics.contacts.mu=0.5)")
+    bad = [p for p in parts if not _BARE_KEY.match(p)]
+    if bad:
+        raise SceneError(f"override {text!r}: {bad[0]!r} is not a valid key (letters, digits, '_' and '-' only)")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return parts, value
+
+
+def _apply_override(data: dict[str, Any], path: list[str], value: Any) -> tuple[str, str] | None:
+    """Set ``path`` to ``value`` in the raw scene table; returns (key, problem) or None."""
+    node = data
+    for i, part in enumerate(path[:-1]):
+        child = node.get(part)
+        is_effect = i == 1 and path[0] == "physics" and part in _PHYSICS_EFFECTS
+        if child is None:
+            child = node[part] = {}
+        elif isinstance(child, bool) and is_effect:
+            # `lubrication = false` then `lubrication.delta = ...`: stays absent
+            # until `present = true` is set.
+            child = node[part] = {"present": child}
+        elif not isinstance(child, dict):
+            return (".".join(path[: i + 1]),
+                    f"is {_fmt_got(child)}, not a table (cannot set '{'.'.join(path)}')")
+        node = child
+    last = path[-1]
+    is_effect = len(path) == 2 and path[0] == "physics" and last in _PHYSICS_EFFECTS
+    if is_effect and isinstance(value, bool) and isinstance(node.get(last), dict):
+        # switch an existing table on/off, keeping its settings
+        node[last]["present"] = value
+    else:
+        node[last] = value
+    return None
+
+
+# ---------------------------------------------------------------------------
+# validation
+# ---------------------------------------------------------------------------
+
+def _prepare(data: dict[str, Any]) -> tuple[dict[str, Any], list[tuple[tuple[str, ...], str]]]:
+    """Normalise the raw table before pydantic sees it.
+
+    * ``physics.<effect> = true|false`` -> ``{"present": true|false}``
+    * protocol parameters that the chosen protocol does not use are reported
+      (and removed, so they are not reported twice).
+    """
+    data = dict(data)
+    problems: list[tuple[tuple[str, ...], str]] = []
+    physics = data.get("physics")
+    if isinstance(physics, dict):
+        physics = dict(physics)
+        for effect in _PHYSICS_EFFECTS:
+            if isinstance(physics.get(effect), bool):
+                physics[effect] = {"present": physics[effect]}
+        data["physics"] = physics
+    protocol = data.get("protocol")
+    if isinstance(protocol, dict):
+        name = protocol.get("name", "SS")
+        if isinstance(name, str) and name in PROTOCOL_PARAMS:
+            used = PROTOCOL_PARAMS[name]
+            protocol = dict(protocol)
+            for key in list(protocol):
+                if key != "name" and key not in used and _only_used_by(key):
+                    problems.append(
+                        (("protocol", key),
+                         f"only used by {_quote_list(_only_used_by(key))}, not by '{name}'")
+                    )
+                    del protocol[key]
+            data["protocol"] = protocol
+    return data, problems
+
+
+def _validate(data: Any, label: str, default_name: str, source: str,
+              overridden: Sequence[tuple[str, ...]] = ()) -> Scene:
+    if not isinstance(data, dict):
+        _raise(label, [("", "a scene must be a TOML table")])
+    data = dict(data)
+    data.setdefault("name", default_name)
+    data, early = _prepare(data)
+    found: list[tuple[tuple[str, ...], str]] = list(early)
+    parsed: _SceneFile | None = None
+    try:
+        parsed = _SceneFile.model_validate(data)
+    except ValidationError as exc:
+        for err in exc.errors(include_url=False):
+            found.append((tuple(str(p) for p in err["loc"]), _describe(err)))
+    if found:
+        def order(item: tuple[tuple[str, ...], str]) -> int:
+            head = item[0][0] if item[0] else ""
+            return _SECTION_ORDER.index(head) if head in _SECTION_ORDER else len(_SECTION_ORDER)
+
+        problems = []
+        for loc, msg in sorted(found, key=order):
+            if any(loc[: len(o)] == o or o[: len(loc)] == loc for o in overridden):
+                msg += " (set by override)"
+            problems.append((".".join(loc), msg))
+        _raise(label, problems)
+    assert parsed is not None
+    return _build(parsed, source)
+
+
+def _build(f: _SceneFile, source: str) -> Scene:
+    ph = f.physics
+
+    def on(table: BaseModel | None, cls: type[BaseModel]) -> Any:
+        if table is None or not table.present:  # type: ignore[attr-defined]
+            return None
+        return cls(**table.model_dump(exclude={"present"}))
+
+    proto = f.protocol
+    params = {k: getattr(proto, k) for k in PROTOCOL_PARAMS[proto.name]}
+    return Scene(
+        name=f.name,
+        description=f.description,
+        system=f.system,
+        lubrication=on(ph.lubrication, LubricationConfig),
+        stokes_drag=on(ph.stokes_drag, StokesDragConfig),
+        contacts=on(ph.contacts, ContactsConfig),
+        rotation=ph.rotation is not None and ph.rotation.present,
+        protocol=ProtocolConfig(name=proto.name, params=params),
+        run=f.run,
+        source=source,
+    )
+
+
+def _with_overrides(data: dict[str, Any], overrides: Sequence[str], label: str) -> tuple[dict, list]:
+    if isinstance(overrides, str):
+        overrides = [overrides]
+    data = _deepcopy(data)
+    paths: list[tuple[str, ...]] = []
+    problems: list[tuple[str, str]] = []
+    for text in overrides:
+        try:
+            path, value = parse_override(text)
+        except SceneError as exc:
+            _raise(label, [("", str(exc))])
+        problem = _apply_override(data, path, value)
+        if problem:
+            problems.append((problem[0], f"{problem[1]} (override {text!r})"))
+        paths.append(tuple(path))
+    if problems:
+        _raise(label, problems)
+    # Switching the protocol by override (`protocol.name=SS` on the `so`
+    # scene) drops the scene's parameters that the new protocol does not use;
+    # parameters set by overrides themselves are still checked.
+    protocol = data.get("protocol")
+    if ("protocol", "name") in paths and isinstance(protocol, dict):
+        name = protocol.get("name")
+        if isinstance(name, str) and name in PROTOCOL_PARAMS:
+            for key in list(protocol):
+                if (key != "name" and key not in PROTOCOL_PARAMS[name] and _only_used_by(key)
+                        and ("protocol", key) not in paths):
+                    del protocol[key]
+    return data, paths
+
+
+def _deepcopy(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _deepcopy(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_deepcopy(v) for v in x]
+    return x
+
+
+def scene_from_dict(data: Mapping[str, Any], name: str = "<dict>",
+                    overrides: Sequence[str] = (), source: str = "") -> Scene:
+    """Validate an in-memory scene table (e.g. ``Scene.to_dict()`` output)."""
+    label = f"scene '{data.get('name', name) if isinstance(data, Mapping) else name}'"
+    if not isinstance(data, Mapping):
+        _raise(label, [("", "a scene must be a table")])
+    raw, paths = _with_overrides(dict(data), overrides, label)
+    return _validate(raw, label, name, source or name, paths)
+
+
+# ---------------------------------------------------------------------------
+# loading
+# ---------------------------------------------------------------------------
+
+def _scene_dir() -> Any:
+    return resources.files(__package__ or "sim_server").joinpath("scenes")
+
+
+def _builtin_files() -> dict[str, Any]:
+    out = {}
+    for entry in _scene_dir().iterdir():
+        if entry.is_file() and entry.name.endswith(".toml"):
+            out[entry.name[: -len(".toml")]] = entry
+    return dict(sorted(out.items()))
+
+
+def list_scenes() -> list[tuple[str, str]]:
+    """(name, description) of every built-in scene, sorted by name."""
+    out = []
+    for name, entry in _builtin_files().items():
+        try:
+            desc = tomllib.loads(entry.read_text(encoding="utf-8")).get("description", "")
+        except tomllib.TOMLDecodeError:
+            desc = "(invalid TOML)"
+        out.append((name, desc if isinstance(desc, str) else ""))
+    return out
+
+
+def _parse_toml(text: str, label: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        _raise(label, [("", f"invalid TOML: {exc}")])
+    raise AssertionError  # unreachable
+
+
+def load_scene(name_or_path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> Scene:
+    """Load and validate a scene.
+
+    ``name_or_path`` is a built-in scene name (see :func:`list_scenes`) or a
+    path to a ``.toml`` file.  ``overrides`` are ``"dotted.key=value"``
+    strings applied before validation (see :func:`parse_override`); setting
+    ``physics.<effect>=false`` removes an effect and setting a key inside a
+    missing table creates it.  Raises :class:`SceneError` on any problem.
+    """
+    builtins = _builtin_files()
+    text_arg = os.fspath(name_or_path)
+    looks_like_path = (
+        isinstance(name_or_path, os.PathLike)
+        or text_arg.endswith(".toml")
+        or os.sep in text_arg
+        or "/" in text_arg
+    )
+    available = ", ".join(builtins) or "(none)"
+    if not looks_like_path and text_arg in builtins:
+        label = f"scene '{text_arg}'"
+        text = builtins[text_arg].read_text(encoding="utf-8")
+        default_name, source = text_arg, f"builtin:{text_arg}"
+    elif looks_like_path or os.path.isfile(text_arg):
+        path = Path(text_arg)
+        label = f"scene file '{text_arg}'"
+        if not path.is_file():
+            what = "is not a file" if path.exists() else "not found"
+            raise SceneError(f"{label}: {what}; built-in scenes are: {available}", scene=label)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise SceneError(f"{label}: cannot read: {exc}", scene=label) from None
+        default_name, source = path.stem, str(path)
+    else:
+        label = f"scene '{text_arg}'"
+        hint = _suggest(text_arg, list(builtins))
+        extra = f" (did you mean '{hint}'?)" if hint else ""
+        raise SceneError(
+            f"{label}: no such built-in scene{extra}; built-in scenes are: {available}"
+            " (or give a path to a .toml file)",
+            scene=label,
+        )
+    raw = _parse_toml(text, label)
+    raw, paths = _with_overrides(raw, overrides, label)
+    return _validate(raw, label, default_name, source, paths)
+
+
+# ---------------------------------------------------------------------------
+# TOML writer (tomllib only reads)
+# ---------------------------------------------------------------------------
+
+def _toml_key(k: str) -> str:
+    return k if _BARE_KEY.match(k) else _toml_str(k)
+
+
+def _toml_str(s: str) -> str:
+    out = []
+    for ch in s:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ch == "\n":
+            out.append("\\n")
+        elif ch == "\t":
+            out.append("\\t")
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return _toml_str(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+def dumps_toml(table: Mapping[str, Any]) -> str:
+    """Write a table of scalars and nested tables as TOML text."""
+    lines: list[str] = []
+
+    def emit(tbl: Mapping[str, Any], prefix: tuple[str, ...]) -> None:
+        scalars = [(k, v) for k, v in tbl.items() if not isinstance(v, Mapping)]
+        subs = [(k, v) for k, v in tbl.items() if isinstance(v, Mapping)]
+        if prefix and (scalars or not subs):
+            if lines:
+                lines.append("")
+            lines.append("[" + ".".join(_toml_key(p) for p in prefix) + "]")
+        for k, v in scalars:
+            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+        for k, v in subs:
+            emit(v, prefix + (k,))
+
+    emit(table, ())
+    return "\n".join(lines) + "\n"

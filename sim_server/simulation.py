@@ -1,0 +1,203 @@
+"""A scene run end to end: packing, preshear, protocol, samples and a summary.
+
+Samples are time averages over windows of ``run.sample_every`` strain units (``rate_ref * t``);
+steps are clipped to the window ends, so windows are exact. Sample columns and units:
+
+=====================  =====================================================================
+time                   time since the protocol started, 1/rate_ref (window end)
+strain_xy, strain_zy   accumulated strains (window end)
+rate_xy, rate_zy       window-mean rates, rate_ref
+sigma_xy, sigma_zy     total shear stresses incl. solvent, eta rate_ref
+sigma_xy_hydro, ...    lubrication part (and ``_contact`` the contact part), eta rate_ref
+eta_r                  sigma_xy / rate_xy (NaN without primary shear)
+pressure               particle pressure -tr(sigma_particles)/3, eta rate_ref
+power                  sigma_xy rate_xy + sigma_zy rate_zy per volume, eta rate_ref^2
+diss_lub, diss_drag,   dissipated power per volume by lubrication, Stokes drag and sliding
+diss_sliding
+elastic_energy         contact spring energy per volume (window end)
+contacts_per_particle  2 * contacts / n (window end); sliding_fraction: sliding / contacts
+max_overlap            largest overlap in the window, units of a
+dt                     mean time step in the window; steps, cg_iterations: per window
+=====================  =====================================================================
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from protocols.flows import SteadyShear, make_flow
+
+from .effects import Contacts, Lubrication, StokesDrag
+from .engine import Engine, Evaluation, StepSettings
+from .packing import random_packing
+from .scene import Scene
+
+COLUMNS = [
+    "time", "strain_xy", "strain_zy", "rate_xy", "rate_zy", "sigma_xy", "sigma_zy",
+    "sigma_xy_hydro", "sigma_xy_contact", "sigma_zy_hydro", "sigma_zy_contact", "eta_r", "pressure",
+    "power", "diss_lub", "diss_drag", "diss_sliding", "elastic_energy", "contacts_per_particle",
+    "sliding_fraction", "max_overlap", "dt", "steps", "cg_iterations",
+]
+
+
+def build_effects(scene: Scene) -> list:
+    """The scene's effects as engine objects; absent effects are simply not in the list."""
+    effects: list = []
+    if scene.stokes_drag is not None:
+        effects.append(StokesDrag(scene.stokes_drag.weight))
+    if scene.lubrication is not None:
+        lc = scene.lubrication
+        effects.append(Lubrication(lc.model, lc.delta, lc.cutoff))
+    if scene.contacts is not None:
+        cc = scene.contacts
+        effects.append(Contacts(cc.kn, cc.kt, cc.mu))
+    return effects
+
+
+def build_engine(scene: Scene, positions=None, radii=None, box=None) -> Engine:
+    """Engine for ``scene``, from a fresh seeded packing unless a configuration is given."""
+    sysc = scene.system
+    if positions is None:
+        pk = random_packing(sysc.n, sysc.phi, sysc.size_ratio, sysc.mixture, sysc.seed)
+        positions, radii, box = pk.positions, pk.radii, pk.box
+    rc = scene.run
+    settings = StepSettings(disp_max=rc.disp_max, integrator=rc.integrator, solver=rc.solver,
+                            tol=rc.tol, max_iter=rc.max_iter)
+    rate = float(scene.protocol.params["rate"])
+    return Engine(positions, radii, box, build_effects(scene), scene.rotation,
+                  make_flow(scene.protocol.name, **scene.protocol.params), settings, rate_ref=rate)
+
+
+@dataclass
+class _Window:
+    """Time-weighted accumulator of one sample window."""
+
+    t: float = 0.0
+    steps: int = 0
+    iters: int = 0
+    s_h: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    s_c: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    d_lub: float = 0.0
+    d_drag: float = 0.0
+    slid: float = 0.0
+    max_overlap: float = 0.0
+
+    def add(self, dt: float, ev: Evaluation, slid: float) -> None:
+        self.t += dt
+        self.steps += 1
+        self.iters += ev.iterations
+        self.s_h += ev.stress_hydro * dt
+        self.s_c += ev.stress_contact * dt
+        self.d_lub += ev.diss_lub * dt
+        self.d_drag += ev.diss_drag * dt
+        self.slid += slid
+        self.max_overlap = max(self.max_overlap, ev.max_overlap)
+
+
+def _row(engine: Engine, w: _Window, start_strains: tuple[float, float], last: Evaluation, volume: float) -> dict:
+    t = max(w.t, 1e-300)
+    rxy = (engine.strain_xy - start_strains[0]) / t
+    rzy = (engine.strain_zy - start_strains[1]) / t
+    s_h, s_c = w.s_h / t, w.s_c / t
+    sigma = s_h + s_c
+    sxy = sigma[0, 1] + rxy  # solvent 2 eta E_xy = rate_xy
+    szy = sigma[2, 1] + rzy
+    return {
+        "time": engine.time, "strain_xy": engine.strain_xy, "strain_zy": engine.strain_zy,
+        "rate_xy": rxy, "rate_zy": rzy, "sigma_xy": sxy, "sigma_zy": szy,
+        "sigma_xy_hydro": s_h[0, 1], "sigma_xy_contact": s_c[0, 1],
+        "sigma_zy_hydro": s_h[2, 1], "sigma_zy_contact": s_c[2, 1],
+        "eta_r": sxy / rxy if abs(rxy) > 1e-12 else math.nan,
+        "pressure": -np.trace(sigma) / 3.0,
+        "power": sxy * rxy + szy * rzy,
+        "diss_lub": w.d_lub / t, "diss_drag": w.d_drag / t, "diss_sliding": w.slid / volume / t,
+        "elastic_energy": last.elastic,
+        "contacts_per_particle": 2.0 * last.contacts / engine.n,
+        "sliding_fraction": last.sliding / last.contacts if last.contacts else 0.0,
+        "max_overlap": w.max_overlap, "dt": w.t / max(w.steps, 1), "steps": w.steps,
+        "cg_iterations": w.iters,
+    }
+
+
+def run_windows(engine: Engine, duration: float, sample_every: float,
+                on_sample: Callable[[dict], None] | None = None) -> list[dict]:
+    """Advance ``engine`` by ``duration`` time units, returning one row per sample window."""
+    rows: list[dict] = []
+    t_end = engine.time + duration
+    n_windows = max(1, int(round(duration / sample_every)))
+    for k in range(n_windows):
+        t_stop = engine.time + (t_end - engine.time) / (n_windows - k)
+        w = _Window()
+        start = (engine.strain_xy, engine.strain_zy)
+        last = None
+        while engine.time < t_stop * (1 - 1e-14) and t_stop - engine.time > 1e-15:
+            dt, ev, slid = engine.step(t_limit=t_stop)
+            w.add(dt, ev, slid)
+            last = ev
+        if last is None:
+            continue
+        row = _row(engine, w, start, last, engine.volume)
+        rows.append(row)
+        if on_sample is not None:
+            on_sample(row)
+    return rows
+
+
+@dataclass
+class RunResult:
+    rows: list[dict]
+    summary: dict
+
+
+def simulate(scene: Scene, strain: float | None = None, progress: Callable[[float], None] | None = None,
+             engine: Engine | None = None) -> RunResult:
+    """Run a scene: preshear (steady shear, not sampled), then the protocol for ``strain`` units.
+
+    ``progress(d_strain)`` is called after each sample window (preshear included).
+    """
+    engine = engine or build_engine(scene)
+    rc = scene.run
+    rate = float(scene.protocol.params["rate"])
+    strain = rc.strain if strain is None else float(strain)
+    wall0 = _time.perf_counter()
+    step0 = engine.steps
+    protocol_flow = engine.flow
+    if rc.preshear > 0:
+        engine.flow = SteadyShear(rate=rate)
+        run_windows(engine, rc.preshear / rate, max(rc.sample_every, rc.preshear / 20) / rate,
+                    (lambda row: progress(max(rc.sample_every, rc.preshear / 20))) if progress else None)
+        engine.flow = protocol_flow
+        engine.time = 0.0
+    rows = run_windows(engine, strain / rate, rc.sample_every / rate,
+                       (lambda row: progress(rc.sample_every)) if progress else None)
+    wall = _time.perf_counter() - wall0
+    eta = np.array([r["eta_r"] for r in rows])
+    half = eta[len(eta) // 2:]
+    half = half[np.isfinite(half)]
+    total_strain = strain + rc.preshear
+    summary = {
+        "scene": scene.name, "n": engine.n, "phi": scene.system.phi,
+        "strain": strain, "preshear": rc.preshear,
+        "eta_r_mean": float(half.mean()) if half.size else math.nan,
+        "eta_r_sem": _block_sem(half),
+        "steps": engine.steps - step0, "wall_s": wall,
+        "wall_s_per_strain": wall / total_strain if total_strain > 0 else math.nan,
+        "steps_per_strain": (engine.steps - step0) / total_strain if total_strain > 0 else math.nan,
+        "max_overlap": max((r["max_overlap"] for r in rows), default=0.0),
+        "solver_fallbacks": engine.solver_failures,
+        "effects": scene.effects(),
+        "integrator": rc.integrator, "solver": rc.solver,
+    }
+    return RunResult(rows=rows, summary=summary)
+
+
+def _block_sem(x: np.ndarray, blocks: int = 5) -> float:
+    """Standard error of the mean from ``blocks`` contiguous block averages (NaN if too short)."""
+    if x.size < 2 * blocks:
+        return math.nan
+    means = np.array([b.mean() for b in np.array_split(x, blocks)])
+    return float(means.std(ddof=1) / math.sqrt(blocks))

@@ -49,6 +49,7 @@ class Evaluation:
     stress_contact: np.ndarray  # (3, 3) per volume
     diss_lub: float  # power per volume
     diss_drag: float
+    diss_contact: float  # numerical damping of the implicit springs, power per volume
     elastic: float  # elastic energy per volume
     contacts: int
     sliding: int
@@ -103,6 +104,13 @@ class Engine:
         self._dinv = np.empty_like(self._drag_diag)
         self.vel = np.zeros((self.n, self.dof))  # warm start of the iterative solve
         self.solver_failures = 0
+        # Springs are implicit whenever a solve exists; the matrix needs the step before the solve,
+        # so it uses a bound dt_m that the actual step never exceeds (then backward Euler is stable).
+        self.implicit = self.lub is not None and self.contacts is not None
+        self._explicit_cap = math.inf
+        if self.contacts is not None and not self.implicit:
+            self._explicit_cap = self.contacts.explicit_time_limit(float(self._drag_diag[:, 0, 0].min()))
+        self._dt_matrix = self.dt_cap()
         wrap_positions(self.pos, self.box, self.shift)
 
     # -- geometry -------------------------------------------------------------------------------
@@ -120,8 +128,11 @@ class Engine:
             self.contacts.on_pairs_rebuilt(old_keys, self.pairs.keys(self.n))
 
     # -- one force evaluation --------------------------------------------------------------------
-    def evaluate(self, pos: np.ndarray, strain_xy: float, strain_zy: float, t: float) -> Evaluation:
-        """Solve the velocities at configuration ``pos`` (pair list must be valid) and measure."""
+    def evaluate(self, pos: np.ndarray, strain_xy: float, strain_zy: float, t: float,
+                 dt_matrix: float = 0.0) -> Evaluation:
+        """Solve the velocities at configuration ``pos`` (pair list must be valid) and measure.
+
+        ``dt_matrix`` is the implicit step of the contact springs (ignored without a solve)."""
         f = self.frame
         f.rate_xy, f.rate_zy = self.flow.rates(t)
         pair_geometry(pos, self.radii, self.box, le_shift(self.box, strain_xy, strain_zy),
@@ -131,13 +142,14 @@ class Engine:
         f.stress_hydro[:] = 0.0
         f.stress_contact[:] = 0.0
         sliding_energy = 0.0
-        if self.contacts is not None:
-            sliding_energy = self.contacts.prepare(f)
-            self.contacts.assemble(f)
         iterations = 0
         if self.lub is not None:
             f.off[:] = 0.0
             self.lub.assemble(f)
+        if self.contacts is not None:
+            sliding_energy = self.contacts.prepare(f)
+            self.contacts.assemble(f, dt_matrix if self.implicit else 0.0)
+        if self.lub is not None:
             x = self.vel.reshape(-1).copy()
             iterations = self._solve(f, x)
             vel = x.reshape(self.n, self.dof)
@@ -147,6 +159,7 @@ class Engine:
             vel = x.reshape(self.n, self.dof)
         diss_lub = self.lub.measure(f, vel) if self.lub is not None else 0.0
         diss_drag = self.drag.dissipation(f, vel)
+        diss_contact = self.contacts.measure(f, vel) if self.contacts is not None else 0.0
         vmax = float(np.sqrt(np.einsum("ij,ij->i", vel[:, :3], vel[:, :3]).max()))
         if self.dof == 6:
             vmax = max(vmax, float(np.sqrt((self.radii**2 * np.einsum("ij,ij->i", vel[:, 3:], vel[:, 3:])).max())))
@@ -159,7 +172,7 @@ class Engine:
         self._sliding_energy = sliding_energy
         return Evaluation(
             vel=vel, stress_hydro=f.stress_hydro / v, stress_contact=f.stress_contact / v,
-            diss_lub=diss_lub / v, diss_drag=diss_drag / v,
+            diss_lub=diss_lub / v, diss_drag=diss_drag / v, diss_contact=diss_contact / v,
             elastic=(c.energy / v) if c else 0.0, contacts=c.n_contacts if c else 0,
             sliding=c.n_sliding if c else 0, max_overlap=c.max_overlap if c else 0.0,
             vmax=vmax, iterations=iterations, rate_xy=f.rate_xy, rate_zy=f.rate_zy, slip=slip)
@@ -191,6 +204,10 @@ class Engine:
         u[:, 2] = rate_zy * pos[:, 1]
         return u
 
+    def dt_cap(self) -> float:
+        """Largest step allowed by the flow (``disp_max / peak_rate``) and by explicit contacts."""
+        return min(self.settings.disp_max / self.peak_rate(), self._explicit_cap)
+
     def peak_rate(self) -> float:
         """Upper bound of |rate| over the protocol, for the time-step cap (at least ``rate_ref``)."""
         p = self.flow.params()
@@ -209,11 +226,15 @@ class Engine:
         """
         s = self.settings
         self._update_pairs()
-        ev0 = self.evaluate(self.pos, self.strain_xy, self.strain_zy, self.time)
+        dt_m = self._dt_matrix
+        ev0 = self.evaluate(self.pos, self.strain_xy, self.strain_zy, self.time, dt_m)
         slid = self._sliding_energy
         self.vel = ev0.vel.copy()
-        dt = s.disp_max / max(ev0.vmax, 1e-300)
-        dt = min(dt, s.disp_max / self.peak_rate())
+        cap = self.dt_cap()
+        dt_wanted = min(s.disp_max / max(ev0.vmax, 1e-300), cap)
+        # never beyond the implicit step the matrix was built with; let that bound catch up
+        dt = min(dt_wanted, dt_m) if self.implicit else dt_wanted
+        self._dt_matrix = min(1.25 * dt_wanted, cap)
         dt = min(dt, self.flow.next_boundary(self.time) - self.time, t_limit - self.time)
         dt = max(dt, 0.0)
         disp0 = (self._affine(self.pos, ev0.rate_xy, ev0.rate_zy) + ev0.vel[:, :3]) * dt
@@ -225,7 +246,7 @@ class Engine:
                 self.contacts.advance(self.frame, dt, ev0.slip)
             # rates at the end of the step, but from inside the same protocol phase
             t1 = self.time + dt
-            ev1 = self.evaluate(pos1, sxy1, szy1, math.nextafter(t1, -math.inf) if dt > 0 else t1)
+            ev1 = self.evaluate(pos1, sxy1, szy1, math.nextafter(t1, -math.inf) if dt > 0 else t1, dt)
             slid += self._sliding_energy
             disp1 = (self._affine(pos1, ev1.rate_xy, ev1.rate_zy) + ev1.vel[:, :3]) * dt
             self.pos += 0.5 * (disp0 + disp1)
@@ -259,6 +280,7 @@ def _average(a: Evaluation, b: Evaluation, vel: np.ndarray) -> Evaluation:
         vel=vel, stress_hydro=h * (a.stress_hydro + b.stress_hydro),
         stress_contact=h * (a.stress_contact + b.stress_contact),
         diss_lub=h * (a.diss_lub + b.diss_lub), diss_drag=h * (a.diss_drag + b.diss_drag),
+        diss_contact=h * (a.diss_contact + b.diss_contact),
         elastic=b.elastic, contacts=b.contacts, sliding=b.sliding,
         max_overlap=max(a.max_overlap, b.max_overlap), vmax=max(a.vmax, b.vmax),
         iterations=a.iterations + b.iterations, rate_xy=h * (a.rate_xy + b.rate_xy),

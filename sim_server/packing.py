@@ -87,8 +87,18 @@ _PHI_STEP = 0.02
 _STAGE_TOL = 1e-2
 #: Final-stage margin: relax until the largest overlap < _FINAL_MARGIN * max_overlap.
 _FINAL_MARGIN = 0.9
-#: FIRE step budget of one attempt (all stages together).
+#: FIRE step budget of one attempt (all stages and shakes together).
 _MAX_STEPS_PER_ATTEMPT = 200_000
+#: FIRE step cap of one relaxation (one stage, between shakes).
+_MAX_STEPS_PER_RELAX = 20_000
+#: Random kicks per stage when its relaxation stalls (jammed below the target).
+_MAX_SHAKES = 50
+#: Standard deviation of a kick per coordinate, in units of the scaled small radius.
+_SHAKE_AMPLITUDE = 0.5
+#: A relaxation counts as jammed once every force is below _JAM_FORCE * (its overlap tolerance).
+_JAM_FORCE = 1e-4
+#: Debug hook: set to a list to record (attempt, stage, phi, shake, steps, overlap) per relaxation.
+_trace: list | None = None
 #: Number of attempts (fresh random positions) before giving up.
 _MAX_ATTEMPTS = 4
 
@@ -323,35 +333,6 @@ def _wrap_positions(pos, box_length):
 
 
 @njit(cache=True)
-def _pair(pos, radii, box_length, i, j, forces):
-    """Accumulate the harmonic force of pair (i, j); return its overlap (<= 0 if none)."""
-    dx = pos[i, 0] - pos[j, 0]
-    dy = pos[i, 1] - pos[j, 1]
-    dz = pos[i, 2] - pos[j, 2]
-    dx -= box_length * math.floor(dx / box_length + 0.5)
-    dy -= box_length * math.floor(dy / box_length + 0.5)
-    dz -= box_length * math.floor(dz / box_length + 0.5)
-    contact = radii[i] + radii[j]
-    r2 = dx * dx + dy * dy + dz * dz
-    if r2 >= contact * contact:
-        return -1.0
-    r = math.sqrt(r2)
-    delta = contact - r
-    if r > 0.0:
-        f = delta / r
-        fx = f * dx
-        fy = f * dy
-        fz = f * dz
-        forces[i, 0] += fx
-        forces[i, 1] += fy
-        forces[i, 2] += fz
-        forces[j, 0] -= fx
-        forces[j, 1] -= fy
-        forces[j, 2] -= fz
-    return delta
-
-
-@njit(cache=True)
 def _pair_images(pos, radii, box_length, i, j, forces):
     """Like :func:`_pair` but over the 27 images around the minimum image.
 
@@ -397,7 +378,43 @@ def _pair_images(pos, radii, box_length, i, j, forces):
 
 
 @njit(cache=True)
-def _overlap_forces(pos, radii, box_length, ncell, head, nxt, forces):
+def _pair(pos, radii, i, j, dx, dy, dz, forces):
+    """Harmonic force of pair (i, j) at separation ``d = r_i - r_j`` (an image).
+
+    Adds the force to ``forces[i]`` and its opposite to ``forces[j]`` when
+    the spheres overlap; returns the overlap ``a_i + a_j - |d|`` (``<= 0``,
+    namely ``-1.0``, when they do not).
+    """
+    contact = radii[i] + radii[j]
+    r2 = dx * dx + dy * dy + dz * dz
+    if r2 >= contact * contact:
+        return -1.0
+    r = math.sqrt(r2)
+    delta = contact - r
+    if r > 0.0:
+        f = delta / r
+        fx = f * dx
+        fy = f * dy
+        fz = f * dz
+        forces[i, 0] += fx
+        forces[i, 1] += fy
+        forces[i, 2] += fz
+        forces[j, 0] -= fx
+        forces[j, 1] -= fy
+        forces[j, 2] -= fz
+    return delta
+
+
+@njit(cache=True)
+def _cell_of(x, y, z, inv, m):
+    cx = min(max(int(x * inv), 0), m - 1)
+    cy = min(max(int(y * inv), 0), m - 1)
+    cz = min(max(int(z * inv), 0), m - 1)
+    return (cx * m + cy) * m + cz
+
+
+@njit(cache=True)
+def _overlap_forces(pos, radii, box_length, ncell, cell_start, order, forces):
     """Harmonic soft-sphere forces, energy and largest overlap on a periodic cube.
 
     Parameters
@@ -405,26 +422,39 @@ def _overlap_forces(pos, radii, box_length, ncell, head, nxt, forces):
     pos : float64 array, shape (n, 3)
         Positions, every coordinate in ``[0, box_length)``.
     radii : float64 array, shape (n,)
-        Interaction radii (same length unit).
+        Interaction radii (same length unit), ``2 max(radii) <= box_length``.
     box_length : float
         Cube edge ``L``.
     ncell : int
         Cells per side of the cell list, ``>= 3`` with ``L / ncell`` at least
-        ``2 max(radii)``; ``0`` (or anything below 3) means all pairs.
-    head : int64 array, shape (>= ncell**3,)
-        Scratch: first particle of each cell.
-    nxt : int64 array, shape (n,)
-        Scratch: next particle in the same cell.
+        ``2 max(radii)`` (see :func:`_cells_per_side`); ``0`` (or anything
+        below 3) means all pairs.
+    cell_start : int64 array, shape (>= ncell**3 + 1,)
+        Scratch: start of each cell in ``order``.
+    order : int64 array, shape (n,)
+        Scratch: particle indices sorted by cell.
     forces : float64 array, shape (n, 3)
         Output, overwritten: ``F_i = -dU/dr_i`` with
-        ``U = sum_{i<j} (1/2) max(0, a_i + a_j - r_ij)^2``.
+        ``U = sum_{i<j} sum_images (1/2) max(0, a_i + a_j - r_ij)^2``.
 
     Returns
     -------
     energy : float
         ``U``.
     max_delta : float
-        Largest overlap ``a_i + a_j - r_ij`` over pairs, ``0.0`` if none.
+        Largest overlap ``a_i + a_j - r_ij`` (minimum image) over pairs,
+        ``0.0`` if none.
+
+    Notes
+    -----
+    Cell list: particles are counting-sorted by cell, and every pair of
+    cells is visited once (the cell itself plus 13 of its 26 neighbours);
+    with at least 3 cells per side each neighbour is a distinct cell and the
+    periodic image of a neighbour is fixed by whether its index wrapped, so
+    no per-pair rounding is needed.  Cost O(n).  In boxes too small for 3
+    cells all pairs are visited, and when a pair can touch through more
+    than one image (``4 max(radii) >= L``) all 27 images around the minimum
+    image are summed, so the energy stays a smooth function of positions.
     """
     n = pos.shape[0]
     for i in range(n):
@@ -434,10 +464,6 @@ def _overlap_forces(pos, radii, box_length, ncell, head, nxt, forces):
     energy = 0.0
     max_delta = 0.0
     if ncell < 3:
-        # All pairs.  In a box narrower than twice the largest contact
-        # distance a pair can touch through several periodic images; sum them
-        # all (shifts of -1, 0, 1 box lengths from the minimum image suffice
-        # because a_i + a_j <= L is required) so the energy stays smooth.
         rmax = 0.0
         for i in range(n):
             if radii[i] > rmax:
@@ -452,63 +478,107 @@ def _overlap_forces(pos, radii, box_length, ncell, head, nxt, forces):
         else:
             for i in range(n):
                 for j in range(i + 1, n):
-                    d = _pair(pos, radii, box_length, i, j, forces)
+                    dx = pos[i, 0] - pos[j, 0]
+                    dy = pos[i, 1] - pos[j, 1]
+                    dz = pos[i, 2] - pos[j, 2]
+                    dx -= box_length * math.floor(dx / box_length + 0.5)
+                    dy -= box_length * math.floor(dy / box_length + 0.5)
+                    dz -= box_length * math.floor(dz / box_length + 0.5)
+                    d = _pair(pos, radii, i, j, dx, dy, dz, forces)
                     if d > 0.0:
                         energy += 0.5 * d * d
                         if d > max_delta:
                             max_delta = d
         return energy, max_delta
 
+    # counting sort by cell
     m = ncell
     ncells = m * m * m
-    for c in range(ncells):
-        head[c] = -1
     inv = m / box_length
+    for c in range(ncells + 1):
+        cell_start[c] = 0
     for i in range(n):
-        cx = int(pos[i, 0] * inv)
-        cy = int(pos[i, 1] * inv)
-        cz = int(pos[i, 2] * inv)
-        cx = min(max(cx, 0), m - 1)
-        cy = min(max(cy, 0), m - 1)
-        cz = min(max(cz, 0), m - 1)
-        c = (cx * m + cy) * m + cz
-        nxt[i] = head[c]
-        head[c] = i
+        cell_start[_cell_of(pos[i, 0], pos[i, 1], pos[i, 2], inv, m) + 1] += 1
+    for c in range(ncells):
+        cell_start[c + 1] += cell_start[c]
+    for i in range(n):
+        c = _cell_of(pos[i, 0], pos[i, 1], pos[i, 2], inv, m)
+        order[cell_start[c]] = i
+        cell_start[c] += 1
+    for c in range(ncells, 0, -1):
+        cell_start[c] = cell_start[c - 1]
+    cell_start[0] = 0
 
     for cx in range(m):
         for cy in range(m):
             for cz in range(m):
                 c = (cx * m + cy) * m + cz
-                i = head[c]
-                while i >= 0:
-                    for ox in range(-1, 2):
-                        nx = cx + ox
-                        if nx < 0:
-                            nx += m
-                        elif nx >= m:
-                            nx -= m
-                        for oy in range(-1, 2):
-                            ny = cy + oy
-                            if ny < 0:
-                                ny += m
-                            elif ny >= m:
-                                ny -= m
-                            for oz in range(-1, 2):
-                                nz = cz + oz
-                                if nz < 0:
-                                    nz += m
-                                elif nz >= m:
-                                    nz -= m
-                                j = head[(nx * m + ny) * m + nz]
-                                while j >= 0:
-                                    if j > i:
-                                        d = _pair(pos, radii, box_length, i, j, forces)
-                                        if d > 0.0:
-                                            energy += 0.5 * d * d
-                                            if d > max_delta:
-                                                max_delta = d
-                                    j = nxt[j]
-                    i = nxt[i]
+                s0 = cell_start[c]
+                e0 = cell_start[c + 1]
+                if s0 == e0:
+                    continue
+                # pairs inside the cell
+                for a in range(s0, e0):
+                    i = order[a]
+                    for b in range(a + 1, e0):
+                        j = order[b]
+                        d = _pair(
+                            pos, radii, i, j,
+                            pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1],
+                            pos[i, 2] - pos[j, 2], forces,
+                        )  # fmt: skip
+                        if d > 0.0:
+                            energy += 0.5 * d * d
+                            if d > max_delta:
+                                max_delta = d
+                # pairs with 13 of the 26 neighbour cells (the other 13 see this one)
+                for ox in range(0, 2):
+                    nx = cx + ox
+                    shx = 0.0
+                    if nx >= m:
+                        nx -= m
+                        shx = -box_length
+                    for oy in range(-1, 2):
+                        if ox == 0 and oy < 0:
+                            continue
+                        ny = cy + oy
+                        shy = 0.0
+                        if ny < 0:
+                            ny += m
+                            shy = box_length
+                        elif ny >= m:
+                            ny -= m
+                            shy = -box_length
+                        for oz in range(-1, 2):
+                            if ox == 0 and oy == 0 and oz <= 0:
+                                continue
+                            nz = cz + oz
+                            shz = 0.0
+                            if nz < 0:
+                                nz += m
+                                shz = box_length
+                            elif nz >= m:
+                                nz -= m
+                                shz = -box_length
+                            c1 = (nx * m + ny) * m + nz
+                            s1 = cell_start[c1]
+                            e1 = cell_start[c1 + 1]
+                            for a in range(s0, e0):
+                                i = order[a]
+                                xi = pos[i, 0] + shx
+                                yi = pos[i, 1] + shy
+                                zi = pos[i, 2] + shz
+                                for b in range(s1, e1):
+                                    j = order[b]
+                                    d = _pair(
+                                        pos, radii, i, j,
+                                        xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
+                                        forces,
+                                    )  # fmt: skip
+                                    if d > 0.0:
+                                        energy += 0.5 * d * d
+                                        if d > max_delta:
+                                            max_delta = d
     return energy, max_delta
 
 
@@ -574,13 +644,14 @@ def _fire_relax(
     radii,
     box_length,
     ncell,
-    head,
-    nxt,
+    cell_start,
+    order,
     forces,
     vel,
     tol,
     max_steps,
     max_move,
+    jam_force,
     dt_start,
     dt_max,
     dt_min,
@@ -594,8 +665,11 @@ def _fire_relax(
 
     ``pos`` (n, 3) is updated in place and kept inside ``[0, box_length)``;
     ``forces`` and ``vel`` (n, 3) are scratch (``vel`` is zeroed on entry);
-    ``head`` and ``nxt`` are the cell-list scratch of :func:`_overlap_forces`.
-    ``max_move`` caps the displacement of any particle in one step.
+    ``cell_start`` and ``order`` are the cell-list scratch of :func:`_overlap_forces`.
+    ``max_move`` caps the displacement of any particle in one step.  The
+    minimisation also stops early, unconverged, when every particle's force
+    is below ``jam_force`` while the largest overlap is still ``>= tol``: a
+    jammed (or locally stuck) energy minimum that FIRE cannot leave.
 
     Returns
     -------
@@ -612,7 +686,7 @@ def _fire_relax(
         vel[i, 0] = 0.0
         vel[i, 1] = 0.0
         vel[i, 2] = 0.0
-    energy, max_delta = _overlap_forces(pos, radii, box_length, ncell, head, nxt, forces)
+    energy, max_delta = _overlap_forces(pos, radii, box_length, ncell, cell_start, order, forces)
     if max_delta < tol:
         return 0, energy, max_delta
     dt = dt_start
@@ -644,11 +718,18 @@ def _fire_relax(
         # semi-implicit Euler velocity update, then FIRE mixing
         vnorm2 = 0.0
         fnorm2 = 0.0
+        fmax2 = 0.0
         for i in range(n):
+            fi2 = 0.0
             for k in range(3):
                 vel[i, k] += dt * forces[i, k]
                 vnorm2 += vel[i, k] * vel[i, k]
-                fnorm2 += forces[i, k] * forces[i, k]
+                fi2 += forces[i, k] * forces[i, k]
+            fnorm2 += fi2
+            if fi2 > fmax2:
+                fmax2 = fi2
+        if fmax2 < jam_force * jam_force:
+            break
         if power > 0.0 and fnorm2 > 0.0:
             scale = math.sqrt(vnorm2 / fnorm2)
             for i in range(n):
@@ -669,7 +750,7 @@ def _fire_relax(
             pos[i, 1] += sy
             pos[i, 2] += sz
         _wrap_positions(pos, box_length)
-        energy, max_delta = _overlap_forces(pos, radii, box_length, ncell, head, nxt, forces)
+        energy, max_delta = _overlap_forces(pos, radii, box_length, ncell, cell_start, order, forces)
         if max_delta < tol:
             break
     return steps, energy, max_delta
@@ -735,10 +816,10 @@ def max_overlap(positions: np.ndarray, radii: np.ndarray, box: np.ndarray) -> fl
     rad = np.ascontiguousarray(radii, dtype=np.float64)
     _wrap_positions(pos, box_length)
     ncell = _cells_per_side(box_length, 2.0 * float(rad.max()), n)
-    head = np.empty(max(ncell, 1) ** 3, dtype=np.int64)
-    nxt = np.empty(n, dtype=np.int64)
+    cell_start = np.empty(max(ncell, 1) ** 3 + 1, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
     forces = np.empty((n, 3), dtype=np.float64)
-    _, max_delta = _overlap_forces(pos, rad, box_length, ncell, head, nxt, forces)
+    _, max_delta = _overlap_forces(pos, rad, box_length, ncell, cell_start, order, forces)
     return float(max_delta) / float(rad.min())
 
 
@@ -827,15 +908,16 @@ def random_packing(
     scale0 = (stages[0] / phi) ** (1.0 / 3.0)
     # cell scratch sized for the smallest radii (most cells)
     ncell_max = _cells_per_side(box_length, 2.0 * a_large * scale0, n)
-    head = np.empty(max(ncell_max, 1) ** 3, dtype=np.int64)
-    nxt = np.empty(n, dtype=np.int64)
+    cell_start = np.empty(max(ncell_max, 1) ** 3 + 1, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
     forces = np.empty((n, 3), dtype=np.float64)
     vel = np.empty((n, 3), dtype=np.float64)
     scaled = np.empty(n, dtype=np.float64)
 
     final_tol = _FINAL_MARGIN * tol * a_small
-    best = (0.0, math.inf)  # (phi reached, overlap at that stage / a_small)
-    for _attempt in range(_MAX_ATTEMPTS):
+    best = (0.0, math.inf)  # (phi reached, overlap at the stage that stalled / a_small)
+    total_steps = 0
+    for attempt in range(_MAX_ATTEMPTS):
         pos = rng.uniform(0.0, box_length, size=(n, 3))
         _wrap_positions(pos, box_length)
         budget = _MAX_STEPS_PER_ATTEMPT
@@ -848,19 +930,32 @@ def random_packing(
             np.multiply(radii, scale, out=scaled)
             ncell = _cells_per_side(box_length, 2.0 * a_large * scale, n)
             stage_tol = final_tol if final else _STAGE_TOL * a_small * scale
-            steps, _energy, delta = _fire_relax(
-                pos, scaled, box_length, ncell, head, nxt, forces, vel,
-                stage_tol, budget, _FIRE_MAX_MOVE * a_small * scale,
-                _FIRE_DT_START, _FIRE_DT_MAX, _FIRE_DT_MIN, _FIRE_N_DELAY,
-                _FIRE_F_INC, _FIRE_F_DEC, _FIRE_ALPHA_START, _FIRE_F_ALPHA,
-            )  # fmt: skip
-            budget -= steps
+            delta = math.inf
+            for shake in range(_MAX_SHAKES + 1):
+                if budget <= 0:
+                    break
+                if shake:
+                    # stuck in a jammed minimum below the target: random kick, relax again
+                    pos += rng.normal(0.0, _SHAKE_AMPLITUDE * a_small * scale, size=(n, 3))
+                    _wrap_positions(pos, box_length)
+                steps, _energy, delta = _fire_relax(
+                    pos, scaled, box_length, ncell, cell_start, order, forces, vel,
+                    stage_tol, min(budget, _MAX_STEPS_PER_RELAX),
+                    _FIRE_MAX_MOVE * a_small * scale, _JAM_FORCE * stage_tol,
+                    _FIRE_DT_START, _FIRE_DT_MAX, _FIRE_DT_MIN, _FIRE_N_DELAY,
+                    _FIRE_F_INC, _FIRE_F_DEC, _FIRE_ALPHA_START, _FIRE_F_ALPHA,
+                )  # fmt: skip
+                budget -= steps
+                total_steps += steps
+                if _trace is not None:
+                    _trace.append((attempt, k, phi_k, shake, int(steps), float(delta)))
+                if delta < stage_tol:
+                    break
             last_overlap = delta / (a_small * scale)
             if delta >= stage_tol:
                 break
             reached_phi = phi_k
-            if final:
-                converged = True
+            converged = final
         if converged:
             return Packing(positions=pos, radii=radii, box=box)
         if reached_phi > best[0] or (reached_phi == best[0] and last_overlap < best[1]):
@@ -868,8 +963,8 @@ def random_packing(
 
     raise RuntimeError(
         f"random_packing did not converge: n={n}, phi={phi}, size_ratio={size_ratio}, "
-        f"mixture={mixture!r}, seed={seed}; after {_MAX_ATTEMPTS} attempts of "
-        f"{_MAX_STEPS_PER_ATTEMPT} FIRE steps the best attempt relaxed up to "
-        f"phi={best[0]:.4f} and then stalled with largest overlap "
-        f"{best[1]:.3g} (relative to the small radius; requested < {tol:g})"
+        f"mixture={mixture!r}, seed={seed}. {_MAX_ATTEMPTS} attempts ({total_steps} FIRE "
+        f"steps); the best one reached phi={best[0]:.4f} and then stalled with largest "
+        f"overlap {best[1]:.3g} (relative to the small radius; requested < {tol:g}). "
+        "Jammed below the target: lower phi, or use more particles if n is tiny."
     )

@@ -12,8 +12,9 @@ sigma_xy_hydro, ...    lubrication part (and ``_contact`` the contact part), eta
 eta_r                  sigma_xy / rate_xy (NaN without primary shear)
 pressure               particle pressure -tr(sigma_particles)/3, eta rate_ref
 power                  sigma_xy rate_xy + sigma_zy rate_zy per volume, eta rate_ref^2
-diss_lub, diss_drag,   dissipated power per volume by lubrication, Stokes drag and sliding
-diss_sliding
+diss_lub, diss_drag,   dissipated power per volume by lubrication, Stokes drag, sliding, and
+diss_sliding,          the numerical damping of the semi-implicit springs (``diss_contact``,
+diss_contact           vanishes as dt -> 0)
 elastic_energy         contact spring energy per volume (window end)
 contacts_per_particle  2 * contacts / n (window end); sliding_fraction: sliding / contacts
 max_overlap            largest overlap in the window, units of a
@@ -39,7 +40,7 @@ from .scene import Scene
 COLUMNS = [
     "time", "strain_xy", "strain_zy", "rate_xy", "rate_zy", "sigma_xy", "sigma_zy",
     "sigma_xy_hydro", "sigma_xy_contact", "sigma_zy_hydro", "sigma_zy_contact", "eta_r", "pressure",
-    "power", "diss_lub", "diss_drag", "diss_sliding", "elastic_energy", "contacts_per_particle",
+    "power", "diss_lub", "diss_drag", "diss_sliding", "diss_contact", "elastic_energy", "contacts_per_particle",
     "sliding_fraction", "max_overlap", "dt", "steps", "cg_iterations",
 ]
 
@@ -83,6 +84,7 @@ class _Window:
     s_c: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     d_lub: float = 0.0
     d_drag: float = 0.0
+    d_contact: float = 0.0
     slid: float = 0.0
     max_overlap: float = 0.0
 
@@ -94,6 +96,7 @@ class _Window:
         self.s_c += ev.stress_contact * dt
         self.d_lub += ev.diss_lub * dt
         self.d_drag += ev.diss_drag * dt
+        self.d_contact += ev.diss_contact * dt
         self.slid += slid
         self.max_overlap = max(self.max_overlap, ev.max_overlap)
 
@@ -115,6 +118,7 @@ def _row(engine: Engine, w: _Window, start_strains: tuple[float, float], last: E
         "pressure": -np.trace(sigma) / 3.0,
         "power": sxy * rxy + szy * rzy,
         "diss_lub": w.d_lub / t, "diss_drag": w.d_drag / t, "diss_sliding": w.slid / volume / t,
+        "diss_contact": w.d_contact / t,
         "elastic_energy": last.elastic,
         "contacts_per_particle": 2.0 * last.contacts / engine.n,
         "sliding_fraction": last.sliding / last.contacts if last.contacts else 0.0,

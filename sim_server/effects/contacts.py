@@ -6,6 +6,7 @@ import math
 import numpy as np
 
 from ..kernels import contacts as k
+from ..kernels.modes import assemble_modes, mode_forces
 from ..neighbours import carry_pair_state
 from .base import Frame
 
@@ -30,6 +31,8 @@ class Contacts:
         self.sliding = np.zeros(0, dtype=np.int8)
         self._slip = np.zeros((0, 4))
         self._force = np.zeros((0, 3))
+        self._coef = np.zeros((0, 5))
+        self.implicit_dt = 0.0
         self.energy = 0.0
         self.n_contacts = 0
         self.max_overlap = 0.0
@@ -41,6 +44,11 @@ class Contacts:
             self._slip = np.zeros((m, 4))
         self.sliding = np.zeros(m, dtype=np.int8)
         self._force = np.zeros((m, 3))
+        self._coef = np.zeros((m, 5))
+
+    def explicit_time_limit(self, drag_min: float) -> float:
+        """Stability bound of explicit stepping against the smallest one-body drag (no solve)."""
+        return 0.5 * drag_min / max(self.kn, self.kt)
 
     def prepare(self, f: Frame) -> float:
         """Turn and clip springs to the current geometry; return the sliding dissipation (energy)."""
@@ -49,10 +57,26 @@ class Contacts:
         return k.prepare_springs(f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, self.mu,
                                  self.spring, self.sliding)
 
-    def assemble(self, f: Frame) -> None:
+    def assemble(self, f: Frame, implicit_dt: float = 0.0) -> None:
+        """Spring forces into the right-hand side; with ``implicit_dt > 0`` also their backward-Euler
+        part into the matrix (needs off-diagonal storage)."""
         self.energy, self.n_contacts, self.max_overlap = k.contact_forces(
             f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, f.dof, self.spring, f.rhs,
             f.stress_contact, self._force)
+        self.implicit_dt = implicit_dt
+        if implicit_dt > 0.0:
+            k.damping_coefficients(f.pi, f.pj, f.dist, f.radii, self.kn, self.kt, implicit_dt, self.sliding,
+                                   self._coef)
+            assemble_modes(f.pi, f.pj, f.sep, f.dist, self._coef, f.dof, f.rate_xy, f.rate_zy,
+                           f.diag, f.off, f.rhs)
+
+    def measure(self, f: Frame, vel: np.ndarray) -> float:
+        """Add the implicit part of the contact forces to ``f.stress_contact``; return its dissipation
+        (the numerical damping of backward Euler, zero for explicit stepping)."""
+        if self.implicit_dt == 0.0:
+            return 0.0
+        return mode_forces(f.pi, f.pj, f.sep, f.dist, self._coef, f.dof, f.rate_xy, f.rate_zy, vel,
+                           f.stress_contact, self._force)
 
     def slip(self, f: Frame, vel: np.ndarray) -> float:
         """Compute the slip velocities for ``advance``; return the largest slip speed."""

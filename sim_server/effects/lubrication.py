@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import lubrication as k
+from ..kernels.modes import assemble_modes, mode_forces
 from .base import Frame
 
 
@@ -15,7 +16,6 @@ class Lubrication:
     """
 
     name = "lubrication"
-    couples_particles = True
 
     def __init__(self, model: str = "full", delta: float = 1e-3, cutoff: float = 0.5):
         if model not in ("full", "squeeze"):
@@ -24,27 +24,27 @@ class Lubrication:
         self.model = model
         self.delta = float(delta)
         self.cutoff = float(cutoff)
-        self._active = np.zeros(0, dtype=np.int8)
+        self.active = np.zeros(0, dtype=np.int8)  # (m,) 1 for pairs inside the cut-off
+        self._coef = np.zeros((0, 5))
         self._force = np.zeros((0, 3))
 
     @property
-    def active(self) -> np.ndarray:
-        """(m,) int8, 1 for listed pairs inside the cut-off at the last assembly."""
-        return self._active
-
-    @property
     def reach(self) -> float:
+        """Interaction range in units of ``a_i + a_j``."""
         return 1.0 + 0.5 * self.cutoff
 
     def assemble(self, f: Frame) -> None:
         m = f.pi.shape[0]
-        if self._active.shape[0] != m:
-            self._active = np.zeros(m, dtype=np.int8)
+        if self.active.shape[0] != m:
+            self.active = np.zeros(m, dtype=np.int8)
+            self._coef = np.zeros((m, 5))
             self._force = np.zeros((m, 3))
-        k.assemble_lubrication(f.pi, f.pj, f.sep, f.dist, f.gap, f.radii, self.delta, self.cutoff, self.full,
-                               f.dof, f.rate_xy, f.rate_zy, f.diag, f.off, f.rhs, self._active)
+        k.lubrication_coefficients(f.pi, f.pj, f.dist, f.gap, f.radii, self.delta, self.cutoff, self.full,
+                                   self._coef, self.active)
+        assemble_modes(f.pi, f.pj, f.sep, f.dist, self._coef, f.dof, f.rate_xy, f.rate_zy, f.diag, f.off, f.rhs)
 
     def measure(self, f: Frame, vel: np.ndarray) -> float:
         """Add the hydrodynamic pair stresslets to ``f.stress_hydro``; return the dissipated power."""
-        return k.lubrication_forces(f.pi, f.pj, f.sep, f.dist, f.gap, f.radii, self.delta, self.cutoff,
-                                    self.full, f.dof, f.rate_xy, f.rate_zy, vel, f.stress_hydro, self._force)
+        self._force[:] = 0.0
+        return mode_forces(f.pi, f.pj, f.sep, f.dist, self._coef, f.dof, f.rate_xy, f.rate_zy, vel,
+                           f.stress_hydro, self._force)

@@ -13,6 +13,10 @@ A listed pair is in contact when ``r < a_i + a_j``; overlap ``delta = a_i + a_j 
 
 The contact slip velocity (j relative to i) is ``v_c = P (U_j - U_i) + ~a_i n x Omega_i + ~a_j n x Omega_j``;
 its affine part is ``r P E n``. ``kn`` and ``kt`` here are in engine units (force / length).
+
+When a velocity solve exists (lubrication present), the springs are integrated semi-implicitly:
+:func:`damping_coefficients` adds their backward-Euler part to the resistance matrix, which keeps
+stiff contacts stable whatever the ratio of time step to contact relaxation time.
 """
 from __future__ import annotations
 
@@ -127,6 +131,30 @@ def contact_forces(pi, pj, sep, dist, radii, kn, kt, dof, spring, rhs, stress, f
             for b in range(3):
                 stress[a, b] += 0.5 * (f[a] * d[b] + f[b] * d[a])
     return energy, n_contacts, max_overlap
+
+
+@njit(cache=True)
+def damping_coefficients(pi, pj, dist, radii, kn, kt, dt, sliding, coef):
+    """Mode coefficients (m, 5) of the springs' implicit (backward-Euler) part, ``k dt``.
+
+    Over a step the normal force changes by ``kn dt v_X`` and a sticking tangential force by
+    ``kt dt v_t``; putting these into the resistance matrix makes stiff springs unconditionally
+    stable (a dashpot that vanishes as dt -> 0). Sliding contacts get no tangential term (their
+    force sits on the Coulomb limit). Lever arms are the contact's ``~a_i, ~a_j``.
+    """
+    for p in range(pi.shape[0]):
+        i, j = pi[p], pj[p]
+        r = dist[p]
+        asum = radii[i] + radii[j]
+        if r >= asum:
+            for k in range(5):
+                coef[p, k] = 0.0
+            continue
+        coef[p, 0] = kn * dt
+        coef[p, 1] = kt * dt if (kt > 0.0 and sliding[p] == 0) else 0.0
+        coef[p, 2] = 0.0
+        coef[p, 3] = r * radii[i] / asum
+        coef[p, 4] = r * radii[j] / asum
 
 
 @njit(cache=True)

@@ -63,9 +63,6 @@ def g4_yc(lam):
     return (4.0 / 5.0) * lam * lam / (1.0 + lam) ** 4
 
 
-N_MODES = 7  # rows of the mode operator: 1 squeeze + 3 shear + 3 rolling
-
-
 @njit(cache=True)
 def pair_coefficients(ai, aj, r, gap, delta, full):
     """Return ``(beta_X, beta_Y, beta_R, c_i, c_j)`` for one pair (``beta_Y = beta_R = 0`` if not full)."""
@@ -85,135 +82,22 @@ def pair_coefficients(ai, aj, r, gap, delta, full):
 
 
 @njit(cache=True)
-def mode_operator(nx, ny, nz, bx, by, br, ci, cj, dof, g):
-    """Fill ``g`` (7, 2 dof) with the mode rows scaled by sqrt(beta): ``M = g^T g``."""
-    g[:, :] = 0.0
-    n = (nx, ny, nz)
-    sx, sy, sr = math.sqrt(bx), math.sqrt(by), math.sqrt(br)
-    for a in range(3):
-        g[0, a] = -sx * n[a]
-        g[0, dof + a] = sx * n[a]
-    if by == 0.0:
-        return
-    # shear rows: P (U_j - U_i) + c_i n x Om_i + c_j n x Om_j
-    for a in range(3):
-        for b in range(3):
-            p_ab = (1.0 if a == b else 0.0) - n[a] * n[b]
-            g[1 + a, b] = -sy * p_ab
-            g[1 + a, dof + b] = sy * p_ab
-    if dof == 6:
-        # (n x w)_a = N_ab w_b with N = [[0,-nz,ny],[nz,0,-nx],[-ny,nx,0]]
-        nmat = ((0.0, -nz, ny), (nz, 0.0, -nx), (-ny, nx, 0.0))
-        for a in range(3):
-            for b in range(3):
-                g[1 + a, 3 + b] = sy * ci * nmat[a][b]
-                g[1 + a, 9 + b] = sy * cj * nmat[a][b]
-                p_ab = (1.0 if a == b else 0.0) - n[a] * n[b]
-                g[4 + a, 3 + b] = sr * p_ab
-                g[4 + a, 9 + b] = -sr * p_ab
-
-
-@njit(cache=True)
-def affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, bx, by, w):
-    """Fill ``w`` (7,) with sqrt(beta) * affine mode velocities for ``u = (rate_xy y, 0, rate_zy y)``."""
-    # E n with E_xy = E_yx = rate_xy/2, E_zy = E_yz = rate_zy/2
-    enx = 0.5 * rate_xy * ny
-    eny = 0.5 * (rate_xy * nx + rate_zy * nz)
-    enz = 0.5 * rate_zy * ny
-    nen = nx * enx + ny * eny + nz * enz
-    w[:] = 0.0
-    w[0] = math.sqrt(bx) * r * nen
-    sy = math.sqrt(by)
-    w[1] = sy * r * (enx - nen * nx)
-    w[2] = sy * r * (eny - nen * ny)
-    w[3] = sy * r * (enz - nen * nz)
-
-
-@njit(cache=True)
-def assemble_lubrication(pi, pj, sep, dist, gap, radii, delta, cutoff, full, dof,
-                         rate_xy, rate_zy, diag, off, rhs, active):
-    """Add the lubrication resistance of every listed pair within the cut-off.
-
-    ``diag`` (n, dof, dof) gets the i-i and j-j blocks, ``off`` (m, dof, dof) the i-j block
-    (the j-i block is its transpose), ``rhs`` (n * dof,) gets ``-M U_inf`` (the force the affine
-    flow exerts through the pair), ``active`` (m,) is set to 1 for pairs inside the cut-off.
-    """
-    g = np.empty((N_MODES, 2 * dof))
-    w = np.empty(N_MODES)
+def lubrication_coefficients(pi, pj, dist, gap, radii, delta, cutoff, full, coef, active):
+    """Fill ``coef`` (m, 5) with ``(beta_X, beta_Y, beta_R, c_i, c_j)`` per listed pair (zeros beyond
+    the cut-off) and ``active`` (m,) with 1 inside the cut-off."""
     for p in range(pi.shape[0]):
-        off[p, :, :] = 0.0
         if gap[p] >= cutoff:
             active[p] = 0
+            for k in range(5):
+                coef[p, k] = 0.0
             continue
         active[p] = 1
-        i, j = pi[p], pj[p]
-        r = dist[p]
-        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
-        bx, by, br, ci, cj = pair_coefficients(radii[i], radii[j], r, gap[p], delta, full)
-        mode_operator(nx, ny, nz, bx, by, br, ci, cj, dof, g)
-        affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, bx, by, w)
-        nrow = N_MODES if full else 1
-        for a in range(2 * dof):
-            # rhs: -g^T w
-            s = 0.0
-            for k in range(nrow):
-                s += g[k, a] * w[k]
-            if a < dof:
-                rhs[i * dof + a] -= s
-            else:
-                rhs[j * dof + a - dof] -= s
-            for b in range(2 * dof):
-                m_ab = 0.0
-                for k in range(nrow):
-                    m_ab += g[k, a] * g[k, b]
-                if a < dof and b < dof:
-                    diag[i, a, b] += m_ab
-                elif a >= dof and b >= dof:
-                    diag[j, a - dof, b - dof] += m_ab
-                elif a < dof and b >= dof:
-                    off[p, a, b - dof] = m_ab
-
-
-@njit(cache=True)
-def lubrication_forces(pi, pj, sep, dist, gap, radii, delta, cutoff, full, dof,
-                       rate_xy, rate_zy, vel, stress, force_i):
-    """Pair forces, stresslets and dissipation from the solved non-affine velocities ``vel`` (n, dof).
-
-    Adds ``sym(F_i (x) (x_j - x_i))`` to ``stress`` (3, 3) (divide by the volume outside),
-    writes the force on i, ``force_i`` (m, 3) (zero outside the cut-off; the force on j is its
-    negative) and returns the dissipated power ``sum_k beta_k v_k^2`` (total velocities).
-    """
-    g = np.empty((N_MODES, 2 * dof))
-    w = np.empty(N_MODES)
-    diss = 0.0
-    for p in range(pi.shape[0]):
-        force_i[p, 0] = 0.0
-        force_i[p, 1] = 0.0
-        force_i[p, 2] = 0.0
-        if gap[p] >= cutoff:
-            continue
-        i, j = pi[p], pj[p]
-        r = dist[p]
-        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
-        bx, by, br, ci, cj = pair_coefficients(radii[i], radii[j], r, gap[p], delta, full)
-        mode_operator(nx, ny, nz, bx, by, br, ci, cj, dof, g)
-        affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, bx, by, w)
-        nrow = N_MODES if full else 1
-        for k in range(nrow):
-            s = w[k]
-            for b in range(dof):
-                s += g[k, b] * vel[i, b] + g[k, dof + b] * vel[j, b]
-            w[k] = s
-            diss += s * s
-        for a in range(3):
-            f = 0.0
-            for k in range(nrow):
-                f -= g[k, a] * w[k]
-            force_i[p, a] = f
-        for a in range(3):
-            for b in range(3):
-                stress[a, b] += 0.5 * (force_i[p, a] * sep[p, b] + force_i[p, b] * sep[p, a])
-    return diss
+        bx, by, br, ci, cj = pair_coefficients(radii[pi[p]], radii[pj[p]], dist[p], gap[p], delta, full)
+        coef[p, 0] = bx
+        coef[p, 1] = by
+        coef[p, 2] = br
+        coef[p, 3] = ci
+        coef[p, 4] = cj
 
 
 # --- numpy twins (reference for tests) -------------------------------------------------------------

@@ -1,0 +1,150 @@
+"""Pair dissipative modes: the shared machinery of lubrication and implicit contact damping.
+
+A pair interaction that is linear in the velocities is written as up to three frame-invariant
+modes with coefficients ``coef = (beta_X, beta_Y, beta_R, c_i, c_j)`` (see
+:mod:`sim_server.kernels.lubrication`): squeeze ``v_X = n.(U_j - U_i)``, shear
+``v_Y = P (U_j - U_i) + c_i n x Omega_i + c_j n x Omega_j`` and rolling ``v_R = P (Omega_i - Omega_j)``.
+Its resistance is ``M = sum_k beta_k g_k^T g_k`` (symmetric positive semi-definite), it dissipates
+``sum_k beta_k v_k^2`` and exerts ``-M U`` on the pair. In a background flow the mode velocities
+have affine parts ``v_X^inf = r n.E.n``, ``v_Y^inf = r P E n``, ``v_R^inf = 0`` (valid when
+``c_i + c_j = r``), so only the relative affine motion of the pair enters.
+
+Unknowns per particle: ``[U (3), Omega (3)]`` for ``dof = 6``, ``[U (3)]`` for ``dof = 3``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+N_MODES = 7  # rows of the mode operator: 1 squeeze + 3 shear + 3 rolling
+
+
+@njit(cache=True)
+def mode_operator(nx, ny, nz, bx, by, br, ci, cj, dof, g):
+    """Fill ``g`` (7, 2 dof) with the mode rows scaled by sqrt(beta), so that ``M = g^T g``;
+    return the number of rows in use."""
+    g[:, :] = 0.0
+    n = (nx, ny, nz)
+    sx, sy, sr = math.sqrt(bx), math.sqrt(by), math.sqrt(br)
+    for a in range(3):
+        g[0, a] = -sx * n[a]
+        g[0, dof + a] = sx * n[a]
+    if by == 0.0:
+        return 1
+    for a in range(3):
+        for b in range(3):
+            p_ab = (1.0 if a == b else 0.0) - n[a] * n[b]
+            g[1 + a, b] = -sy * p_ab
+            g[1 + a, dof + b] = sy * p_ab
+    if dof == 3:
+        return 4
+    # (n x w)_a = N_ab w_b with N = [[0,-nz,ny],[nz,0,-nx],[-ny,nx,0]]
+    nmat = ((0.0, -nz, ny), (nz, 0.0, -nx), (-ny, nx, 0.0))
+    for a in range(3):
+        for b in range(3):
+            g[1 + a, 3 + b] = sy * ci * nmat[a][b]
+            g[1 + a, 9 + b] = sy * cj * nmat[a][b]
+    if br == 0.0:
+        return 4
+    for a in range(3):
+        for b in range(3):
+            p_ab = (1.0 if a == b else 0.0) - n[a] * n[b]
+            g[4 + a, 3 + b] = sr * p_ab
+            g[4 + a, 9 + b] = -sr * p_ab
+    return 7
+
+
+@njit(cache=True)
+def affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, bx, by, w):
+    """Fill ``w`` (7,) with sqrt(beta) * affine mode velocities for ``u = (rate_xy y, 0, rate_zy y)``."""
+    # E n with E_xy = E_yx = rate_xy/2, E_zy = E_yz = rate_zy/2
+    enx = 0.5 * rate_xy * ny
+    eny = 0.5 * (rate_xy * nx + rate_zy * nz)
+    enz = 0.5 * rate_zy * ny
+    nen = nx * enx + ny * eny + nz * enz
+    w[:] = 0.0
+    w[0] = math.sqrt(bx) * r * nen
+    sy = math.sqrt(by)
+    w[1] = sy * r * (enx - nen * nx)
+    w[2] = sy * r * (eny - nen * ny)
+    w[3] = sy * r * (enz - nen * nz)
+
+
+@njit(cache=True)
+def assemble_modes(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs):
+    """Add every pair's resistance: i-i and j-j blocks to ``diag`` (n, dof, dof), the i-j block to
+    ``off`` (m, dof, dof) (j-i is its transpose), and ``-M U_inf`` to ``rhs`` (n * dof,).
+    Pairs with ``beta_X == 0`` are skipped."""
+    g = np.empty((N_MODES, 2 * dof))
+    w = np.empty(N_MODES)
+    for p in range(pi.shape[0]):
+        if coef[p, 0] == 0.0:
+            continue
+        i, j = pi[p], pj[p]
+        r = dist[p]
+        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
+        nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
+        affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
+        for a in range(2 * dof):
+            s = 0.0
+            for k in range(nrow):
+                s += g[k, a] * w[k]
+            if a < dof:
+                rhs[i * dof + a] -= s
+            else:
+                rhs[j * dof + a - dof] -= s
+            for b in range(2 * dof):
+                m_ab = 0.0
+                for k in range(nrow):
+                    m_ab += g[k, a] * g[k, b]
+                if a < dof and b < dof:
+                    diag[i, a, b] += m_ab
+                elif a >= dof and b >= dof:
+                    diag[j, a - dof, b - dof] += m_ab
+                elif a < dof and b >= dof:
+                    off[p, a, b - dof] += m_ab
+
+
+@njit(cache=True)
+def mode_forces(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, force_i):
+    """Pair forces, stresslets and dissipation from the solved non-affine velocities ``vel`` (n, dof).
+
+    Adds ``sym(F_i (x) (x_j - x_i))`` to ``stress`` (3, 3) (divide by the volume outside), adds the
+    force on i to ``force_i`` (m, 3) (the force on j is its negative) and returns the dissipated
+    power ``sum_k beta_k v_k^2`` in total velocities.
+    """
+    g = np.empty((N_MODES, 2 * dof))
+    w = np.empty(N_MODES)
+    diss = 0.0
+    for p in range(pi.shape[0]):
+        if coef[p, 0] == 0.0:
+            continue
+        i, j = pi[p], pj[p]
+        r = dist[p]
+        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
+        nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
+        affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
+        for k in range(nrow):
+            s = w[k]
+            for b in range(dof):
+                s += g[k, b] * vel[i, b] + g[k, dof + b] * vel[j, b]
+            w[k] = s
+            diss += s * s
+        f0 = 0.0
+        f1 = 0.0
+        f2 = 0.0
+        for k in range(nrow):
+            f0 -= g[k, 0] * w[k]
+            f1 -= g[k, 1] * w[k]
+            f2 -= g[k, 2] * w[k]
+        force_i[p, 0] += f0
+        force_i[p, 1] += f1
+        force_i[p, 2] += f2
+        f = (f0, f1, f2)
+        d = (sep[p, 0], sep[p, 1], sep[p, 2])
+        for a in range(3):
+            for b in range(3):
+                stress[a, b] += 0.5 * (f[a] * d[b] + f[b] * d[a])
+    return diss

@@ -1,0 +1,139 @@
+"""Contacts: Coulomb limit, sliding, tangent-plane springs under rotation, torque sign, twins."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_server.kernels import contacts as ck
+
+
+def _arrays(sep, ai, aj):
+    sep = np.asarray(sep, float)[None, :]
+    return np.array([0]), np.array([1]), sep, np.linalg.norm(sep, axis=1), np.array([ai, aj], float)
+
+
+def _forces(sep, ai, aj, kn, kt, spring, dof=6):
+    pi, pj, s, r, radii = _arrays(sep, ai, aj)
+    rhs = np.zeros(2 * dof)
+    stress = np.zeros((3, 3))
+    f = np.zeros((1, 3))
+    e, nc, mo = ck.contact_forces(pi, pj, s, r, radii, kn, kt, dof, np.asarray(spring, float)[None, :],
+                                  rhs, stress, f)
+    return rhs.reshape(2, dof), stress, e, nc, mo
+
+
+def test_normal_force_repulsive_and_newton():
+    kn = 1000.0
+    sep = np.array([0, 1.98, 0])  # overlap 0.02 between two unit spheres
+    gen, stress, e, nc, mo = _forces(sep, 1, 1, kn, 0.0, np.zeros(3))
+    np.testing.assert_allclose(gen[0, :3], [0, -kn * 0.02, 0], atol=1e-12)
+    np.testing.assert_allclose(gen[1, :3], -gen[0, :3])
+    assert nc == 1 and mo == pytest.approx(0.02) and e == pytest.approx(0.5 * kn * 0.02**2)
+    assert -np.trace(stress) > 0  # repulsion gives positive pressure
+
+
+def test_torque_sign_is_r_cross_f_at_contact_point():
+    """Spring pulling i along +x at its top (n = +y): torque on i is (a_i n) x F = -a_i F z."""
+    kt = 500.0
+    ai, aj = 1.0, 1.4
+    r = 2.39
+    sep = np.array([0, r, 0])
+    u = np.array([1e-3, 0, 0])
+    gen, _, _, _, _ = _forces(sep, ai, aj, 1e4, kt, u)
+    li, lj = r * ai / (ai + aj), r * aj / (ai + aj)
+    ft = kt * u
+    np.testing.assert_allclose(gen[0, :3] - gen[0, :3] * [0, 1, 0], ft, atol=1e-12)  # tangential part on i
+    np.testing.assert_allclose(gen[0, 3:], np.cross(li * np.array([0, 1, 0]), ft), atol=1e-12)
+    np.testing.assert_allclose(gen[1, 3:], np.cross(-lj * np.array([0, 1, 0]), -ft), atol=1e-12)
+    assert gen[0, 5] < 0
+    # twin
+    f, ti, tj = ck.contact_pair_np(sep, ai, aj, 1e4, kt, u)
+    np.testing.assert_allclose(gen[0, :3], f)
+    np.testing.assert_allclose(gen[0, 3:], ti)
+    np.testing.assert_allclose(gen[1, 3:], tj)
+    # total angular momentum of the contact is conserved
+    total = gen[0, 3:] + gen[1, 3:] + np.cross(sep, gen[1, :3])
+    np.testing.assert_allclose(total, 0, atol=1e-12)
+
+
+def _prepare(spring, sep, ai, aj, kn, kt, mu):
+    pi, pj, s, r, radii = _arrays(sep, ai, aj)
+    u = np.asarray(spring, float)[None, :].copy()
+    sl = np.zeros(1, np.int8)
+    d = ck.prepare_springs(pi, pj, s, r, radii, kn, kt, mu, u, sl)
+    return u[0], bool(sl[0]), d
+
+
+def test_coulomb_limit_and_sliding():
+    kn, kt, mu = 1e4, 5e3, 0.5
+    sep = np.array([1.99, 0, 0])
+    overlap = 0.01
+    limit = mu * kn * overlap / kt  # largest |u|
+    u, sliding, d = _prepare([0, 0.5 * limit, 0], sep, 1, 1, kn, kt, mu)
+    assert not sliding and d == 0 and np.linalg.norm(u) == pytest.approx(0.5 * limit)
+    u, sliding, d = _prepare([0, 3 * limit, 0], sep, 1, 1, kn, kt, mu)
+    assert sliding
+    assert kt * np.linalg.norm(u) == pytest.approx(mu * kn * overlap)
+    assert d == pytest.approx(0.5 * kt * ((3 * limit) ** 2 - limit**2))
+    twin = ck.coulomb_clip_np([0, 3 * limit, 0], sep, 1, 1, kn, kt, mu)
+    np.testing.assert_allclose(u, twin[0])
+    assert twin[1] and twin[2] == pytest.approx(d)
+    # mu = 0: no tangential load survives; open contact: reset
+    u, _, _ = _prepare([0, 1e-4, 0], sep, 1, 1, kn, kt, 0.0)
+    assert not u.any()
+    u, _, _ = _prepare([0, 1e-4, 0], np.array([2.01, 0, 0]), 1, 1, kn, kt, mu)
+    assert not u.any()
+
+
+def test_spring_follows_rigid_rotation_in_tangent_plane():
+    """Rotate a contacting pair rigidly about z in many small steps: the spring stays in the tangent
+    plane, keeps its length, and turns with the pair."""
+    kn, kt, mu = 1e4, 5e3, 1.0
+    ai, aj = 1.0, 1.4
+    r = 2.38
+    omega = 1.0
+    u = np.array([0.0, 2e-4, 3e-4])  # tangent to n = x
+    steps, total_angle = 2000, 0.5 * math.pi
+    dt = total_angle / omega / steps
+    length0 = np.linalg.norm(u)
+    for k in range(steps + 1):
+        ang = omega * k * dt
+        n = np.array([math.cos(ang), math.sin(ang), 0.0])
+        sep = r * n
+        u, sliding, _ = _prepare(u, sep, ai, aj, kn, kt, mu)
+        assert not sliding
+        assert abs(u @ n) < 1e-12
+        if k == steps:
+            break
+        # rigid rotation about z: velocities w x x, angular velocities w; no slip
+        vel = np.zeros((2, 6))
+        x_i, x_j = np.zeros(3), sep
+        w = np.array([0, 0, omega])
+        vel[0, :3], vel[1, :3] = np.cross(w, x_i), np.cross(w, x_j)
+        vel[0, 3:], vel[1, 3:] = w, w
+        pi, pj, s, rr, radii = _arrays(sep, ai, aj)
+        slip = np.zeros((1, 4))
+        vmax = ck.slip_velocities(pi, pj, s, rr, radii, 6, vel, np.zeros(3), 0.0, 0.0, slip)
+        assert vmax < 1e-12
+        spring = u[None, :].copy()
+        ck.advance_springs(pi, pj, s, rr, radii, spring, slip, dt)
+        u = spring[0]
+    assert np.linalg.norm(u) == pytest.approx(length0, rel=1e-9)
+    # after a quarter turn about z the y component has turned into -x, z is unchanged
+    np.testing.assert_allclose(u, [-2e-4, 0.0, 3e-4], atol=2e-6)
+
+
+def test_spin_about_normal_turns_spring():
+    """Both spheres spinning about n (rigid twist): the spring turns about n with them."""
+    sep = np.array([2.0 - 1e-3, 0, 0])
+    u = np.array([0, 1e-4, 0])
+    vel = np.zeros((2, 6))
+    vel[:, 3] = 2.0  # spin about x
+    pi, pj, s, rr, radii = _arrays(sep, 1, 1)
+    slip = np.zeros((1, 4))
+    ck.slip_velocities(pi, pj, s, rr, radii, 6, vel, np.zeros(3), 0.0, 0.0, slip)
+    spring = u[None, :].copy()
+    ck.advance_springs(pi, pj, s, rr, radii, spring, slip, 1e-3)
+    np.testing.assert_allclose(spring[0], [0, 1e-4, 2e-3 * 1e-4], rtol=1e-9, atol=1e-15)

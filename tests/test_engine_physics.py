@@ -1,0 +1,148 @@
+"""Whole-engine physics: Lees-Edwards invariance, force balance, energy balance, rate independence,
+determinism, and stress signs. Small systems, real engine."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim_server.geometry import le_shift
+from sim_server.simulation import build_engine, simulate
+
+from conftest import small_scene
+
+TINY = {"system.n": 40, "system.phi": 0.45, "run.preshear": 0.0}
+
+
+def _two_particle_engine(make_engine, pos, radii, box, **sets):
+    return make_engine("steady-shear", positions=pos, radii=radii, box=box, **sets)
+
+
+@pytest.mark.parametrize("strains", [(0.31, 0.0), (0.0, 0.27), (0.45, -0.6)])
+def test_pair_across_lees_edwards_boundary_feels_the_same(make_engine, strains):
+    """A pair straddling the y boundary gets the same velocities and stress as inside the box."""
+    box = np.array([14.0, 14.0, 14.0])
+    radii = np.array([1.0, 1.4])
+    s = np.array([0.5, 2.2, -0.7])
+    s *= 2.395 / np.linalg.norm(s)  # overlapping by 0.005
+    inside = np.array([[5.0, 5.0, 5.0], [5.0, 5.0, 5.0] + s])
+    shift = le_shift(box, *strains)
+    x_i = np.array([3.0, 13.2, 9.0])
+    x_j = x_i + s - np.array([shift[0], box[1], shift[1]])  # image below the top boundary
+    straddle = np.array([x_i, x_j])
+    results = []
+    for pos in (inside, straddle):
+        eng = _two_particle_engine(make_engine, pos, radii, box, **{"protocol.name": "SO", "protocol.omega": 1.0})
+        eng.strain_xy, eng.strain_zy = strains
+        eng.time = 0.7
+        eng._update_pairs()
+        assert eng.pairs.pi.size == 1
+        ev = eng.evaluate(eng.pos, eng.strain_xy, eng.strain_zy, eng.time)
+        results.append(ev)
+    a, b = results
+    assert abs(a.rate_zy) > 0.1  # the cross flow is really on
+    np.testing.assert_allclose(a.vel, b.vel, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(a.stress_hydro, b.stress_hydro, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(a.stress_contact, b.stress_contact, rtol=1e-9, atol=1e-12)
+    assert a.contacts == 1 and np.abs(a.stress_contact).max() > 0
+
+
+def test_forces_sum_to_zero_and_matrix_spd(make_engine):
+    from sim_server.kernels.blocks import to_dense_np
+
+    eng = make_engine(**{**TINY, "system.n": 30})
+    for _ in range(3):
+        eng.step()
+    f = eng.frame
+    eng.evaluate(eng.pos, eng.strain_xy, eng.strain_zy, eng.time)
+    rhs = f.rhs.reshape(eng.n, eng.dof)
+    assert np.abs(rhs[:, :3].sum(axis=0)).max() < 1e-9 * np.abs(rhs).max()
+    a = to_dense_np(f.diag, f.off, f.pi, f.pj)
+    np.testing.assert_allclose(a, a.T, atol=1e-9 * np.abs(a).max())
+    assert np.linalg.eigvalsh(a).min() > 0
+
+
+def test_energy_balance_over_a_steady_stretch(make_engine):
+    """Power input by the flow = lubrication + drag + sliding dissipation + change of spring energy.
+
+    Euler steps make the spring-energy update first order in dt, so the balance closes to O(dt);
+    with disp_max = 1e-3 we ask for 1.5 % over a stretch that dissipates thousands of energy units.
+    """
+    eng = make_engine(**{"system.n": 60, "system.phi": 0.5})
+    for _ in range(400):  # leave the start-up transient
+        eng.step()
+    power = dissipated = slid = 0.0
+    dt, ev, _ = eng.step()
+    e0 = ev.elastic
+    for _ in range(1500):
+        power += (ev.stress_hydro[0, 1] + ev.stress_contact[0, 1]) * ev.rate_xy * dt
+        dissipated += (ev.diss_lub + ev.diss_drag + ev.diss_contact) * dt
+        dt, ev, s = eng.step()
+        slid += s / eng.volume
+    balance = dissipated + slid + (ev.elastic - e0)
+    assert slid > 0  # frictional sliding really happens in this stretch
+    assert balance == pytest.approx(power, rel=0.015)
+
+
+def test_energy_balance_midpoint_closes_better(make_engine):
+    eng = make_engine(**{"system.n": 60, "system.phi": 0.5, "run.integrator": "midpoint",
+                         "physics.contacts.mu": 0.0})
+    for _ in range(200):
+        eng.step()
+    power = dissipated = 0.0
+    dt, ev, _ = eng.step()
+    e0 = ev.elastic
+    for _ in range(800):
+        power += (ev.stress_hydro[0, 1] + ev.stress_contact[0, 1]) * ev.rate_xy * dt
+        dissipated += (ev.diss_lub + ev.diss_drag + ev.diss_contact) * dt
+        dt, ev, _ = eng.step()
+    assert dissipated + (ev.elastic - e0) == pytest.approx(power, rel=0.005)
+
+
+def test_stress_signs_in_steady_shear():
+    """Presheared steady shear: sigma_xy above the solvent's, and a positive particle pressure
+    (from an isotropic start the hydrodynamic pressure is ~0 and needs strain to build up)."""
+    res = simulate(small_scene(**{**TINY, "system.n": 60, "run.preshear": 0.3, "run.strain": 0.2,
+                                  "run.sample_every": 0.05}))
+    for row in res.rows:
+        assert row["sigma_xy"] > 1.0  # more than the solvent alone
+        assert row["sigma_xy_hydro"] > 0
+        assert row["eta_r"] == pytest.approx(row["sigma_xy"] / row["rate_xy"])
+    assert np.mean([row["pressure"] for row in res.rows]) > 0
+
+
+def test_rate_independence_with_stiff_contacts():
+    """Hard-sphere limit: eta_r is the same at rate 1 and rate 0.1 (stiff kn, same initial state)."""
+    base = {"system.n": 50, "system.phi": 0.5, "run.preshear": 0.0, "run.strain": 0.3,
+            "run.sample_every": 0.05, "physics.contacts.kn": 1e5, "physics.contacts.kt": 5e4}
+    etas = []
+    for rate in (1.0, 0.1):
+        res = simulate(small_scene(**base, **{"protocol.rate": rate}))
+        etas.append(np.array([r["eta_r"] for r in res.rows]))
+    fast, slow = etas
+    assert np.all(np.isfinite(fast)) and np.all(np.isfinite(slow))
+    # same trajectory in strain up to the (tiny) softness: window by window within 5 %
+    np.testing.assert_allclose(slow, fast, rtol=0.05)
+
+
+def test_determinism_bit_for_bit():
+    sets = {**TINY, "run.strain": 0.05, "run.sample_every": 0.01}
+    a = simulate(small_scene(**sets)).rows
+    b = simulate(small_scene(**sets)).rows
+    assert len(a) == len(b) > 0
+    for ra, rb in zip(a, b):
+        for k in ra:
+            assert (ra[k] == rb[k]) or (np.isnan(ra[k]) and np.isnan(rb[k])), k
+
+
+def test_absent_effects_cost_nothing(make_engine):
+    """No lubrication: no off-diagonal blocks and no iterative solve; no friction: no springs;
+    no rotation: 3 unknowns per particle."""
+    eng = make_engine(**{**TINY, "physics.lubrication": "false"})
+    dt, ev, _ = eng.step()
+    assert eng.lub is None and eng.frame.off is None and ev.iterations == 0
+    eng = make_engine(**{**TINY, "physics.contacts.mu": 0.0})
+    eng.step()
+    assert not eng.contacts.frictional and eng.contacts.spring.size == 0
+    eng = make_engine(**{**TINY, "physics.rotation": "false"})
+    dt, ev, _ = eng.step()
+    assert eng.dof == 3 and ev.vel.shape == (40, 3)

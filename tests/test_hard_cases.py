@@ -1,0 +1,86 @@
+"""Hard cases that must stay numerically stable: no NaN, finite stress, small overlaps."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim_server.packing import random_packing
+from sim_server.simulation import build_engine, simulate
+
+from conftest import small_scene, two_sphere_system
+
+FIELDS = ("sigma_xy", "sigma_zy", "pressure", "eta_r", "dt", "max_overlap")
+
+
+def _assert_stable(rows, overlap_limit):
+    assert rows, "no samples"
+    for row in rows:
+        for k in FIELDS:
+            if k == "eta_r" and abs(row["rate_xy"]) < 1e-12:
+                continue
+            assert np.isfinite(row[k]), (k, row)
+        assert row["dt"] > 0
+        assert row["max_overlap"] < overlap_limit, row["max_overlap"]
+
+
+def test_phi_062_steady_shear():
+    """The densest state asked for, sheared: stiff contacts keep overlaps below 3 % of a."""
+    res = simulate(small_scene(**{"system.n": 60, "system.phi": 0.62, "run.preshear": 0.0, "run.strain": 0.03,
+                                  "run.sample_every": 0.01, "physics.contacts.kn": 1e5,
+                                  "physics.contacts.kt": 5e4}))
+    _assert_stable(res.rows, 0.03)
+    assert res.rows[-1]["eta_r"] > 50  # a dense frictional paste, far above the solvent
+
+
+def test_initially_overlapping_state_relaxes():
+    """Start from a packing compressed by 2 % (overlaps ~6 % of a): stiff contacts push them apart
+    without blowing up, while sheared."""
+    pk = random_packing(50, 0.5, seed=3)
+    box = pk.box * 0.98
+    pos = pk.positions * 0.98
+    scene = small_scene(**{"system.n": 50, "run.preshear": 0.0, "run.strain": 0.05, "run.sample_every": 0.005,
+                           "physics.contacts.kn": 1e5, "physics.contacts.kt": 5e4})
+    eng = build_engine(scene, pos, pk.radii, box)
+    res = simulate(scene, engine=eng)
+    first, last = res.rows[0]["max_overlap"], res.rows[-1]["max_overlap"]
+    assert first > 0.03  # really overlapping at the start
+    _assert_stable(res.rows, 0.2)
+    assert last < 0.8 * first  # relaxing, not growing (a compressed network unjams by rearranging)
+
+
+@pytest.mark.parametrize("mu", [0.0, 1.0])
+def test_so_at_reduced_frequency_50(mu):
+    res = simulate(small_scene("so", **{"system.n": 40, "system.phi": 0.5, "protocol.omega": 50.0,
+                                        "run.preshear": 0.0, "run.strain": 0.01, "run.sample_every": 0.002,
+                                        "physics.contacts.mu": mu}))
+    _assert_stable(res.rows, 0.05)
+    # the cross shear really oscillates fast: about 8 cycles over 0.01 strain
+    zy = np.array([r["strain_zy"] for r in res.rows])
+    assert np.abs(zy).max() <= 0.0101
+    assert np.abs([r["rate_zy"] for r in res.rows]).max() > 0.1
+
+
+@pytest.mark.parametrize("mu", [0.0, 1.0])
+def test_dense_shear_with_and_without_friction(mu):
+    res = simulate(small_scene(**{"system.n": 50, "system.phi": 0.56, "run.preshear": 0.0, "run.strain": 0.05,
+                                  "run.sample_every": 0.01, "physics.contacts.mu": mu}))
+    _assert_stable(res.rows, 0.05)
+    if mu == 0.0:
+        assert all(r["sliding_fraction"] == 0 for r in res.rows)
+
+
+def test_two_particles_driven_to_minimum_gap(make_engine):
+    """Two spheres on the compressional axis of shear flow, starting below the regularisation gap:
+    they are squeezed, stay finite, never overlap much, and the lubrication stress stays bounded."""
+    pos, radii, box = two_sphere_system(1.0, 1.4, 1e-5, direction=(1.0, -1.0, 0.0), box=20.0)
+    eng = make_engine(positions=pos, radii=radii, box=box,
+                      **{"run.preshear": 0.0, "physics.contacts.kn": 1e4, "physics.contacts.kt": 5e3})
+    gaps = []
+    for _ in range(3000):
+        dt, ev, _ = eng.step()
+        assert np.isfinite(ev.vel).all() and np.isfinite(ev.stress_hydro).all() and dt > 0
+        gaps.append(float(eng.frame.gap[0]))
+    gaps = np.array(gaps)
+    assert gaps.min() > -0.01  # at most 0.6 % overlap of the pair
+    assert gaps.min() < 1e-3  # really driven to (or into) the minimum gap
+    assert eng.strain_xy > 0.1

@@ -137,3 +137,49 @@ def test_spin_about_normal_turns_spring():
     spring = u[None, :].copy()
     ck.advance_springs(pi, pj, s, rr, radii, spring, slip, 1e-3)
     np.testing.assert_allclose(spring[0], [0, 1e-4, 2e-3 * 1e-4], rtol=1e-9, atol=1e-15)
+
+
+def test_implicit_damping_is_spring_times_dt():
+    """The backward-Euler part of a sticking contact: kn dt along n, kt dt on the contact slip mode
+    (lever arms summing to r), nothing tangential when sliding; symmetric PSD, rigid-motion free."""
+    from sim_server.kernels.blocks import to_dense_np
+    from sim_server.kernels.modes import assemble_modes, mode_matrix_np
+
+    kn, kt, dt = 2e5, 1e5, 3e-4
+    ai, aj = 1.0, 1.4
+    sep = np.array([0.3, 2.3, -0.4])
+    sep *= 2.39 / np.linalg.norm(sep)
+    pi, pj, s, r, radii = _arrays(sep, ai, aj)
+    for sliding, by in ((0, kt * dt), (1, 0.0)):
+        coef = np.zeros((1, 5))
+        ck.damping_coefficients(pi, pj, r, radii, kn, kt, dt, np.array([sliding], np.int8), coef)
+        li, lj = r[0] * ai / (ai + aj), r[0] * aj / (ai + aj)
+        np.testing.assert_allclose(coef[0], [kn * dt, by, 0.0, li, lj])
+        diag, off, rhs = np.zeros((2, 6, 6)), np.zeros((1, 6, 6)), np.zeros(12)
+        assemble_modes(pi, pj, s, r, coef, 6, 0.0, 0.0, diag, off, rhs)
+        m = to_dense_np(diag, off, pi, pj)
+        np.testing.assert_allclose(m, mode_matrix_np(sep, coef[0]), rtol=1e-12, atol=1e-9)
+        w = np.array([0.2, -1.0, 0.5])
+        rigid = np.concatenate([np.cross(w, np.zeros(3)), w, np.cross(w, sep), w])
+        assert np.abs(m @ rigid).max() < 1e-9 * np.abs(m).max()
+    # the tangential dashpot is exactly the spring's response to the contact slip over dt
+    vel = np.zeros((2, 6))
+    vel[1, 0] = 0.7  # j slides along x relative to i
+    slip = np.zeros((1, 4))
+    ck.slip_velocities(pi, pj, s, r, radii, 6, vel, np.zeros(3), 0.0, 0.0, slip)
+    coef = np.zeros((1, 5))
+    ck.damping_coefficients(pi, pj, r, radii, kn, kt, dt, np.zeros(1, np.int8), coef)
+    gen = -mode_matrix_np(sep, coef[0]) @ vel.reshape(-1)
+    n = sep / np.linalg.norm(sep)
+    expected_t = kt * dt * slip[0, :3]
+    expected_n = kn * dt * (n @ vel[1, :3]) * n
+    np.testing.assert_allclose(gen[0:3], expected_t + expected_n, rtol=1e-10, atol=1e-12)
+
+
+def test_contact_only_steps_stay_below_explicit_stability_limit():
+    from sim_server.effects import Contacts
+
+    c = Contacts(kn=1e4, kt=5e3, mu=1.0)
+    limit = c.explicit_time_limit(6 * math.pi)
+    # explicit Euler on a spring against drag zeta is stable for dt < 2 zeta / k (relative motion: zeta/2)
+    assert limit <= 0.5 * 6 * math.pi / c.kn + 1e-18

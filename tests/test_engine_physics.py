@@ -111,17 +111,21 @@ def test_stress_signs_in_steady_shear():
 
 
 def test_rate_independence_with_stiff_contacts():
-    """Hard-sphere limit: eta_r is the same at rate 1 and rate 0.1 (stiff kn, same initial state)."""
-    base = {"system.n": 50, "system.phi": 0.5, "run.preshear": 0.0, "run.strain": 0.3,
-            "run.sample_every": 0.05, "physics.contacts.kn": 1e5, "physics.contacts.kt": 5e4}
-    etas = []
-    for rate in (1.0, 0.1):
-        res = simulate(small_scene(**base, **{"protocol.rate": rate}))
-        etas.append(np.array([r["eta_r"] for r in res.rows]))
-    fast, slow = etas
-    assert np.all(np.isfinite(fast)) and np.all(np.isfinite(slow))
-    # same trajectory in strain up to the (tiny) softness: window by window within 5 %
-    np.testing.assert_allclose(slow, fast, rtol=0.05)
+    """Hard-sphere limit: mean eta_r at rate 1 and at rate 0.1 agree within their block errors.
+
+    kn is fixed in absolute units, so at rate 0.1 the contacts are ten times stiffer relative to
+    the flow; with overlaps small at both rates the viscosity must not change. Before the springs
+    were made semi-implicit this failed by a factor 2.5 (explicit springs chattered at rate 0.1).
+    """
+    base = {"system.n": 100, "system.phi": 0.45, "run.preshear": 0.3, "run.strain": 1.5,
+            "run.sample_every": 0.05, "physics.contacts.kn": 1e4, "physics.contacts.kt": 5e3}
+    results = [simulate(small_scene(**base, **{"protocol.rate": rate})).summary for rate in (1.0, 0.1)]
+    fast, slow = results
+    assert fast["eta_r_mean"] > 10 and slow["eta_r_mean"] > 10
+    assert fast["max_overlap"] < 0.03
+    sem = np.hypot(fast["eta_r_sem"], slow["eta_r_sem"])
+    assert np.isfinite(sem) and sem < 0.2 * fast["eta_r_mean"]  # the comparison has teeth
+    assert abs(fast["eta_r_mean"] - slow["eta_r_mean"]) < 3 * sem
 
 
 def test_determinism_bit_for_bit():

@@ -8,6 +8,7 @@ import pytest
 
 from sim_server.kernels import lubrication as lub
 from sim_server.kernels.blocks import to_dense_np
+from sim_server.kernels.modes import assemble_modes, mode_forces
 
 RNG = np.random.default_rng(42)
 
@@ -24,14 +25,20 @@ def _pair_arrays(sep, ai, aj):
     return (np.array([0]), np.array([1]), sep, r, gap, np.array([ai, aj], float))
 
 
+def _coef(pi, pj, r, gap, radii, delta, cutoff, full):
+    coef = np.zeros((1, 5))
+    act = np.zeros(1, np.int8)
+    lub.lubrication_coefficients(pi, pj, r, gap, radii, delta, cutoff, full, coef, act)
+    return coef, act
+
+
 def _assemble(sep, ai, aj, delta=1e-3, cutoff=0.5, full=True, dof=6, rates=(0.0, 0.0)):
     pi, pj, s, r, gap, radii = _pair_arrays(sep, ai, aj)
     diag = np.zeros((2, dof, dof))
     off = np.zeros((1, dof, dof))
     rhs = np.zeros(2 * dof)
-    act = np.zeros(1, np.int8)
-    lub.assemble_lubrication(pi, pj, s, r, gap, radii, delta, cutoff, full, dof, rates[0], rates[1],
-                             diag, off, rhs, act)
+    coef, act = _coef(pi, pj, r, gap, radii, delta, cutoff, full)
+    assemble_modes(pi, pj, s, r, coef, dof, rates[0], rates[1], diag, off, rhs)
     return to_dense_np(diag, off, pi, pj), rhs, act
 
 
@@ -39,8 +46,8 @@ def _forces(sep, ai, aj, vel, delta=1e-3, full=True, dof=6, rates=(0.0, 0.0)):
     pi, pj, s, r, gap, radii = _pair_arrays(sep, ai, aj)
     stress = np.zeros((3, 3))
     f = np.zeros((1, 3))
-    d = lub.lubrication_forces(pi, pj, s, r, gap, radii, delta, 0.5, full, dof, rates[0], rates[1],
-                               np.asarray(vel, float), stress, f)
+    coef, _ = _coef(pi, pj, r, gap, radii, delta, 0.5, full)
+    d = mode_forces(pi, pj, s, r, coef, dof, rates[0], rates[1], np.asarray(vel, float), stress, f)
     return f[0], stress, d
 
 
@@ -154,6 +161,7 @@ def test_cutoff_and_regularisation():
     assert act[0] == 0 and not m[:6, 6:].any()
     # overlapping pair: coefficients stay at their h = 0 value, finite
     bx, by, br, ci, cj = lub.pair_coefficients(1.0, 1.0, 1.99, -0.01, 1e-3, True)
+    np.testing.assert_allclose([bx, by, br, ci, cj], lub.pair_coefficients_np(1.0, 1.0, 1.99, -0.01, 1e-3))
     assert bx == pytest.approx(6 * math.pi * 0.25 / 1e-3)
     assert by == pytest.approx(math.pi * math.log(1e3))
     assert all(np.isfinite([bx, by, br, ci, cj])) and ci + cj == pytest.approx(1.99)

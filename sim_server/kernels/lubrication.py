@@ -124,23 +124,13 @@ def pair_coefficients_np(ai, aj, r, gap, delta, full=True):
 
 
 def pair_resistance_np(sep, ai, aj, delta=1e-3, full=True, dof=6):
-    """The pair's resistance matrix ``M`` ((2 dof, 2 dof)) built from explicit mode vectors."""
+    """The pair's lubrication resistance ``M`` ((2 dof, 2 dof)) from explicit mode vectors."""
+    from .modes import mode_matrix_np
+
     sep = np.asarray(sep, dtype=float)
     r = np.linalg.norm(sep)
-    n = sep / r
     gap = 2 * (r - ai - aj) / (ai + aj)
-    bx, by, br, ci, cj = pair_coefficients_np(ai, aj, r, gap, delta, full)
-    proj = np.eye(3) - np.outer(n, n)
-    cross = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
-    zero = np.zeros((3, 3))
-    gx = np.concatenate([-n, np.zeros(3), n, np.zeros(3)])[None, :]
-    gy = np.hstack([-proj, ci * cross, proj, cj * cross])
-    gr = np.hstack([zero, proj, zero, -proj])
-    m = bx * gx.T @ gx + (by * gy.T @ gy + br * gr.T @ gr if full else 0.0)
-    if dof == 3:
-        keep = [0, 1, 2, 6, 7, 8]
-        m = m[np.ix_(keep, keep)]
-    return m
+    return mode_matrix_np(sep, pair_coefficients_np(ai, aj, r, gap, delta, full), dof)
 
 
 def jeffrey_onishi_matrix_np(sep, ai, aj, delta=1e-3):

@@ -148,3 +148,22 @@ def mode_forces(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, for
             for b in range(3):
                 stress[a, b] += 0.5 * (f[a] * d[b] + f[b] * d[a])
     return diss
+
+
+def mode_matrix_np(sep, coef, dof=6) -> np.ndarray:
+    """Numpy twin of the pair resistance built by :func:`assemble_modes`: ``M`` (2 dof, 2 dof)
+    from explicit mode vectors, for ``coef = (beta_X, beta_Y, beta_R, c_i, c_j)``."""
+    sep = np.asarray(sep, dtype=float)
+    n = sep / np.linalg.norm(sep)
+    bx, by, br, ci, cj = coef
+    proj = np.eye(3) - np.outer(n, n)
+    cross = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
+    zero = np.zeros((3, 3))
+    gx = np.concatenate([-n, np.zeros(3), n, np.zeros(3)])[None, :]
+    gy = np.hstack([-proj, ci * cross, proj, cj * cross])
+    gr = np.hstack([zero, proj, zero, -proj])
+    m = bx * gx.T @ gx + by * gy.T @ gy + br * gr.T @ gr
+    if dof == 3:
+        keep = [0, 1, 2, 6, 7, 8]
+        m = m[np.ix_(keep, keep)]
+    return m

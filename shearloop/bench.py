@@ -238,16 +238,16 @@ def time_steps(engine, steps: int, warmup: int = 3, label: str = "", phi: float 
     return t.stats()
 
 
-def time_interleaved(timers: Sequence[StepTimer], steps: int, rounds: int,
+def time_interleaved(timers: Sequence[StepTimer], steps: int, rounds: int | None = None,
                      on_block: Callable[[StepTimer, float], None] | None = None) -> bool:
-    """Time ``steps`` steps of every timer, split into ``rounds`` round-robin blocks.
+    """Time ``steps`` steps of every timer, split into ``rounds`` round-robin blocks (default: one step each).
 
     Interleaving spreads slow drifts of the machine (other processes, clock changes) over all
     configurations alike, so their ratios stay meaningful. ``on_block(timer, fraction)`` is called
     after each block with the fraction of that timer's steps it covered. Returns False if
     interrupted (Ctrl-C): the timers keep what they measured so far.
     """
-    rounds = max(1, min(rounds, steps))
+    rounds = steps if rounds is None else max(1, min(rounds, steps))
     sizes = [steps // rounds + (1 if r < steps % rounds else 0) for r in range(rounds)]
     try:
         for k in sizes:
@@ -321,7 +321,7 @@ def _finish(timers: Sequence[StepTimer]) -> list[StepStats]:
 
 
 def bench_step(ns: Sequence[int], phi: float = 0.55, steps: int = 30, warmup: int = 3,
-               preshear: float = 0.0, rounds: int = 5,
+               preshear: float = 0.0, rounds: int | None = None,
                on_block: Callable[[StepTimer, float], None] | None = None,
                scene_name: str = "steady-shear") -> StepBench:
     """Time ``steps`` steps of ``scene_name`` at each N (interleaved in ``rounds`` blocks).
@@ -377,7 +377,7 @@ class EffectsBench:
 
 
 def bench_effects(n: int = 500, phi: float = 0.55, steps: int = 30, warmup: int = 3, preshear: float = 0.0,
-                  rounds: int = 5, on_block: Callable[[StepTimer, float], None] | None = None,
+                  rounds: int | None = None, on_block: Callable[[StepTimer, float], None] | None = None,
                   configs: Sequence[tuple[str, list[str]]] = EFFECT_CONFIGS) -> EffectsBench:
     """Full physics and each effect removed in turn, from one shared packing, timed interleaved."""
     from sim_server.packing import random_packing
@@ -532,7 +532,8 @@ def effects_table(stats: Sequence[StepStats]) -> str:
                "CPU ratio", "median dt", "steps/strain", "est. wall s/strain", "mean CG it"]
     rows = [[s.label, " ".join(s.overrides) or "-", str(s.pairs), _g(s.median_ms, ".2f"),
              _g(s.median_s / base, ".3f"), _g(s.median_cpu_ms, ".2f"),
-             _g(float(np.median(s.cpu)) / base_cpu if base_cpu > 0 else math.nan, ".3f"), _g(s.median_dt, ".3e"), _g(s.steps_per_strain, ".0f"),
+             _g(float(np.median(s.cpu)) / base_cpu if base_cpu > 0 else math.nan, ".3f"),
+             _g(s.median_dt, ".3e"), _g(s.steps_per_strain, ".0f"),
              _g(s.wall_s_per_strain, ".1f"), _g(s.mean_cg, ".1f")] for s in stats]
     return format_table(headers, rows, left=2)
 
@@ -540,11 +541,13 @@ def effects_table(stats: Sequence[StepStats]) -> str:
 def lfdem_table(runs: Sequence[WindowRun]) -> str:
     ref = LFDEM_REFERENCE_S_PER_STRAIN
     headers = ["integrator", "timed strain", "steps", "wall s", "median ms/step", "steps/strain",
-               "CPU s/strain", "wall s/strain", "LF_DEM s/strain", "ratio ours/LF_DEM", "speed-up"]
+               "CPU s/strain", "wall s/strain", "LF_DEM s/strain", "ratio ours/LF_DEM", "speed-up",
+               "CPU ratio"]
     rows = [[r.integrator, _g(r.strain, ".3f"), str(r.steps), _g(r.wall_s, ".1f"), _g(r.median_ms, ".2f"),
              _g(r.steps_per_strain, ".0f"), _g(r.cpu_s_per_strain, ".1f"), _g(r.wall_s_per_strain, ".1f"),
              f"~{ref:.0f}",
-             _g(r.wall_s_per_strain / ref, ".3f"), _g(ref / r.wall_s_per_strain, ".1f") + "x"] for r in runs]
+             _g(r.wall_s_per_strain / ref, ".3f"), _g(ref / r.wall_s_per_strain, ".1f") + "x",
+             _g(r.cpu_s_per_strain / ref, ".3f")] for r in runs]
     return format_table(headers, rows, left=1)
 
 

@@ -109,6 +109,19 @@ def _positive_float(text: str) -> float:
 # parser
 # ---------------------------------------------------------------------------------------------
 
+#: modules that add top-level commands / ``bench`` subcommands through ``register(subparsers)``;
+#: each sets ``func(args) -> int`` as the command's handler
+COMMAND_MODULES: list[str] = []
+BENCH_MODULES: list[str] = ["shearloop.bench_solver", "shearloop.bench_viscosity"]
+
+
+def _register(modules: list[str], subparsers) -> None:
+    import importlib
+
+    for name in modules:
+        importlib.import_module(name).register(subparsers)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Particle simulation of dense frictional suspensions.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -141,8 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="untimed warm-up steps per configuration (default 3)")
     bs.add_argument("--preshear", type=_nonneg_float, default=0.0, metavar="S",
                     help="untimed shear strain before timing (default 0: time the freshly packed state)")
-    bs.add_argument("--rounds", type=_positive_int, default=5, metavar="R",
-                    help="split the timed steps into R round-robin blocks over all N (default 5)")
+    bs.add_argument("--rounds", type=_positive_int, default=None, metavar="R",
+                    help="split the timed steps into R round-robin blocks over all N "
+                         "(default: K, i.e. one step at a time)")
     bs.add_argument("--lfdem", action="store_true",
                     help="also run the LF_DEM comparison case (scene lfdem-reference), euler and midpoint")
     bs.add_argument("--lfdem-preshear", type=_nonneg_float, default=0.5, metavar="S",
@@ -161,8 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="untimed warm-up steps per configuration (default 3)")
     be.add_argument("--preshear", type=_nonneg_float, default=0.0, metavar="S",
                     help="untimed shear strain before timing (default 0)")
-    be.add_argument("--rounds", type=_positive_int, default=5, metavar="R",
-                    help="split the timed steps into R round-robin blocks over all configurations (default 5)")
+    be.add_argument("--rounds", type=_positive_int, default=None, metavar="R",
+                    help="split the timed steps into R round-robin blocks over all configurations "
+                         "(default: K, i.e. one step at a time)")
+    _register(BENCH_MODULES, bsub)
+    _register(COMMAND_MODULES, sub)
     return p
 
 
@@ -195,7 +212,6 @@ class RunState:
     wall0: float = math.nan
     step0: int = 0
     phase: str = "setup"  # setup, preshear, protocol, done
-    preshear_done: float = 0.0
 
 
 def run_scene(scene, strain: float | None = None, on_row: Callable[[dict], None] | None = None,
@@ -225,7 +241,6 @@ def run_scene(scene, strain: float | None = None, on_row: Callable[[dict], None]
         run_windows(engine, rc.preshear / rate, d / rate, (lambda row: progress(d)) if progress else None)
         engine.flow = protocol_flow
         engine.time = 0.0
-    st.preshear_done = rc.preshear
     st.phase = "protocol"
 
     def sample(row: dict) -> None:
@@ -271,7 +286,7 @@ def summarize(scene, st: RunState, strain: float | None = None, interrupted: boo
         "steps": steps, "wall_s": wall,
         "wall_s_per_strain": wall / total if total > 0 else math.nan,
         "steps_per_strain": steps / total if total > 0 else math.nan,
-        "max_overlap": max((r["max_overlap"] for r in st.rows), default=0.0),
+        "max_overlap": max((r["max_overlap"] for r in st.rows), default=math.nan if interrupted else 0.0),
         "solver_fallbacks": engine.solver_failures if engine is not None else 0,
         "effects": scene.effects(),
         "integrator": rc.integrator, "solver": rc.solver,
@@ -388,9 +403,11 @@ def _bar(total: float, desc: str):
 
 def _timing_note(args: argparse.Namespace, what: str) -> str:
     pre = (f" and an untimed preshear of {args.preshear}" if args.preshear else " (freshly packed state)")
-    rounds = max(1, min(args.rounds, args.steps))
-    return (f"{args.steps} timed steps per {what} after {args.warmup} warm-up steps{pre}; "
-            f"timed round-robin over all {what}s in {rounds} rounds; numba compilation excluded")
+    rounds = args.steps if args.rounds is None else max(1, min(args.rounds, args.steps))
+    order = (f"timed round-robin over all {what}s, one step at a time" if rounds == args.steps
+             else f"timed round-robin over all {what}s in {rounds} rounds")
+    return (f"{args.steps} timed steps per {what} after {args.warmup} warm-up steps{pre}; {order}; "
+            "numba compilation excluded")
 
 
 def _block_progress(bar):
@@ -417,7 +434,7 @@ def cmd_bench_step(args: argparse.Namespace, out: TextIO) -> int:
           + _timing_note(args, "N"), file=out)
     bar = _bar(len(ns) + (2 if args.lfdem else 0), "bench step")
     res = bench.bench_step(ns, phi=args.phi, steps=args.steps, warmup=args.warmup, preshear=args.preshear,
-                           rounds=args.rounds, on_block=_block_progress(bar))
+                           rounds=args.rounds or args.steps, on_block=_block_progress(bar))
     if res.interrupted or not args.lfdem:
         bar.close()
     if res.stats:
@@ -427,9 +444,10 @@ def cmd_bench_step(args: argparse.Namespace, out: TextIO) -> int:
         print(f"{PROG}: interrupted; the table holds the steps timed so far", file=sys.stderr)
         return 130
     exp = res.exponent
-    print(f"fitted scaling of median cost per step: ~ N^{exp:.2f} (log-log least squares over "
-          f"N = {', '.join(str(s.n) for s in res.stats)})" if math.isfinite(exp)
-          else "fitted scaling exponent: n/a (needs at least two N)", file=out)
+    exp_cpu = bench.fit_exponent([s.n for s in res.stats], [s.median_cpu_ms for s in res.stats])
+    print(f"fitted scaling of median cost per step: ~ N^{exp:.2f} from wall time, ~ N^{exp_cpu:.2f} from CPU "
+          f"time (log-log least squares over N = {', '.join(str(s.n) for s in res.stats)})"
+          if math.isfinite(exp) else "fitted scaling exponent: n/a (needs at least two N)", file=out)
     print("steps/strain = 1/(rate * median dt) and est. wall s/strain = median step time * steps/strain, "
           "from the timed state; contacts build up under shear and the adaptive dt shrinks, so the "
           "sheared steady state likely needs more steps per strain than these (use --preshear, or see the "
@@ -473,8 +491,9 @@ def _lfdem_section(args: argparse.Namespace, out: TextIO, bar) -> int:
     slo, shi = bench.LFDEM_REFERENCE_STEPS_PER_STRAIN
     print(f"LF_DEM reference (C++, one core of this machine class; /work/shared/MACHINE-NOTES.md): about "
           f"{lo:.0f}-{hi:.0f} s per unit strain (~{bench.LFDEM_REFERENCE_S_PER_STRAIN:.0f} used for the ratio), "
-          f"{mlo:.0f}-{mhi:.0f} ms per step, {slo:.0f}-{shi:.0f} steps per unit strain in steady state.",
-          file=out)
+          f"{mlo:.0f}-{mhi:.0f} ms per step, {slo:.0f}-{shi:.0f} steps per unit strain in steady state. "
+          "ratio ours/LF_DEM = our wall s/strain / LF_DEM's; CPU ratio uses our process CPU time instead "
+          "(the fairer figure when other processes share the machine).", file=out)
     for r in res.runs:
         share = r.cpu_s / r.wall_s if r.wall_s > 0 else math.nan
         busy = " (machine busy: wall time inflated)" if share < 0.9 else ""
@@ -496,7 +515,8 @@ def cmd_bench_effects(args: argparse.Namespace, out: TextIO) -> int:
           + _timing_note(args, "configuration"), file=out)
     bar = _bar(len(bench.EFFECT_CONFIGS), "bench effects")
     res = bench.bench_effects(n=args.n, phi=args.phi, steps=args.steps, warmup=args.warmup,
-                              preshear=args.preshear, rounds=args.rounds, on_block=_block_progress(bar))
+                              preshear=args.preshear, rounds=args.rounds or args.steps,
+                              on_block=_block_progress(bar))
     bar.close()
     if res.stats:
         print(bench.effects_table(res.stats), file=out)
@@ -527,6 +547,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command is None:
             parser.print_help(sys.stderr)
             return 2
+        if getattr(args, "func", None) is not None:
+            return int(args.func(args) or 0)
         if args.command == "scenes":
             return cmd_scenes(args, out)
         if args.command == "simulate":
@@ -536,7 +558,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return cmd_bench_step(args, out)
             if args.bench == "effects":
                 return cmd_bench_effects(args, out)
-            raise UsageError("bench needs a benchmark: 'step' or 'effects' (see 'shearloop bench --help')")
+            raise UsageError("bench needs a benchmark, e.g. 'step' or 'effects' (see 'shearloop bench --help')")
         raise UsageError(f"unknown command {args.command!r}")  # pragma: no cover - argparse rejects it
     except UsageError as exc:
         _say_error(str(exc))

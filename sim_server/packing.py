@@ -15,9 +15,10 @@ Method (:func:`random_packing`)
    then large); :func:`box_edge` gives the cube edge ``L`` for ``phi``.  The box
    never changes afterwards.
 2. **Random start.**  Positions are drawn uniformly in ``[0, L)^3`` with
-   ``numpy.random.default_rng(seed)``; this is the only place random numbers
-   are used (never inside the compiled kernels), so the result is a
-   deterministic function of the arguments.
+   ``numpy.random.default_rng(seed)``.  That generator (here and for the
+   kicks of step 5) is the only source of randomness, used outside the
+   compiled kernels, so the result is a deterministic, bit-reproducible
+   function of the arguments.
 3. **Growth.**  All radii are scaled by a common factor ``s <= 1`` so that the
    volume fraction starts at ``phi_0 = min(0.3, phi)``; ``s`` is then raised in
    steps (volume-fraction increments of :data:`_PHI_STEP`, i.e. ``s**3``
@@ -28,34 +29,51 @@ Method (:func:`random_packing`)
        U = sum_{i<j} (1/2) max(0, a_i + a_j - r_ij)**2
 
    with FIRE 2.0 (Bitzek et al., PRL 97, 170201 (2006); Guenole et al.,
-   Comput. Mater. Sci. 175, 109584 (2020)), unit masses, semi-implicit Euler
-   steps and minimum-image distances on the periodic cube.  Intermediate
-   stages are relaxed until the largest overlap is below
-   ``_STAGE_TOL * s`` (a small fraction of the current small radius); the
-   final stage (``s = 1``) is relaxed until it is below ``max_overlap``
-   (strictly, with a 10 % margin).  Below jamming (``phi_J`` ~ 0.64-0.65 for
-   the 1:1.4 mixture) a zero-energy state exists and FIRE finds it.
-5. **Retries.**  If an attempt exhausts its step budget (a finite system that
-   happened to jam early, which is only likely for very small ``n`` near
-   ``phi = 0.62``), fresh random positions are drawn from the *same* generator
-   and the growth restarts, at most :data:`_MAX_ATTEMPTS` times; then a
-   :class:`RuntimeError` reports the volume fraction and overlap reached.
+   Comput. Mater. Sci. 175, 109584 (2020)): unit masses, semi-implicit Euler
+   steps, a cap of 0.1 (scaled small radius) on any displacement per step,
+   minimum-image distances on the periodic cube (in boxes narrower than
+   four large radii, i.e. n below ~20, every periodic image of a pair is
+   summed so that U stays smooth).  Intermediate stages are relaxed until
+   the largest overlap is below ``_STAGE_TOL * s`` (1 % of the current small
+   radius); the final stage (``s = 1``) until it is below
+   ``0.9 * max_overlap``.  Below jamming (``phi_J`` ~ 0.645-0.65 here for
+   the 1:1.4 mixture with n = 500) a zero-energy state exists and FIRE finds
+   it in a few hundred to a few thousand steps.
+5. **Unjamming and retries.**  A relaxation that stalls in a jammed minimum
+   (every force below ``1e-4`` of the tolerance while overlaps remain; this
+   happens for small systems, n below ~50, near 0.62) gets a random kick
+   (Gaussian displacements of 0.5 scaled small radii, drawn from the same
+   generator) and is relaxed again, up to :data:`_MAX_SHAKES` times per
+   stage.  If that is not enough, fresh random positions are drawn (same
+   generator) and the growth restarts, up to :data:`_MAX_ATTEMPTS` attempts
+   within a total budget of about ``1e8 / n`` FIRE steps (at most a minute
+   or so); then a :class:`RuntimeError` reports the volume fraction and
+   overlap reached.
 
 The pair forces, energy and largest overlap come from the compiled kernel
-:func:`_overlap_forces` (numba, linear-cost cell list with at least 3 cells per
-side, falling back to all pairs in small boxes); :func:`_overlap_forces_numpy`
-is its plain-numpy all-pairs twin used to test it.  Kernels fill caller-owned
-arrays, never allocate per call, never raise and never draw random numbers.
+:func:`_overlap_forces` (numba, cell list of at least 3 cells per side with
+cost linear in n, falling back to all pairs in small boxes);
+:func:`_overlap_forces_numpy` is its plain-numpy all-pairs twin used to test
+it.  Kernels fill caller-owned arrays, do not allocate, never raise
+(``error_model="numpy"``) and never draw random numbers; they run serially,
+so results are bit-reproducible.
 
 Limits
 ------
-``phi`` must lie in ``(0, PHI_MAX)`` with ``PHI_MAX = 0.64``: random close
-packing of the 1:1.4 bidisperse mixture is ``phi_rcp`` ~ 0.64-0.65, above
-which no disordered overlap-free state exists to be found by this method (and
-just below it the relaxation time diverges).  ``phi = 0.62`` is reached
-reliably for ``2 <= n <= 4000``.  A sphere must also fit in the box without
-touching its own periodic image (``2 a_max <= L``), which only matters for
-``n`` of one or two.
+``phi`` must lie in ``(0, PHI_MAX)`` with ``PHI_MAX = 0.64``.  Random close
+packing of the 1:1.4 bidisperse mixture is ``phi_rcp`` ~ 0.64-0.65; this
+method reaches 0.645 for n = 500 but not 0.65, and the relaxation time grows
+steeply on the way (0.62: ~1.5e3 FIRE steps, 0.639: ~5e3-7e3, 0.645: ~1.2e4),
+so 0.64 keeps a margin below the jamming point of any finite sample.
+A sphere must not overlap its own periodic image (``2 a_max <= L``), which
+excludes n = 1 above phi ~ 0.52 (ValueError).
+
+``phi = 0.62`` is reached for every n >= 10 tried (10 to 4000, both
+mixtures, size ratios 1, 1.4 and 2, several seeds each) and for most smaller
+n.  A handful of tiny systems cannot be packed that
+densely in a cubic periodic cell at all, and fail with RuntimeError within a
+fraction of a second: with ``"equal-volume"`` n = 3 (max ~0.50), 5 and 7
+(max ~0.55); with ``"equal-number"`` n = 3, 4, 5, 6 and 9.
 """
 
 from __future__ import annotations
@@ -89,8 +107,10 @@ _STAGE_TOL = 1e-2
 _FINAL_MARGIN = 0.9
 #: FIRE step budget of one attempt (all stages and shakes together).
 _MAX_STEPS_PER_ATTEMPT = 200_000
-#: FIRE step cap of one relaxation (one stage, between shakes).
-_MAX_STEPS_PER_RELAX = 20_000
+#: Budget of all attempts together, in particle-steps (n * FIRE steps); it bounds the
+#: time to a RuntimeError at roughly a minute.  Never below _MIN_TOTAL_STEPS steps.
+_WORK_BUDGET = 100_000_000
+_MIN_TOTAL_STEPS = 30_000
 #: Random kicks per stage when its relaxation stalls (jammed below the target).
 _MAX_SHAKES = 50
 #: Standard deviation of a kick per coordinate, in units of the scaled small radius.
@@ -100,7 +120,7 @@ _JAM_FORCE = 1e-4
 #: Debug hook: set to a list to record (attempt, stage, phi, shake, steps, overlap) per relaxation.
 _trace: list | None = None
 #: Number of attempts (fresh random positions) before giving up.
-_MAX_ATTEMPTS = 4
+_MAX_ATTEMPTS = 10
 
 # FIRE 2.0 parameters (time in units where the harmonic stiffness and masses are 1).
 _FIRE_DT_START = 0.05
@@ -202,7 +222,7 @@ def _check_size_ratio(size_ratio) -> float:
 
 
 def _check_mixture(mixture) -> str:
-    if mixture not in _MIXTURES:
+    if not isinstance(mixture, str) or mixture not in _MIXTURES:
         raise ValueError(f"mixture must be one of {_MIXTURES}, got {mixture!r}")
     return mixture
 
@@ -319,7 +339,7 @@ def _cells_per_side(box_length: float, cutoff: float, n: int) -> int:
     return m if m >= 3 else 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _wrap_positions(pos, box_length):
     """Map every coordinate of ``pos`` (n, 3) into ``[0, box_length)`` in place."""
     n = pos.shape[0]
@@ -332,7 +352,7 @@ def _wrap_positions(pos, box_length):
             pos[i, k] = x
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pair_images(pos, radii, box_length, i, j, forces):
     """Like :func:`_pair` but over the 27 images around the minimum image.
 
@@ -377,7 +397,7 @@ def _pair_images(pos, radii, box_length, i, j, forces):
     return energy, max_delta
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pair(pos, radii, i, j, dx, dy, dz, forces):
     """Harmonic force of pair (i, j) at separation ``d = r_i - r_j`` (an image).
 
@@ -405,7 +425,7 @@ def _pair(pos, radii, i, j, dx, dy, dz, forces):
     return delta
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cell_of(x, y, z, inv, m):
     cx = min(max(int(x * inv), 0), m - 1)
     cy = min(max(int(y * inv), 0), m - 1)
@@ -413,7 +433,7 @@ def _cell_of(x, y, z, inv, m):
     return (cx * m + cy) * m + cz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _overlap_forces(pos, radii, box_length, ncell, cell_start, order, forces):
     """Harmonic soft-sphere forces, energy and largest overlap on a periodic cube.
 
@@ -638,7 +658,7 @@ def _overlap_forces_numpy(
     return forces, energy, max_delta
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _fire_relax(
     pos,
     radii,
@@ -665,21 +685,24 @@ def _fire_relax(
 
     ``pos`` (n, 3) is updated in place and kept inside ``[0, box_length)``;
     ``forces`` and ``vel`` (n, 3) are scratch (``vel`` is zeroed on entry);
-    ``cell_start`` and ``order`` are the cell-list scratch of :func:`_overlap_forces`.
-    ``max_move`` caps the displacement of any particle in one step.  The
-    minimisation also stops early, unconverged, when every particle's force
-    is below ``jam_force`` while the largest overlap is still ``>= tol``: a
-    jammed (or locally stuck) energy minimum that FIRE cannot leave.
+    ``cell_start`` and ``order`` are the cell-list scratch of
+    :func:`_overlap_forces`.  ``max_move`` caps the displacement of any
+    particle in one step.  The minimisation stops early, unconverged, when
+    every particle's force is below ``jam_force`` while the largest overlap
+    is still ``>= tol``: a jammed (or locally stuck) energy minimum that FIRE
+    cannot leave.
 
     Returns
     -------
     steps : int
         Number of FIRE steps taken (``<= max_steps``).
     energy : float
-        Final overlap energy.
+        Overlap energy at ``pos``.
     max_delta : float
-        Final largest overlap; ``< tol`` on success, otherwise the step
-        budget ran out.
+        Largest overlap at ``pos``.
+    status : int
+        ``0`` converged (``max_delta < tol``), ``1`` jammed, ``2`` ran out
+        of steps.
     """
     n = pos.shape[0]
     for i in range(n):
@@ -687,13 +710,26 @@ def _fire_relax(
         vel[i, 1] = 0.0
         vel[i, 2] = 0.0
     energy, max_delta = _overlap_forces(pos, radii, box_length, ncell, cell_start, order, forces)
-    if max_delta < tol:
-        return 0, energy, max_delta
     dt = dt_start
     alpha = alpha_start
     n_pos = 0
     steps = 0
-    while steps < max_steps:
+    status = 2
+    while True:
+        if max_delta < tol:
+            status = 0
+            break
+        fmax2 = 0.0
+        for i in range(n):
+            fi2 = forces[i, 0] * forces[i, 0] + forces[i, 1] * forces[i, 1]
+            fi2 += forces[i, 2] * forces[i, 2]
+            if fi2 > fmax2:
+                fmax2 = fi2
+        if fmax2 < jam_force * jam_force:
+            status = 1
+            break
+        if steps >= max_steps:
+            break
         steps += 1
         power = 0.0
         for i in range(n):
@@ -710,7 +746,7 @@ def _fire_relax(
             if steps > n_delay:
                 dt = max(dt * f_dec, dt_min)
                 alpha = alpha_start
-            # step back half a step and stop
+            # uphill: step back half a step and stop
             for i in range(n):
                 for k in range(3):
                     pos[i, k] -= 0.5 * dt * vel[i, k]
@@ -718,18 +754,11 @@ def _fire_relax(
         # semi-implicit Euler velocity update, then FIRE mixing
         vnorm2 = 0.0
         fnorm2 = 0.0
-        fmax2 = 0.0
         for i in range(n):
-            fi2 = 0.0
             for k in range(3):
                 vel[i, k] += dt * forces[i, k]
                 vnorm2 += vel[i, k] * vel[i, k]
-                fi2 += forces[i, k] * forces[i, k]
-            fnorm2 += fi2
-            if fi2 > fmax2:
-                fmax2 = fi2
-        if fmax2 < jam_force * jam_force:
-            break
+                fnorm2 += forces[i, k] * forces[i, k]
         if power > 0.0 and fnorm2 > 0.0:
             scale = math.sqrt(vnorm2 / fnorm2)
             for i in range(n):
@@ -751,9 +780,7 @@ def _fire_relax(
             pos[i, 2] += sz
         _wrap_positions(pos, box_length)
         energy, max_delta = _overlap_forces(pos, radii, box_length, ncell, cell_start, order, forces)
-        if max_delta < tol:
-            break
-    return steps, energy, max_delta
+    return steps, energy, max_delta, status
 
 
 # --------------------------------------------------------------------------- #
@@ -917,10 +944,15 @@ def random_packing(
     final_tol = _FINAL_MARGIN * tol * a_small
     best = (0.0, math.inf)  # (phi reached, overlap at the stage that stalled / a_small)
     total_steps = 0
+    total_budget = max(_MIN_TOTAL_STEPS, _WORK_BUDGET // n)
+    attempts = 0
     for attempt in range(_MAX_ATTEMPTS):
+        if total_steps >= total_budget:
+            break
+        attempts += 1
         pos = rng.uniform(0.0, box_length, size=(n, 3))
         _wrap_positions(pos, box_length)
-        budget = _MAX_STEPS_PER_ATTEMPT
+        budget = min(_MAX_STEPS_PER_ATTEMPT, total_budget - total_steps)
         reached_phi = 0.0
         last_overlap = math.inf
         converged = False
@@ -931,26 +963,25 @@ def random_packing(
             ncell = _cells_per_side(box_length, 2.0 * a_large * scale, n)
             stage_tol = final_tol if final else _STAGE_TOL * a_small * scale
             delta = math.inf
-            for shake in range(_MAX_SHAKES + 1):
-                if budget <= 0:
-                    break
-                if shake:
-                    # stuck in a jammed minimum below the target: random kick, relax again
-                    pos += rng.normal(0.0, _SHAKE_AMPLITUDE * a_small * scale, size=(n, 3))
-                    _wrap_positions(pos, box_length)
-                steps, _energy, delta = _fire_relax(
+            shakes = 0
+            while budget > 0:
+                steps, _energy, delta, status = _fire_relax(
                     pos, scaled, box_length, ncell, cell_start, order, forces, vel,
-                    stage_tol, min(budget, _MAX_STEPS_PER_RELAX),
-                    _FIRE_MAX_MOVE * a_small * scale, _JAM_FORCE * stage_tol,
+                    stage_tol, budget, _FIRE_MAX_MOVE * a_small * scale,
+                    _JAM_FORCE * stage_tol,
                     _FIRE_DT_START, _FIRE_DT_MAX, _FIRE_DT_MIN, _FIRE_N_DELAY,
                     _FIRE_F_INC, _FIRE_F_DEC, _FIRE_ALPHA_START, _FIRE_F_ALPHA,
                 )  # fmt: skip
                 budget -= steps
                 total_steps += steps
                 if _trace is not None:
-                    _trace.append((attempt, k, phi_k, shake, int(steps), float(delta)))
-                if delta < stage_tol:
-                    break
+                    _trace.append((attempt, k, phi_k, shakes, int(steps), float(delta)))
+                if status != 1 or shakes == _MAX_SHAKES:
+                    break  # converged, out of steps, or out of kicks
+                # jammed below the target: random kick, then relax again
+                shakes += 1
+                pos += rng.normal(0.0, _SHAKE_AMPLITUDE * a_small * scale, size=(n, 3))
+                _wrap_positions(pos, box_length)
             last_overlap = delta / (a_small * scale)
             if delta >= stage_tol:
                 break
@@ -963,7 +994,7 @@ def random_packing(
 
     raise RuntimeError(
         f"random_packing did not converge: n={n}, phi={phi}, size_ratio={size_ratio}, "
-        f"mixture={mixture!r}, seed={seed}. {_MAX_ATTEMPTS} attempts ({total_steps} FIRE "
+        f"mixture={mixture!r}, seed={seed}. {attempts} attempt(s) ({total_steps} FIRE "
         f"steps); the best one reached phi={best[0]:.4f} and then stalled with largest "
         f"overlap {best[1]:.3g} (relative to the small radius; requested < {tol:g}). "
         "Jammed below the target: lower phi, or use more particles if n is tiny."

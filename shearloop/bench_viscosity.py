@@ -17,13 +17,14 @@ from sim_server.scene import load_scene
 from sim_server.simulation import simulate
 
 
-def measure(phis, mus, n: int, strain: float, preshear: float, seed: int, progress=None) -> list[dict]:
+def measure(phis, mus, n: int, strain: float, preshear: float, seed: int, progress=None,
+            overrides: tuple[str, ...] = ()) -> list[dict]:
     rows = []
     for mu in mus:
         for phi in phis:
             scene = load_scene("steady-shear", [
                 f"system.n={n}", f"system.phi={phi}", f"system.seed={seed}", f"physics.contacts.mu={mu}",
-                f"run.strain={strain}", f"run.preshear={preshear}", "run.sample_every=0.05"])
+                f"run.strain={strain}", f"run.preshear={preshear}", "run.sample_every=0.05", *overrides])
             t0 = time.perf_counter()
             s = simulate(scene).summary
             rows.append({"mu": mu, "phi": phi, "eta_r": s["eta_r_mean"], "sem": s["eta_r_sem"],
@@ -57,9 +58,10 @@ def plot(rows, path: str) -> None:
 def run(args: argparse.Namespace) -> int:
     phis = [float(p) for p in args.phi.split(",")]
     mus = [float(m) for m in args.mu.split(",")]
-    print(f"steady-shear eta_r vs phi: N={args.n}, preshear {args.preshear}, strain {args.strain}, seed {args.seed}")
+    print(f"steady-shear eta_r vs phi: N={args.n}, preshear {args.preshear}, strain {args.strain}, seed {args.seed}"
+          + (f", overrides {' '.join(args.overrides)}" if args.overrides else ""))
     with tqdm(total=len(phis) * len(mus), desc="runs", unit="run") as bar:
-        rows = measure(phis, mus, args.n, args.strain, args.preshear, args.seed, bar.update)
+        rows = measure(phis, mus, args.n, args.strain, args.preshear, args.seed, bar.update, tuple(args.overrides))
     print(f"{'mu':>5} {'phi':>6} {'eta_r':>10} {'+-sem':>8} {'max overlap':>12} {'wall s':>8}")
     for r in rows:
         print(f"{r['mu']:>5g} {r['phi']:>6.3f} {r['eta_r']:>10.1f} {r['sem']:>8.1f} {r['max_overlap']:>12.4f} "
@@ -83,4 +85,6 @@ def register(subparsers) -> None:
     p.add_argument("--preshear", type=float, default=1.0)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--plot", default="", help="write a PNG plot here")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra scene override for every run, e.g. --set physics.contacts.kn=1e5")
     p.set_defaults(func=run)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocols.flows import Flow, SteadyShear
+from protocols.flows import Flow
 
 from .effects import Contacts, Lubrication, StokesDrag
 from .effects.base import Frame
@@ -59,6 +59,7 @@ class Evaluation:
     rate_xy: float
     rate_zy: float
     slip: np.ndarray | None
+    sliding_energy: float = 0.0  # spring energy removed by Coulomb clipping at this evaluation
 
 
 class Engine:
@@ -169,13 +170,13 @@ class Engine:
             vmax = max(vmax, c.slip(f, vel))
             slip = c.slip_snapshot()
         v = self.volume
-        self._sliding_energy = sliding_energy
         return Evaluation(
             vel=vel, stress_hydro=f.stress_hydro / v, stress_contact=f.stress_contact / v,
             diss_lub=diss_lub / v, diss_drag=diss_drag / v, diss_contact=diss_contact / v,
             elastic=(c.energy / v) if c else 0.0, contacts=c.n_contacts if c else 0,
             sliding=c.n_sliding if c else 0, max_overlap=c.max_overlap if c else 0.0,
-            vmax=vmax, iterations=iterations, rate_xy=f.rate_xy, rate_zy=f.rate_zy, slip=slip)
+            vmax=vmax, iterations=iterations, rate_xy=f.rate_xy, rate_zy=f.rate_zy, slip=slip,
+            sliding_energy=sliding_energy)
 
     def _solve(self, f: Frame, x: np.ndarray) -> int:
         s = self.settings
@@ -228,7 +229,7 @@ class Engine:
         self._update_pairs()
         dt_m = self._dt_matrix
         ev0 = self.evaluate(self.pos, self.strain_xy, self.strain_zy, self.time, dt_m)
-        slid = self._sliding_energy
+        slid = ev0.sliding_energy
         self.vel = ev0.vel.copy()
         cap = self.dt_cap()
         dt_wanted = min(s.disp_max / max(ev0.vmax, 1e-300), cap)
@@ -247,7 +248,7 @@ class Engine:
             # rates at the end of the step, but from inside the same protocol phase
             t1 = self.time + dt
             ev1 = self.evaluate(pos1, sxy1, szy1, math.nextafter(t1, -math.inf) if dt > 0 else t1, dt)
-            slid += self._sliding_energy
+            slid += ev1.sliding_energy
             disp1 = (self._affine(pos1, ev1.rate_xy, ev1.rate_zy) + ev1.vel[:, :3]) * dt
             self.pos += 0.5 * (disp0 + disp1)
             self.strain_xy += 0.5 * (ev0.rate_xy + ev1.rate_xy) * dt
@@ -284,9 +285,4 @@ def _average(a: Evaluation, b: Evaluation, vel: np.ndarray) -> Evaluation:
         elastic=b.elastic, contacts=b.contacts, sliding=b.sliding,
         max_overlap=max(a.max_overlap, b.max_overlap), vmax=max(a.vmax, b.vmax),
         iterations=a.iterations + b.iterations, rate_xy=h * (a.rate_xy + b.rate_xy),
-        rate_zy=h * (a.rate_zy + b.rate_zy), slip=None)
-
-
-def steady_preshear(rate: float) -> Flow:
-    """The flow used for the preshear stage."""
-    return SteadyShear(rate=rate)
+        rate_zy=h * (a.rate_zy + b.rate_zy), slip=None, sliding_energy=a.sliding_energy + b.sliding_energy)

@@ -61,6 +61,8 @@ __all__ = [
     "ContactsConfig",
     "ProtocolConfig",
     "RunConfig",
+    "ControlConfig",
+    "PlantConfig",
     "PROTOCOL_PARAMS",
     "EFFECTS",
     "list_scenes",
@@ -171,6 +173,91 @@ class RunConfig(_Model):
     max_iter: _int(ge=1) = 2000
 
 
+class ControlConfig(_Model):
+    """Closed-loop control settings (``[control]``; only with ``protocol.name = "controlled"``).
+
+    Strains are primary strain since the controlled protocol started (preshear
+    excluded); frequencies are reduced frequencies ``omega gamma0 / rate``.
+
+    * ``interval``: strain per control tick (one StressSample per tick).
+    * ``setpoint``: the eta_r set point, or ``setpoint_schedule``:
+      ``[[strain, value], ...]`` with non-decreasing strains, piecewise
+      constant (the value of the last entry whose strain is <= the current
+      strain; the first value before the first entry).  At most one of the two.
+    * ``omega_min`` / ``omega_max``: actuator limits; ``max_step``: largest
+      change of omega per tick.  Commands outside them are rejected.
+    * ``initial_omega``: omega before the first command (default: the
+      protocol's ``omega``).
+    * ``failsafe``: ``"hold"`` (keep the last omega) or ``"ramp"`` (move towards
+      ``safe_omega`` by at most ``max_step`` per tick) when the controller is lost.
+    * ``command_timeout_s``: wall seconds without a command (lockstep: waiting
+      for one tick's command) after which the controller counts as lost.
+    * ``physical_rate``: the primary shear rate of the real device, 1/s (maps
+      simulation time to wall time in ``realtime`` mode).
+    * ``snapshot_every``: publish a StateSnapshot every this many ticks (0: never).
+    * ``steady_shear_eta``: the steady-shear eta_r (= dissipation per strain W_SS) at this
+      phi, if known, to compare the controlled run's dissipation with (the surrogate plant
+      knows its own).
+    """
+
+    interval: _num(gt=0) = 0.05
+    setpoint: Optional[_num(gt=0)] = None
+    setpoint_schedule: Optional[list[Annotated[list[_num()], Field(min_length=2, max_length=2)]]] = None
+    omega_min: _num(ge=0) = 0.0
+    omega_max: _num(gt=0) = 20.0
+    max_step: _num(gt=0) = 2.0
+    initial_omega: Optional[_num(ge=0)] = None
+    failsafe: Literal["hold", "ramp"] = "hold"
+    safe_omega: _num(ge=0) = 0.0
+    command_timeout_s: _num(gt=0) = 5.0
+    physical_rate: _num(gt=0) = 1.0
+    snapshot_every: _int(ge=0) = 10
+    steady_shear_eta: Optional[_num(gt=0)] = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "ControlConfig":
+        if self.setpoint is not None and self.setpoint_schedule is not None:
+            raise ValueError("give either setpoint or setpoint_schedule, not both")
+        if self.omega_min > self.omega_max:
+            raise ValueError(f"omega_min ({self.omega_min}) must be <= omega_max ({self.omega_max})")
+        if not self.omega_min <= self.safe_omega <= self.omega_max:
+            raise ValueError(f"safe_omega ({self.safe_omega}) must lie in [omega_min, omega_max]")
+        if self.initial_omega is not None and not self.omega_min <= self.initial_omega <= self.omega_max:
+            raise ValueError(f"initial_omega ({self.initial_omega}) must lie in [omega_min, omega_max]")
+        if self.setpoint_schedule is not None:
+            sched = self.setpoint_schedule
+            if not sched:
+                raise ValueError("setpoint_schedule must not be empty")
+            for i, (strain, value) in enumerate(sched):
+                if strain < 0 or value <= 0:
+                    raise ValueError(f"setpoint_schedule[{i}]: need strain >= 0 and value > 0")
+                if i and strain < sched[i - 1][0]:
+                    raise ValueError("setpoint_schedule strains must be non-decreasing")
+        return self
+
+    def setpoint_at(self, strain: float) -> float | None:
+        """The set point (eta_r) in force at ``strain`` (None if the scene has none)."""
+        if self.setpoint_schedule is None:
+            return self.setpoint
+        value = self.setpoint_schedule[0][1]
+        for s0, v in self.setpoint_schedule:
+            if s0 <= strain + 1e-12:
+                value = v
+            else:
+                break
+        return value
+
+
+class PlantConfig(_Model):
+    """What the server steps (``[plant]``): ``model = "engine"`` (the particle engine, default)
+    or ``"surrogate"`` (the reduced model of ``protocols.surrogate``), with its parameters
+    inline (``params``) and/or from a TOML/JSON file (``file``; inline values win)."""
+
+    model: Literal["engine", "surrogate"] = "engine"
+    file: Optional[StrictStr] = None
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
 ProtocolName = Literal["SS", "SO", "biaxial", "AO", "oscillation", "controlled"]
 
 #: Parameters each protocol takes (``make_flow(name, **params)``), in order.
@@ -213,6 +300,8 @@ class Scene(_Model):
     rotation: StrictBool = False
     protocol: ProtocolConfig
     run: RunConfig
+    control: Optional[ControlConfig] = None
+    plant: PlantConfig = PlantConfig()
     source: StrictStr = ""
 
     def __hash__(self) -> int:
@@ -244,7 +333,7 @@ class Scene(_Model):
             cfg = getattr(self, key)
             physics[key] = cfg.model_dump() if cfg is not None else False
         physics["rotation"] = {"present": True} if self.rotation else False
-        return {
+        out = {
             "name": self.name,
             "description": self.description,
             "system": self.system.model_dump(),
@@ -252,6 +341,11 @@ class Scene(_Model):
             "protocol": {"name": self.protocol.name, **self.protocol.params},
             "run": self.run.model_dump(),
         }
+        if self.control is not None:
+            out["control"] = self.control.model_dump(exclude_none=True)
+        if self.plant != PlantConfig():
+            out["plant"] = self.plant.model_dump(exclude_none=True)
+        return out
 
     def to_toml(self) -> str:
         """``to_dict()`` written as TOML text (loadable by ``load_scene``)."""
@@ -304,6 +398,8 @@ class _SceneFile(_Model):
     physics: _PhysicsTable = _PhysicsTable()
     protocol: _ProtocolTable = _ProtocolTable()
     run: RunConfig = RunConfig()
+    control: Optional[ControlConfig] = None
+    plant: PlantConfig = PlantConfig()
 
 
 _PHYSICS_EFFECTS = tuple(_PhysicsTable.model_fields)
@@ -320,6 +416,8 @@ _KEYS: dict[tuple[str, ...], tuple[str, ...]] = {
     ("physics", "rotation"): tuple(_RotationTable.model_fields),
     ("protocol",): tuple(_ProtocolTable.model_fields),
     ("run",): tuple(RunConfig.model_fields),
+    ("control",): tuple(ControlConfig.model_fields),
+    ("plant",): tuple(PlantConfig.model_fields),
 }
 
 
@@ -396,6 +494,8 @@ def _describe(err: Mapping[str, Any]) -> str:
         return "unknown key"
     if kind == "missing":
         return "required key is missing"
+    if kind == "value_error":
+        return str(ctx.get("error", err.get("msg", "")))
     if kind in ("float_type", "float_parsing"):
         return f"must be a number, got {_fmt_got(got)}"
     if kind in ("int_type", "int_parsing", "int_from_float"):
@@ -566,6 +666,10 @@ def _validate(data: Any, label: str, default_name: str, source: str,
             problems.append((".".join(loc), msg))
         _raise(label, problems)
     assert parsed is not None
+    if parsed.control is not None and parsed.protocol.name != "controlled":
+        _raise(label, [("control", f"needs protocol.name = 'controlled', got '{parsed.protocol.name}'")])
+    if parsed.plant.model == "surrogate" and parsed.control is None:
+        _raise(label, [("plant.model", "'surrogate' needs a [control] table")])
     return _build(parsed, source)
 
 
@@ -589,6 +693,8 @@ def _build(f: _SceneFile, source: str) -> Scene:
         rotation=ph.rotation is not None and ph.rotation.present,
         protocol=ProtocolConfig(name=proto.name, params=params),
         run=f.run,
+        control=f.control,
+        plant=f.plant,
         source=source,
     )
 

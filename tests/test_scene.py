@@ -61,8 +61,9 @@ def test_every_builtin_loads(name):
     assert scene.name == name
     assert scene.source == f"builtin:{name}"
     assert scene.description
-    assert scene.system.n == 500
-    assert scene.run.strain == 2.0
+    if scene.control is None:  # closed-loop scenes (extruder*) are sized for live runs
+        assert scene.system.n == 500
+        assert scene.run.strain == 2.0
     assert set(scene.protocol.params) == set(PROTOCOL_PARAMS[scene.protocol.name])
     assert isinstance(scene.system.n, int) and isinstance(scene.system.phi, float)
 

@@ -1,0 +1,88 @@
+"""``shearloop run`` end to end: sim server + a controller as subprocesses on loopback Zenoh.
+
+The controller is ``tests/tiny_controller.py`` (through ``--controller-cmd``) so the test does not
+depend on the controller host; ``shearloop run --controller pid`` uses the host itself.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = f"{{python}} {ROOT / 'tests' / 'tiny_controller.py'} --session {{session}} --connect {{connect}} --gain 1"
+
+
+def _children_of_session(session: str) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if session.encode() in (d / "cmdline").read_bytes():
+                    out.append(int(d.name))
+            except OSError:
+                pass
+    return out
+
+
+def test_run_surrogate_loop_writes_summary(tmp_path):
+    out = tmp_path / "summary.json"
+    r = subprocess.run([sys.executable, "-m", "shearloop.run", "--controller-cmd", TINY, "--duration", "20",
+                        "--summary-json", str(out)], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(out.read_text())
+    for k in ("setpoint", "eta_r_mean_last_quarter", "steady_error_rel", "settling_strain", "omega_mean",
+              "commands_applied", "commands_rejected", "failsafe_events"):
+        assert k in s, k
+    assert s["ticks"] == 400 and s["setpoint"] == 250.0
+    assert abs(s["steady_error_rel"]) < 0.05
+    assert s["settling_strain"] is not None and 0 < s["settling_strain"] < 7
+    assert s["commands_applied"] == 399 and s["commands_rejected"] == 0 and s["failsafe_events"] == 0
+    assert 0 < s["dissipation_vs_steady_shear"] < 1  # OCS flows the paste more cheaply than steady shear
+    assert "settling strain" in r.stdout and "W/W_SS" in r.stdout
+    assert not _children_of_session(s["session"])
+
+
+def test_run_constant_setpoint_and_bad_input(tmp_path):
+    out = tmp_path / "s.json"
+    r = subprocess.run([sys.executable, "-m", "shearloop.run", "--controller-cmd", TINY, "--duration", "5",
+                        "--setpoint", "150", "--summary-json", str(out), "--quiet"],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(out.read_text())
+    assert s["setpoint"] == 150.0 and abs(s["steady_error_rel"]) < 0.1
+    r = subprocess.run([sys.executable, "-m", "shearloop.run", "--scene", "so"], capture_output=True,
+                       text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 2 and "no [control] table" in r.stderr
+
+
+def test_run_interrupted_kills_children(tmp_path):
+    p = subprocess.Popen([sys.executable, "-m", "shearloop.run", "--controller-cmd", TINY, "--duration", "50",
+                          "--mode", "realtime", "--rtf", "0.5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, cwd=ROOT, start_new_session=True)
+    session = None
+    try:
+        deadline = time.monotonic() + 60
+        line = ""
+        while time.monotonic() < deadline and "session" not in line:
+            line = p.stderr.readline()
+        session = line.split("session ")[1].split()[0]
+        while time.monotonic() < deadline and not line.startswith("tick"):  # loop running
+            line = p.stderr.readline()
+        assert len(_children_of_session(session)) >= 2
+        os.kill(p.pid, signal.SIGINT)
+        out, err = p.communicate(timeout=30)
+        assert p.returncode == 130, err
+        assert "scene extruder-surrogate" in out  # partial summary still printed
+        time.sleep(0.5)
+        assert not _children_of_session(session)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
+        for pid in _children_of_session(session) if session else []:
+            os.kill(pid, signal.SIGKILL)

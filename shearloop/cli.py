@@ -111,7 +111,8 @@ def _positive_float(text: str) -> float:
 
 #: modules that add top-level commands / ``bench`` subcommands through ``register(subparsers)``;
 #: each sets ``func(args) -> int`` as the command's handler
-COMMAND_MODULES: list[str] = ["sim_server.service", "shearloop.run", "shearloop.controllers_cmd"]
+COMMAND_MODULES: list[str] = ["sim_server.service", "shearloop.run", "shearloop.controllers_cmd",
+                              "shearloop.tune", "shearloop.fit_surrogate"]
 BENCH_MODULES: list[str] = ["shearloop.bench_solver", "shearloop.bench_viscosity", "shearloop.bench_latency"]
 
 

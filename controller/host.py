@@ -1,0 +1,469 @@
+"""The controller host: one plugin on Zenoh, answering every stress sample with a command.
+
+What it does, for session ``S`` (keys from :mod:`protocols.wire`)::
+
+    subscribe  shearloop/S/sim/stress            StressSample -> plugin.step -> ActuatorCommand
+    publish    shearloop/S/actuator/ocs          (tick = sample.tick + 1, the tick it applies to)
+    publish    shearloop/S/controller/telemetry  ControllerTelemetry (tick = the sample's tick)
+    token      shearloop/S/controller/alive/<id>
+    watch      shearloop/S/controller/alive/**   (hand-over, below), shearloop/S/events (finished),
+               shearloop/S/actuator/ocs + controller/telemetry (what the previous controller did)
+    query      shearloop/S/sim/status            once at start (timeout), for the applied omega
+
+Bumpless start: before its first command the host calls ``plugin.load_state`` with the omega
+the actuator is actually applying (the first sample's ``omega``; the last command of a
+controller it takes over from; the status reply if no sample has arrived), plus the previous
+controller's last ``filtered`` telemetry, so the first command equals the applied omega.
+
+Swapping controllers while a session runs (the supported way): start a second host. The
+newcomer declares its token, then waits (``takeover_timeout_s``) until each incumbent has
+yielded. An incumbent that sees a *new* token appear after its own stops commanding, announces
+it with a telemetry message whose ``terms`` carry ``handover = "yielded"`` (and its last
+``filtered`` measurement), keeps its token until the newcomer's first command appears (so the
+server always sees a live controller: no fail-safe), then undeclares it and exits with status 0.
+The newcomer answers only samples newer than the last command any other controller sent,
+starting from that command's omega (and the incumbent's filtered measurement), so the actuator
+sees no jump and the server never gets two commands for one tick in the normal case (if the
+incumbent does not yield in time, the newcomer goes on anyway; the server then applies the
+latest command for each tick). ``--no-yield`` keeps a host running
+next to newcomers. Inside one process :meth:`ControllerHost.swap` exchanges the plugin at a tick
+boundary through ``state()`` / ``load_state()``.
+
+Peers can vanish: the status query and the hand-over wait have timeouts; if the server stops
+publishing, the host keeps waiting (it logs once after ``stall_warn_s``) and exits after
+``idle_timeout_s`` if one is set, or when the server's ``finished`` event arrives. SIGTERM and
+SIGINT stop the loop; the token and declarations are undeclared and the session closed (exit
+status 0 for SIGTERM and a finished run, 130 for SIGINT).
+"""
+from __future__ import annotations
+
+import math
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence, TextIO
+
+from protocols import wire
+
+from . import registry
+from .plugin import Actuation, ControllerPlugin, Measurement
+
+__all__ = ["HostConfig", "ControllerHost", "run_host", "measurement_from_sample"]
+
+
+@dataclass(frozen=True)
+class HostConfig:
+    """Settings of one controller host (validated on construction)."""
+
+    plugin: str
+    session: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+    controller_id: str | None = None       # default: "<plugin>-<pid>"
+    setpoint: float | None = None          # overrides the samples' set point
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    zenoh_config: str | None = None
+    status_timeout_s: float = 1.0
+    takeover_timeout_s: float = 3.0
+    idle_timeout_s: float | None = None    # exit (status 3) after this long without a sample
+    stall_warn_s: float = 10.0
+    max_ticks: int | None = None           # exit after answering this many samples
+    exit_on_finished: bool = True
+    yield_to_newcomer: bool = True
+    quiet: bool = False
+
+    def __post_init__(self) -> None:
+        wire.validate_session(self.session)
+        cid = self.controller_id or f"{self.plugin}-{os.getpid()}"
+        wire.validate_id(cid)
+        object.__setattr__(self, "controller_id", cid)
+        if self.setpoint is not None and not (math.isfinite(self.setpoint) and self.setpoint > 0):
+            raise ValueError(f"setpoint must be a finite number > 0, got {self.setpoint!r}")
+        for name in ("status_timeout_s", "takeover_timeout_s", "stall_warn_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if self.idle_timeout_s is not None and not self.idle_timeout_s > 0:
+            raise ValueError(f"idle_timeout_s must be > 0, got {self.idle_timeout_s!r}")
+        if self.max_ticks is not None and self.max_ticks < 1:
+            raise ValueError(f"max_ticks must be >= 1, got {self.max_ticks!r}")
+        object.__setattr__(self, "connect", tuple(self.connect))
+        object.__setattr__(self, "listen", tuple(self.listen))
+
+
+def measurement_from_sample(s: wire.StressSample, prev: wire.StressSample | None,
+                            setpoint: float | None = None) -> Measurement:
+    """Plugin-side :class:`Measurement` of a wire sample (``dt_strain`` from the previous sample).
+
+    Without the previous tick's sample, ``dt_strain = strain_xy / (tick + 1)`` (tick 0 covers
+    strain ``[0, interval]``, so this is the interval for a constant rate).
+    """
+    if prev is not None and prev.tick == s.tick - 1 and s.strain_xy > prev.strain_xy:
+        dt = s.strain_xy - prev.strain_xy
+    else:
+        dt = s.strain_xy / (s.tick + 1) if s.strain_xy > 0 else math.nan
+    sp = setpoint if setpoint is not None else (s.setpoint if s.setpoint is not None else math.nan)
+    return Measurement(tick=s.tick, time=s.time, strain_xy=s.strain_xy,
+                       eta_r=s.eta_r if s.eta_r is not None else math.nan, sigma_xy=s.sigma_xy,
+                       sigma_zy=s.sigma_zy, dissipation_per_strain=s.dissipation_per_strain,
+                       omega_applied=s.omega, gamma0=s.gamma0, setpoint=float(sp), dt_strain=float(dt))
+
+
+def _finite_or_none(x: Any) -> float | None:
+    try:
+        f = float(x)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def _json_terms(terms: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in terms.items():
+        if isinstance(v, (bool, str)) or v is None:
+            out[str(k)] = v
+        else:
+            out[str(k)] = _finite_or_none(v)
+    return out
+
+
+class ControllerHost:
+    """Runs one plugin against one session (see the module docstring). Use :meth:`run`."""
+
+    def __init__(self, config: HostConfig, plugin: ControllerPlugin | None = None,
+                 log: Callable[[str], None] | None = None) -> None:
+        self.cfg = config
+        self.plugin = plugin if plugin is not None else registry.load(config.plugin, config.params)
+        if plugin is not None and config.params:
+            self.plugin.configure(dict(config.params))
+        self.plugin_name = getattr(self.plugin, "name", config.plugin)
+        self.id = str(config.controller_id)
+        self._log = log or ((lambda s: None) if config.quiet else (lambda s: print(f"[{self.id}] {s}",
+                                                                                   file=sys.stderr, flush=True)))
+        self._q: queue.Queue[tuple[str, Any]] = queue.Queue()
+        self._stop = threading.Event()
+        self.exit_reason = ""
+        self._stop_status = 0
+        self.answered = 0
+        self.last_sample: wire.StressSample | None = None
+        self.last_command: wire.ActuatorCommand | None = None
+        self._cmd_seq = 0
+        self._tel_seq = 0
+        self._started = False
+        self._others: set[str] = set()
+        self._others_at_start: set[str] = set()
+        self._foreign_tick = -1            # highest tick another controller has commanded
+        self._foreign_omega: float | None = None
+        self._foreign_filtered: float | None = None
+        self._status_omega: float | None = None
+        self._pending_swap: tuple[ControllerPlugin, str] | None = None
+        self._held: wire.StressSample | None = None
+        self._yielding: str | None = None   # the newcomer we hand over to
+        self._yield_t0 = 0.0
+        self._yielded: set[str] = set()     # incumbents that announced their yield
+        self._new_run = False               # a "started" event came after samples: ticks restart
+        self.bad_samples = 0
+
+    # -- control ---------------------------------------------------------------------------
+    def stop(self, reason: str = "stopped", status: int = 0) -> None:
+        """Ask the loop to finish (thread-safe; also used by the signal handlers)."""
+        if not self._stop.is_set():
+            self.exit_reason, self._stop_status = reason, status
+        self._stop.set()
+        self._q.put(("wake", None))
+
+    def swap(self, plugin: ControllerPlugin | str, params: Mapping[str, Any] | None = None) -> None:
+        """Replace the plugin at the next tick boundary, bumplessly (``state()`` -> ``load_state()``)."""
+        if isinstance(plugin, str):
+            new = registry.load(plugin, params)
+        else:
+            new = plugin
+            if params:
+                new.configure(dict(params))
+        self._pending_swap = (new, getattr(new, "name", str(plugin)))
+        self._q.put(("wake", None))
+
+    # -- the loop --------------------------------------------------------------------------
+    def run(self) -> int:
+        """Open Zenoh, serve until stopped; returns the exit status."""
+        import zenoh
+
+        from protocols.zenoh_config import zenoh_config_json5
+
+        # Without a listen endpoint a peer is reachable only by the peers it connects to: another
+        # controller (hand-over), a recorder or a viewer bridge connected to the same sim server
+        # would never see this host's token, commands or telemetry. So listen on an ephemeral
+        # loopback port by default; gossip scouting tells the other peers about it.
+        listen = self.cfg.listen or (() if self.cfg.zenoh_config else ("tcp/127.0.0.1:0",))
+        conf = zenoh.Config.from_json5(zenoh_config_json5(connect=self.cfg.connect, listen=listen,
+                                                          config_file=self.cfg.zenoh_config))
+        session = zenoh.open(conf)
+        decls: list[Any] = []
+        token = None
+        try:
+            s = self.cfg.session
+            enc = zenoh.Encoding(wire.ENCODING)
+            put = lambda kind: (lambda sample: self._q.put((kind, sample.payload.to_bytes())))  # noqa: E731
+            decls.append(session.declare_subscriber(wire.stress_key(s), put("stress")))
+            decls.append(session.declare_subscriber(wire.events_key(s), put("event")))
+            decls.append(session.declare_subscriber(wire.actuator_key(s), put("command")))
+            decls.append(session.declare_subscriber(wire.telemetry_key(s), put("telemetry")))
+            prefix = wire.controller_alive_prefix(s) + "/"
+
+            def on_alive(sample: Any) -> None:
+                k = str(sample.key_expr)
+                cid = k[len(prefix):] if k.startswith(prefix) else k
+                self._q.put(("alive" if sample.kind == zenoh.SampleKind.PUT else "gone", cid))
+
+            decls.append(session.liveliness().declare_subscriber(wire.controller_alive_glob(s), on_alive,
+                                                                 history=True))
+            self._cmd_pub = session.declare_publisher(wire.actuator_key(s), encoding=enc,
+                                                      congestion_control=zenoh.CongestionControl.BLOCK,
+                                                      express=True)
+            self._tel_pub = session.declare_publisher(wire.telemetry_key(s), encoding=enc)
+            decls += [self._cmd_pub, self._tel_pub]
+            self._query_status(session)
+            # controllers already present: we are the newcomer; drain the history first
+            self._drain(0.2)
+            self._others_at_start = set(self._others)
+            token = session.liveliness().declare_token(wire.controller_alive_key(s, self.id))
+            self._log(f"plugin {self.plugin_name!r} on session {s!r}"
+                      + (f"; taking over from {', '.join(sorted(self._others_at_start))}" if self._others_at_start
+                         else ""))
+            if self._others_at_start:
+                self._await_incumbents()
+            if self._held is not None and not self._stop.is_set():
+                held, self._held = self._held, None
+                self._on_sample(held)
+            self._serve()
+        finally:
+            if token is not None:
+                try:
+                    token.undeclare()
+                except Exception:  # noqa: BLE001 - already gone with the session
+                    pass
+            for d in reversed(decls):
+                try:
+                    d.undeclare()
+                except Exception:  # noqa: BLE001
+                    pass
+            session.close()
+        self._log(f"exit: {self.exit_reason or 'done'} after {self.answered} commands")
+        return self._stop_status
+
+    def _query_status(self, session: Any) -> None:
+        if self.cfg.status_timeout_s <= 0:
+            return
+        try:
+            for reply in session.get(wire.status_key(self.cfg.session), timeout=self.cfg.status_timeout_s):
+                if reply.ok is None:
+                    continue
+                try:
+                    st = wire.decode(reply.ok.payload.to_bytes(), wire.Status)
+                except wire.WireError:
+                    continue
+                self._status_omega = st.omega
+                self._log(f"sim status: {st.state}, tick {st.tick}, omega {st.omega:g}")
+        except Exception as exc:  # noqa: BLE001 - no server yet is fine
+            self._log(f"status query failed: {exc}")
+
+    def _drain(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not self._stop.is_set():
+            try:
+                kind, data = self._q.get(timeout=max(0.0, end - time.monotonic()))
+            except queue.Empty:
+                break
+            self._handle(kind, data, serving=False)
+
+    def _await_incumbents(self) -> None:
+        end = time.monotonic() + self.cfg.takeover_timeout_s
+        while ((self._others & self._others_at_start) - self._yielded) and time.monotonic() < end \
+                and not self._stop.is_set():
+            try:
+                kind, data = self._q.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            self._handle(kind, data, serving=False)
+        left = (self._others & self._others_at_start) - self._yielded
+        if left:
+            self._log(f"incumbent(s) {', '.join(sorted(left))} still present after "
+                      f"{self.cfg.takeover_timeout_s:g} s; commanding anyway")
+        else:
+            self._log("hand-over complete")
+
+    def _serve(self) -> None:
+        last_rx = time.monotonic()
+        warned = False
+        while not self._stop.is_set():
+            try:
+                kind, data = self._q.get(timeout=0.1)
+            except queue.Empty:
+                idle = time.monotonic() - last_rx
+                if self.cfg.idle_timeout_s is not None and idle > self.cfg.idle_timeout_s:
+                    self.stop(f"no sample for {idle:.1f} s (idle timeout)", 3)
+                elif idle > self.cfg.stall_warn_s and not warned:
+                    self._log(f"no sample for {idle:.0f} s; still waiting")
+                    warned = True
+                continue
+            if kind == "stress":
+                last_rx = time.monotonic()
+                warned = False
+            self._handle(kind, data, serving=True)
+            if self._yielding is not None and time.monotonic() - self._yield_t0 > 2 * self.cfg.takeover_timeout_s + 1:
+                self.stop(f"yielded to newcomer {self._yielding!r} (it never commanded)", 0)
+
+    # -- message handling ------------------------------------------------------------------
+    def _handle(self, kind: str, data: Any, serving: bool) -> None:
+        if kind == "alive":
+            if data != self.id:
+                new = data not in self._others
+                self._others.add(data)
+                if new and serving and self.cfg.yield_to_newcomer and data not in self._others_at_start \
+                        and self._yielding is None:
+                    self._begin_yield(data)
+        elif kind == "gone":
+            self._others.discard(data)
+        elif kind == "event":
+            try:
+                ev = wire.decode(data, wire.Event)
+            except wire.WireError:
+                return
+            if ev.session == self.cfg.session and ev.kind == "finished" and self.cfg.exit_on_finished:
+                self.stop("the simulation finished", 0)
+            elif ev.session == self.cfg.session and ev.kind == "started" and self.last_sample is not None:
+                self._new_run = True
+        elif kind == "command":
+            try:
+                cmd = wire.decode(data, wire.ActuatorCommand)
+            except wire.WireError:
+                return
+            if cmd.source != self.id and cmd.tick > self._foreign_tick:
+                self._foreign_tick, self._foreign_omega = cmd.tick, cmd.omega
+            if self._yielding is not None and cmd.source == self._yielding:
+                # the newcomer commands: only now drop our token, so the server never sees none
+                self.stop(f"yielded to newcomer {self._yielding!r}", 0)
+        elif kind == "telemetry":
+            try:
+                tel = wire.decode(data, wire.ControllerTelemetry)
+            except wire.WireError:
+                return
+            if tel.controller != self.id and tel.filtered is not None:
+                self._foreign_filtered = tel.filtered
+            if tel.controller != self.id and tel.terms.get("handover") == "yielded":
+                self._yielded.add(tel.controller)
+        elif kind == "stress":
+            try:
+                sample = wire.decode(data, wire.StressSample)
+            except wire.WireError as exc:
+                self.bad_samples += 1
+                self._log(f"bad stress sample ignored: {exc}")
+                return
+            if sample.session != self.cfg.session:
+                return
+            if serving and self._yielding is None:
+                self._held = None
+                self._on_sample(sample)
+            elif self._held is None or sample.tick > self._held.tick:
+                self._held = sample  # answered once serving starts, unless someone else did
+
+    def _begin_yield(self, newcomer: str) -> None:
+        """Stop commanding; announce it (telemetry ``terms.handover = "yielded"``); leave once the newcomer commands."""
+        self._yielding, self._yield_t0 = newcomer, time.monotonic()
+        last = self.last_sample
+        omega = self.last_command.omega if self.last_command is not None else (last.omega if last else 0.0)
+        filt = _finite_or_none(self.plugin.telemetry().get("filtered")) if self._started else None
+        tel = wire.ControllerTelemetry(
+            session=self.cfg.session, seq=self._tel_seq, tick=last.tick if last else 0,
+            time=last.time if last else 0.0, controller=self.id, setpoint=None, measurement=None, filtered=filt,
+            output=omega, terms={"plugin": self.plugin_name, "handover": "yielded", "to": newcomer})
+        self._tel_pub.put(wire.encode(tel))
+        self._tel_seq += 1
+        self._log(f"newcomer {newcomer!r}: stopped commanding after tick "
+                  f"{self.last_command.tick if self.last_command else -1}; waiting for its first command")
+
+    def _take_over(self, sample: wire.StressSample) -> None:
+        handover: dict[str, Any] = {"plugin": "host", "omega": sample.omega}
+        if self._foreign_tick == sample.tick + 1 and self._foreign_omega is not None:
+            handover["omega"] = self._foreign_omega  # already commanded for the next tick
+        if self._foreign_filtered is not None:
+            handover["filtered"] = self._foreign_filtered
+        self.plugin.load_state(handover)
+        self._started = True
+        self._log(f"took over at tick {sample.tick} from omega {handover['omega']:g}")
+
+    def _on_sample(self, sample: wire.StressSample) -> None:
+        prev = self.last_sample
+        if prev is not None and sample.tick <= prev.tick:
+            if not self._new_run:
+                return  # duplicate or out of order
+            # the server announced a new run on this session ("started"): take over again
+            self._log(f"new run (tick {prev.tick} -> {sample.tick}); taking over again from omega {sample.omega:g}")
+            prev, self._started, self._foreign_tick, self._foreign_omega = None, False, -1, None
+        self._new_run = False
+        self.last_sample = sample
+        if sample.tick + 1 <= self._foreign_tick:
+            return  # another controller already answered this sample (hand-over in progress)
+        if not self._started:
+            self._take_over(sample)
+        if self._pending_swap is not None:
+            new, name = self._pending_swap
+            self._pending_swap = None
+            state = self.plugin.state()
+            new.load_state(state)
+            self._log(f"swapped plugin {self.plugin_name!r} -> {name!r} at tick {sample.tick} "
+                      f"(omega {state.get('omega')})")
+            self.plugin, self.plugin_name = new, name
+        m = measurement_from_sample(sample, prev, self.cfg.setpoint)
+        try:
+            act = self.plugin.step(m)
+            omega = float(act.omega)
+            gamma0 = getattr(act, "gamma0", None)
+            if not (math.isfinite(omega) and omega >= 0):
+                raise ValueError(f"omega {omega!r}")
+            if gamma0 is not None and not (math.isfinite(float(gamma0)) and gamma0 >= 0):
+                raise ValueError(f"gamma0 {gamma0!r}")
+        except Exception as exc:  # noqa: BLE001 - a plugin bug must not take the loop down: hold
+            self._log(f"plugin step failed at tick {sample.tick}: {type(exc).__name__}: {exc}; holding")
+            omega = self.last_command.omega if self.last_command is not None else sample.omega
+            gamma0 = None
+        cmd = wire.ActuatorCommand(session=self.cfg.session, seq=self._cmd_seq, tick=sample.tick + 1,
+                                   omega=omega, gamma0=None if gamma0 is None else float(gamma0), source=self.id)
+        self._cmd_pub.put(wire.encode(cmd))
+        self._cmd_seq += 1
+        self.last_command = cmd
+        try:
+            terms = self.plugin.telemetry()
+        except Exception:  # noqa: BLE001
+            terms = {}
+        tel = wire.ControllerTelemetry(
+            session=self.cfg.session, seq=self._tel_seq, tick=sample.tick, time=sample.time,
+            controller=self.id, setpoint=_finite_or_none(m.setpoint), measurement=_finite_or_none(m.eta_r),
+            filtered=_finite_or_none(terms.get("filtered")), output=omega,
+            terms={"plugin": self.plugin_name, **_json_terms(terms)})
+        self._tel_pub.put(wire.encode(tel))
+        self._tel_seq += 1
+        self.answered += 1
+        if self.cfg.max_ticks is not None and self.answered >= self.cfg.max_ticks:
+            self.stop(f"answered {self.answered} samples (max ticks)", 0)
+
+
+def run_host(config: HostConfig, plugin: ControllerPlugin | None = None, install_signals: bool = True) -> int:
+    """Build a :class:`ControllerHost` and run it; SIGTERM / SIGINT stop it cleanly."""
+    host = ControllerHost(config, plugin)
+    old: dict[int, Any] = {}
+    if install_signals and threading.current_thread() is threading.main_thread():
+        def handler(signum: int, frame: Any) -> None:
+            host.stop("SIGINT" if signum == signal.SIGINT else "SIGTERM", 130 if signum == signal.SIGINT else 0)
+
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            old[sig] = signal.signal(sig, handler)
+    try:
+        return host.run()
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)

@@ -1,0 +1,271 @@
+"""The controller plugin interface, and the small helpers plugins share.
+
+A plugin is any class with the methods of :class:`ControllerPlugin`; it is found through the entry
+point group ``shearloop.controllers`` (``controller/registry.py``) and driven by the controller host
+(``controller/host.py``), which knows nothing about any one plugin. Plugins see plain values
+(:class:`Measurement` in, :class:`Actuation` out), never wire messages.
+
+Time base: everything is in *primary strain* (``rate_ref * t``). The rheology is rate-independent,
+so strain, not time, is what the suspension responds to; ``dt_strain`` is the strain between two
+measurements (the control interval).
+
+Life cycle, as the host drives it::
+
+    plugin = registry.load(name)           # constructor takes no arguments
+    plugin.configure(params)               # may be called again while running (bumpless)
+    plugin.load_state(state)               # optional: take over from a running actuator
+    while running:
+        act = plugin.step(measurement)     # one call per control tick
+        terms = plugin.telemetry()         # named terms of the last step
+    handover = plugin.state()              # for the next controller
+
+Bumpless transfer contract
+--------------------------
+``state()`` returns a JSON-ready ``dict`` with at least ``"omega"`` (the last output) and
+``"plugin"`` (its name); it may add ``"filtered"`` (filtered measurement) and plugin-specific keys.
+``load_state(state)`` must accept the state of *any* plugin, including the minimal
+``{"omega": w}`` the host builds from the last applied frequency it saw on the wire; a plugin uses
+the keys it knows, ignores the rest, and its first output after ``load_state`` equals
+``state["omega"]`` up to its output limits (integrator initialised from the current output).
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Protocol, runtime_checkable
+
+__all__ = [
+    "Measurement",
+    "Actuation",
+    "ControllerPlugin",
+    "ParamSpec",
+    "ParamError",
+    "validate_params",
+    "real",
+    "non_negative",
+    "positive",
+    "positive_or_inf",
+    "integer",
+    "choice",
+    "probability",
+]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the controller sees at one control tick (plugin-side value, not a wire message).
+
+    Attributes
+    ----------
+    tick : int
+        Control tick whose interval just ended (>= 0).
+    time : float
+        Simulation time at the end of the interval, ``1/rate_ref``.
+    strain_xy : float
+        Primary strain at the end of the interval (dimensionless).
+    eta_r : float
+        Interval-averaged relative viscosity; NaN when undefined (no primary shear, lost sample).
+    sigma_xy, sigma_zy : float
+        Interval-averaged shear stresses, ``eta_0 rate_ref``.
+    dissipation_per_strain : float
+        Energy dissipated per unit volume per unit primary strain over the interval (``W``),
+        ``eta_0 rate_ref``.
+    omega_applied : float
+        Reduced frequency actually applied during the interval (dimensionless, >= 0).
+    gamma0 : float
+        Cross strain amplitude applied during the interval (dimensionless).
+    setpoint : float
+        Set point for eta_r (NaN: none; a plugin then holds its output).
+    dt_strain : float
+        Primary strain of the interval (> 0).
+    """
+
+    tick: int
+    time: float
+    strain_xy: float
+    eta_r: float
+    sigma_xy: float
+    sigma_zy: float
+    dissipation_per_strain: float
+    omega_applied: float
+    gamma0: float
+    setpoint: float
+    dt_strain: float
+
+
+@dataclass(frozen=True)
+class Actuation:
+    """What the controller asks of the actuator.
+
+    Attributes
+    ----------
+    omega : float
+        Reduced frequency (dimensionless, >= 0, finite).
+    gamma0 : float or None
+        New cross strain amplitude; None keeps the current one.
+    """
+
+    omega: float
+    gamma0: float | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.omega, bool) or not isinstance(self.omega, numbers.Real) or not math.isfinite(self.omega) \
+                or self.omega < 0:
+            raise ValueError(f"Actuation: omega must be a finite number >= 0, got {self.omega!r}")
+        object.__setattr__(self, "omega", float(self.omega))
+        if self.gamma0 is not None:
+            g = self.gamma0
+            if isinstance(g, bool) or not isinstance(g, numbers.Real) or not math.isfinite(g) or g < 0:
+                raise ValueError(f"Actuation: gamma0 must be a finite number >= 0 or None, got {g!r}")
+            object.__setattr__(self, "gamma0", float(g))
+
+
+@runtime_checkable
+class ControllerPlugin(Protocol):
+    """Interface of a controller plugin (structural: no base class needed).
+
+    Attributes
+    ----------
+    name : str
+        Registry name (e.g. ``"pid"``).
+    description : str
+        One line for ``shearloop controllers`` (optional; the registry falls back to the docstring).
+    """
+
+    name: str
+
+    def configure(self, params: Mapping[str, Any]) -> None:
+        """Set parameters (a partial update: keys not given keep their values).
+
+        Raises ``ValueError`` naming every unknown key, and for invalid values (naming the key).
+        Calling it while running must not bump the output.
+        """
+        ...
+
+    def step(self, m: Measurement) -> Actuation:
+        """Compute the actuation for the next interval from the measurement of the last one."""
+        ...
+
+    def state(self) -> dict[str, Any]:
+        """JSON-ready state for bumpless transfer (at least ``"plugin"`` and ``"omega"``)."""
+        ...
+
+    def load_state(self, state: Mapping[str, Any]) -> None:
+        """Take over from ``state`` (of this or any plugin, or just ``{"omega": w}``) without a jump."""
+        ...
+
+    def telemetry(self) -> dict[str, float]:
+        """Named terms of the last step (e.g. ``p``, ``i``, ``d``, ``error``), floats."""
+        ...
+
+
+# --------------------------------------------------------------------------------------------
+# parameter validation
+# --------------------------------------------------------------------------------------------
+class ParamError(ValueError):
+    """A plugin parameter is unknown or invalid; the message names the plugin and the key(s)."""
+
+
+Validator = Callable[[str, Any], Any]
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One plugin parameter: default, validator (``(key, value) -> value``), help text with units."""
+
+    default: Any
+    check: Validator
+    help: str = ""
+
+
+def validate_params(owner: str, specs: Mapping[str, ParamSpec], params: Mapping[str, Any]) -> dict[str, Any]:
+    """Validate ``params`` against ``specs``: unknown keys raise one error naming all of them."""
+    if not isinstance(params, Mapping):
+        raise ParamError(f"{owner}: parameters must be a mapping, got {type(params).__name__}")
+    unknown = sorted(k for k in params if k not in specs)
+    if unknown:
+        raise ParamError(f"{owner}: unknown parameter(s) {', '.join(map(repr, unknown))}; "
+                         f"known: {', '.join(sorted(specs))}")
+    return {k: specs[k].check(f"{owner}: parameter {k!r}", v) for k, v in params.items()}
+
+
+def real(where: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        if isinstance(v, str):
+            try:
+                return real(where, float(v))
+            except ValueError:
+                pass
+        raise ParamError(f"{where} must be a number, got {v!r}")
+    f = float(v)
+    if math.isnan(f):
+        raise ParamError(f"{where} must not be NaN")
+    return f
+
+
+def _finite(where: str, v: Any) -> float:
+    f = real(where, v)
+    if not math.isfinite(f):
+        raise ParamError(f"{where} must be finite, got {v!r}")
+    return f
+
+
+def non_negative(where: str, v: Any) -> float:
+    f = _finite(where, v)
+    if f < 0:
+        raise ParamError(f"{where} must be >= 0, got {v!r}")
+    return f
+
+
+def positive(where: str, v: Any) -> float:
+    f = _finite(where, v)
+    if f <= 0:
+        raise ParamError(f"{where} must be > 0, got {v!r}")
+    return f
+
+
+def positive_or_inf(where: str, v: Any) -> float:
+    f = real(where, v)
+    if f <= 0:
+        raise ParamError(f"{where} must be > 0 (or inf for no limit), got {v!r}")
+    return f
+
+
+def probability(where: str, v: Any) -> float:
+    f = _finite(where, v)
+    if not 0.0 <= f <= 1.0:
+        raise ParamError(f"{where} must lie in [0, 1], got {v!r}")
+    return f
+
+
+def integer(lo: int = 1) -> Validator:
+    def check(where: str, v: Any) -> int:
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not float(v).is_integer():
+            raise ParamError(f"{where} must be an integer >= {lo}, got {v!r}")
+        if int(v) < lo:
+            raise ParamError(f"{where} must be an integer >= {lo}, got {v!r}")
+        return int(v)
+
+    return check
+
+
+def choice(*options: str) -> Validator:
+    def check(where: str, v: Any) -> str:
+        if v not in options:
+            raise ParamError(f"{where} must be one of {', '.join(map(repr, options))}, got {v!r}")
+        return str(v)
+
+    return check
+
+
+def optional_finite(where: str, v: Any) -> float:
+    """A finite number, or None / NaN meaning "not set" (returned as NaN)."""
+    if v is None:
+        return math.nan
+    f = real(where, v)
+    if math.isnan(f):
+        return f
+    if not math.isfinite(f):
+        raise ParamError(f"{where} must be finite or null, got {v!r}")
+    return f

@@ -1,7 +1,8 @@
 """Build the Zenoh configuration every shearloop process uses (no zenoh import).
 
-Embedded default (no router): ``peer`` mode, multicast scouting off, optional
-``listen`` endpoints (e.g. ``tcp/127.0.0.1:7447``) and ``connect`` endpoints.
+Embedded default (no router): ``peer`` mode, multicast scouting off, gossip on,
+``listen`` endpoints (e.g. ``tcp/127.0.0.1:7447``; an ephemeral loopback port when none is
+given, so that every peer can be reached by the others) and ``connect`` endpoints.
 Two processes on one machine meet when one listens on a loopback endpoint and
 the other connects to it (or both listen and connect to each other).
 
@@ -36,6 +37,8 @@ __all__ = [
 ]
 
 DEFAULT_MODE = "peer"
+#: where a peer listens when no listen endpoint is given (port chosen by the OS)
+EPHEMERAL_LOOPBACK = "tcp/127.0.0.1:0"
 
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
 
@@ -74,10 +77,15 @@ def zenoh_config_dict(
         return None
     if mode not in ("peer", "client", "router"):
         raise ValueError(f"bad Zenoh mode {mode!r}: expected peer, client or router")
+    listen_eps = _endpoints(listen)
+    if mode == "peer" and not listen_eps:
+        # Peers do not route for each other: a peer that only connects cannot be reached by a
+        # third one. Listening on an ephemeral loopback port lets gossip connect every pair.
+        listen_eps = [EPHEMERAL_LOOPBACK]
     conf: dict[str, Any] = {
         "mode": mode,
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
-        "listen": {"endpoints": _endpoints(listen)},
+        "listen": {"endpoints": listen_eps},
         "connect": {"endpoints": _endpoints(connect)},
     }
     if mode == "client" and not conf["connect"]["endpoints"]:

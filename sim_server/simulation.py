@@ -19,7 +19,23 @@ elastic_energy         contact spring energy per volume (window end)
 contacts_per_particle  2 * contacts / n (window end); sliding_fraction: sliding / contacts
 max_overlap            largest overlap in the window, units of a
 dt                     mean time step in the window; steps, cg_iterations: per window
+duration               length of the window, 1/rate_ref
+power_xy, power_zy     window means of the *instantaneous* products sigma_xy rate_xy and
+                       sigma_zy rate_zy (solvent included), eta rate_ref^2; their sum is the mean
+                       power input. (``power`` above is the product of window means, which differs
+                       from the mean power when the rates oscillate within a window.)
+t_primary              time of the window spent in primary shear (steps with rate_xy != 0), 1/rate_ref
+strain_primary         primary strain accumulated in those steps (integral of rate_xy dt)
+sigma_xy_primary,      time means of sigma_xy (solvent included) and of its lubrication and
+sigma_xy_hydro_primary, contact parts over the primary-shear steps only, eta rate_ref
+sigma_xy_contact_primary
+eta_r_primary          integral(sigma_xy dt) / integral(rate_xy dt) over the primary-shear steps:
+                       the AO viscosity of the paper (sigma_xy / rate_xy during the primary phases);
+                       equal to eta_r for SS and SO (NaN if the window has no primary shear)
 =====================  =====================================================================
+
+Steps never straddle a protocol phase boundary (the engine clips them at ``flow.next_boundary``), so
+the classification of each step as primary (``rate_xy != 0``) or not is exact for AO.
 """
 from __future__ import annotations
 
@@ -42,6 +58,9 @@ COLUMNS = [
     "sigma_xy_hydro", "sigma_xy_contact", "sigma_zy_hydro", "sigma_zy_contact", "eta_r", "pressure",
     "power", "diss_lub", "diss_drag", "diss_sliding", "diss_contact", "elastic_energy", "contacts_per_particle",
     "sliding_fraction", "max_overlap", "dt", "steps", "cg_iterations",
+    # exact power and primary-phase accounting (appended; the keys above keep their meaning)
+    "duration", "power_xy", "power_zy", "t_primary", "strain_primary", "sigma_xy_primary",
+    "sigma_xy_hydro_primary", "sigma_xy_contact_primary", "eta_r_primary",
 ]
 
 
@@ -87,6 +106,13 @@ class _Window:
     d_contact: float = 0.0
     slid: float = 0.0
     max_overlap: float = 0.0
+    work_xy: float = 0.0  # integral of sigma_xy rate_xy dt (solvent included)
+    work_zy: float = 0.0
+    t_pri: float = 0.0  # primary-shear steps only (rate_xy != 0)
+    strain_pri: float = 0.0
+    s_pri: float = 0.0  # integral of sigma_xy dt (solvent included)
+    s_pri_h: float = 0.0
+    s_pri_c: float = 0.0
 
     def add(self, dt: float, ev: Evaluation, slid: float) -> None:
         self.t += dt
@@ -99,6 +125,17 @@ class _Window:
         self.d_contact += ev.diss_contact * dt
         self.slid += slid
         self.max_overlap = max(self.max_overlap, ev.max_overlap)
+        sh_xy, sc_xy = ev.stress_hydro[0, 1], ev.stress_contact[0, 1]
+        sxy = sh_xy + sc_xy + ev.rate_xy  # solvent 2 eta E_xy = rate_xy
+        szy = ev.stress_hydro[2, 1] + ev.stress_contact[2, 1] + ev.rate_zy
+        self.work_xy += sxy * ev.rate_xy * dt
+        self.work_zy += szy * ev.rate_zy * dt
+        if ev.rate_xy != 0.0:
+            self.t_pri += dt
+            self.strain_pri += ev.rate_xy * dt
+            self.s_pri += sxy * dt
+            self.s_pri_h += sh_xy * dt
+            self.s_pri_c += sc_xy * dt
 
 
 def _row(engine: Engine, w: _Window, start_strains: tuple[float, float], last: Evaluation, volume: float) -> dict:
@@ -124,6 +161,12 @@ def _row(engine: Engine, w: _Window, start_strains: tuple[float, float], last: E
         "sliding_fraction": last.sliding / last.contacts if last.contacts else 0.0,
         "max_overlap": w.max_overlap, "dt": w.t / max(w.steps, 1), "steps": w.steps,
         "cg_iterations": w.iters,
+        "duration": w.t, "power_xy": w.work_xy / t, "power_zy": w.work_zy / t,
+        "t_primary": w.t_pri, "strain_primary": w.strain_pri,
+        "sigma_xy_primary": w.s_pri / w.t_pri if w.t_pri > 0 else math.nan,
+        "sigma_xy_hydro_primary": w.s_pri_h / w.t_pri if w.t_pri > 0 else math.nan,
+        "sigma_xy_contact_primary": w.s_pri_c / w.t_pri if w.t_pri > 0 else math.nan,
+        "eta_r_primary": w.s_pri / w.strain_pri if abs(w.strain_pri) > 1e-300 else math.nan,
     }
 
 

@@ -112,8 +112,10 @@ def _positive_float(text: str) -> float:
 #: modules that add top-level commands / ``bench`` subcommands through ``register(subparsers)``;
 #: each sets ``func(args) -> int`` as the command's handler
 COMMAND_MODULES: list[str] = ["sim_server.service", "shearloop.run", "shearloop.controllers_cmd",
-                              "shearloop.tune", "shearloop.fit_surrogate"]
-BENCH_MODULES: list[str] = ["shearloop.bench_solver", "shearloop.bench_viscosity", "shearloop.bench_latency"]
+                              "shearloop.tune", "shearloop.fit_surrogate", "shearloop.sweep",
+                              "shearloop.validate", "shearloop.configs"]
+BENCH_MODULES: list[str] = ["shearloop.bench_solver", "shearloop.bench_viscosity", "shearloop.bench_latency",
+                            "shearloop.bench_accuracy"]
 
 
 def _register(modules: list[str], subparsers) -> None:
@@ -124,6 +126,8 @@ def _register(modules: list[str], subparsers) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .configs import add_init_option
+
     p = _Parser(prog=PROG, description="Particle simulation of dense frictional suspensions.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
@@ -140,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(needs pyarrow)")
     s.add_argument("--summary-json", metavar="FILE", help="write the run summary as JSON (NaN -> null)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_init_option(s)
 
     b = sub.add_parser("bench", help="benchmark the engine", description="Benchmark the engine.")
     bsub = b.add_subparsers(dest="bench", metavar="BENCH", parser_class=_Parser)
@@ -212,90 +217,48 @@ class RunState:
     rows: list = field(default_factory=list)
     wall0: float = math.nan
     step0: int = 0
-    phase: str = "setup"  # setup, preshear, protocol, done
 
 
 def run_scene(scene, strain: float | None = None, on_row: Callable[[dict], None] | None = None,
-              progress: Callable[[float], None] | None = None, state: RunState | None = None) -> dict:
-    """Run ``scene`` like :func:`sim_server.simulation.simulate`, handing each row out as it is made.
+              progress: Callable[[float], None] | None = None, state: RunState | None = None,
+              init: str | None = None) -> dict:
+    """Run ``scene`` through :func:`sim_server.simulation.simulate`, keeping ``state`` up to date so
+    that an interruption can still report what was computed. Returns the summary dict."""
+    from sim_server.simulation import simulate
 
-    Same stages, windows and summary as ``simulate`` (preshear under steady shear, not sampled;
-    then the protocol for ``strain``), but ``on_row(row)`` is called for every sample as soon as
-    it is complete, and ``state`` holds the rows so far. Returns the summary dict.
-    """
-    from protocols.flows import SteadyShear
-    from sim_server.simulation import build_engine, run_windows
+    from .configs import engine_for
 
     st = state if state is not None else RunState()
-    rc = scene.run
-    rate = float(scene.protocol.params["rate"])
-    strain = rc.strain if strain is None else float(strain)
-    engine = build_engine(scene)
-    st.engine = engine
+    st.engine = engine_for(scene, init)
     st.wall0 = time.perf_counter()
-    st.step0 = engine.steps
-    protocol_flow = engine.flow
-    if rc.preshear > 0:
-        st.phase = "preshear"
-        d = max(rc.sample_every, rc.preshear / 20)
-        engine.flow = SteadyShear(rate=rate)
-        run_windows(engine, rc.preshear / rate, d / rate, (lambda row: progress(d)) if progress else None)
-        engine.flow = protocol_flow
-        engine.time = 0.0
-    st.phase = "protocol"
-
-    def sample(row: dict) -> None:
-        st.rows.append(row)
-        if on_row is not None:
-            on_row(row)
-        if progress is not None:
-            progress(rc.sample_every)
-
-    run_windows(engine, strain / rate, rc.sample_every / rate, sample)
-    st.phase = "done"
-    return summarize(scene, st, strain)
+    st.step0 = st.engine.steps
+    result = simulate(scene, strain, progress=progress, engine=st.engine, on_sample=on_row, rows=st.rows)
+    return result.summary
 
 
-def summarize(scene, st: RunState, strain: float | None = None, interrupted: bool = False) -> dict:
-    """Summary of the rows in ``st`` with the keys and definitions of ``simulate()``'s summary."""
-    import numpy as np
+def summarize_interrupted(scene, st: RunState, strain: float | None = None) -> dict:
+    """Summary of an interrupted run: the rows in ``st``, with the keys of ``simulate()``'s summary."""
+    from sim_server.simulation import summarize as summarize_run
 
-    from sim_server.simulation import _block_sem
-
-    engine = st.engine
     rc = scene.run
-    rate = float(scene.protocol.params["rate"])
+    engine = st.engine
     wall = time.perf_counter() - st.wall0 if math.isfinite(st.wall0) else 0.0
-    if interrupted:
-        done = engine.time * rate if (engine is not None and st.phase in ("protocol", "done")) else 0.0
-        pre = rc.preshear if st.phase in ("protocol", "done") else (
-            engine.strain_xy if engine is not None else 0.0)
-        strain_run, total = done, done + pre
-    else:
-        strain_run = rc.strain if strain is None else float(strain)
-        pre = rc.preshear
-        total = strain_run + pre
-    steps = (engine.steps - st.step0) if engine is not None else 0
-    eta = np.array([r["eta_r"] for r in st.rows], dtype=float)
-    half = eta[len(eta) // 2:]
-    half = half[np.isfinite(half)]
-    summary = {
-        "scene": scene.name, "n": engine.n if engine is not None else scene.system.n, "phi": scene.system.phi,
-        "strain": strain_run, "preshear": pre,
-        "eta_r_mean": float(half.mean()) if half.size else math.nan,
-        "eta_r_sem": _block_sem(half),
-        "steps": steps, "wall_s": wall,
-        "wall_s_per_strain": wall / total if total > 0 else math.nan,
-        "steps_per_strain": steps / total if total > 0 else math.nan,
-        "max_overlap": max((r["max_overlap"] for r in st.rows), default=math.nan if interrupted else 0.0),
-        "solver_fallbacks": engine.solver_failures if engine is not None else 0,
-        "effects": scene.effects(),
-        "integrator": rc.integrator, "solver": rc.solver,
-        "samples": len(st.rows),
-    }
-    if interrupted:
-        summary["interrupted"] = True
-        summary["strain_requested"] = rc.strain if strain is None else float(strain)
+    rate = float(scene.protocol.params["rate"])
+    if engine is None:
+        return {"scene": scene.name, "n": scene.system.n, "phi": scene.system.phi, "strain": 0.0,
+                "preshear": 0.0, "eta_r_mean": math.nan, "eta_r_sem": math.nan, "steps": 0, "wall_s": wall,
+                "wall_s_per_strain": math.nan, "steps_per_strain": math.nan, "max_overlap": math.nan,
+                "solver_fallbacks": 0, "effects": scene.effects(), "integrator": rc.integrator,
+                "solver": rc.solver, "samples": 0, "interrupted": True,
+                "strain_requested": rc.strain if strain is None else float(strain)}
+    # during preshear the protocol clock has not started; after it, engine.time counts the protocol
+    done = engine.time * rate if st.rows else 0.0
+    pre = rc.preshear if st.rows else engine.strain_xy
+    summary = summarize_run(scene, engine, st.rows, done, pre, wall, engine.steps - st.step0)
+    if not st.rows:
+        summary["max_overlap"] = math.nan
+    summary["interrupted"] = True
+    summary["strain_requested"] = rc.strain if strain is None else float(strain)
     return summary
 
 
@@ -373,10 +336,11 @@ def cmd_simulate(args: argparse.Namespace, out: TextIO) -> int:
 
     interrupted = False
     try:
-        summary = run_scene(scene, on_row=writer.write if writer else None, progress=progress, state=state)
+        summary = run_scene(scene, on_row=writer.write if writer else None, progress=progress, state=state,
+                            init=args.init)
     except KeyboardInterrupt:
         interrupted = True
-        summary = summarize(scene, state, interrupted=True)
+        summary = summarize_interrupted(scene, state)
     finally:
         if bar is not None:
             bar.close()

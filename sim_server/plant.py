@@ -99,9 +99,7 @@ class EnginePlant:
         rows = self._run_windows(self.engine, d_time, d_time)
         r = rows[-1]
         rxy = r["rate_xy"]
-        # mean of the instantaneous power when the engine reports it (the product of window
-        # means misses the oscillating cross-shear work)
-        power = r["power_xy"] + r["power_zy"] if "power_xy" in r else r["power"]
+        power = r["power"]  # window mean of the instantaneous power, cross-shear work included
         return {
             "time": self.engine.time, "strain_xy": self.strain_xy,
             "strain_zy": self.engine.strain_zy - self._szy0,

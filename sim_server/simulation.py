@@ -11,7 +11,8 @@ sigma_xy, sigma_zy     total shear stresses incl. solvent, eta rate_ref
 sigma_xy_hydro, ...    lubrication part (and ``_contact`` the contact part), eta rate_ref
 eta_r                  sigma_xy / rate_xy (NaN without primary shear)
 pressure               particle pressure -tr(sigma_particles)/3, eta rate_ref
-power                  sigma_xy rate_xy + sigma_zy rate_zy per volume, eta rate_ref^2
+power                  power input per volume, the window mean of sigma_xy rate_xy + sigma_zy rate_zy
+                       (instantaneous products, solvent included), eta rate_ref^2
 diss_lub, diss_drag,   dissipated power per volume by lubrication, Stokes drag, sliding, and
 diss_sliding,          the numerical damping of the semi-implicit springs (``diss_contact``,
 diss_contact           vanishes as dt -> 0)
@@ -22,8 +23,7 @@ dt                     mean time step in the window; steps, cg_iterations: per w
 duration               length of the window, 1/rate_ref
 power_xy, power_zy     window means of the *instantaneous* products sigma_xy rate_xy and
                        sigma_zy rate_zy (solvent included), eta rate_ref^2; their sum is the mean
-                       power input. (``power`` above is the product of window means, which differs
-                       from the mean power when the rates oscillate within a window.)
+                       power input ``power``.
 t_primary              time of the window spent in primary shear (steps with rate_xy != 0), 1/rate_ref
 strain_primary         primary strain accumulated in those steps (integral of rate_xy dt)
 sigma_xy_primary,      time means of sigma_xy (solvent included) and of its lubrication and
@@ -153,7 +153,7 @@ def _row(engine: Engine, w: _Window, start_strains: tuple[float, float], last: E
         "sigma_zy_hydro": s_h[2, 1], "sigma_zy_contact": s_c[2, 1],
         "eta_r": sxy / rxy if abs(rxy) > 1e-12 else math.nan,
         "pressure": -np.trace(sigma) / 3.0,
-        "power": sxy * rxy + szy * rzy,
+        "power": (w.work_xy + w.work_zy) / t,
         "diss_lub": w.d_lub / t, "diss_drag": w.d_drag / t, "diss_sliding": w.slid / volume / t,
         "diss_contact": w.d_contact / t,
         "elastic_energy": last.elastic,
@@ -201,45 +201,65 @@ class RunResult:
 
 
 def simulate(scene: Scene, strain: float | None = None, progress: Callable[[float], None] | None = None,
-             engine: Engine | None = None) -> RunResult:
+             engine: Engine | None = None, on_sample: Callable[[dict], None] | None = None,
+             rows: list[dict] | None = None) -> RunResult:
     """Run a scene: preshear (steady shear, not sampled), then the protocol for ``strain`` units.
 
-    ``progress(d_strain)`` is called after each sample window (preshear included).
+    ``progress(d_strain)`` is called after each sample window (preshear included) and
+    ``on_sample(row)`` for each protocol sample as soon as it is complete. Rows are appended to
+    ``rows`` (a fresh list if None): a caller that keeps the list keeps what was computed when the
+    run is interrupted.
     """
     engine = engine or build_engine(scene)
     rc = scene.run
     rate = float(scene.protocol.params["rate"])
     strain = rc.strain if strain is None else float(strain)
+    rows = [] if rows is None else rows
     wall0 = _time.perf_counter()
     step0 = engine.steps
     protocol_flow = engine.flow
     if rc.preshear > 0:
+        d = max(rc.sample_every, rc.preshear / 20)
         engine.flow = SteadyShear(rate=rate)
-        run_windows(engine, rc.preshear / rate, max(rc.sample_every, rc.preshear / 20) / rate,
-                    (lambda row: progress(max(rc.sample_every, rc.preshear / 20))) if progress else None)
+        run_windows(engine, rc.preshear / rate, d / rate, (lambda row: progress(d)) if progress else None)
         engine.flow = protocol_flow
         engine.time = 0.0
-    rows = run_windows(engine, strain / rate, rc.sample_every / rate,
-                       (lambda row: progress(rc.sample_every)) if progress else None)
-    wall = _time.perf_counter() - wall0
-    eta = np.array([r["eta_r"] for r in rows])
+
+    def sample(row: dict) -> None:
+        rows.append(row)
+        if on_sample is not None:
+            on_sample(row)
+        if progress is not None:
+            progress(rc.sample_every)
+
+    run_windows(engine, strain / rate, rc.sample_every / rate, sample)
+    summary = summarize(scene, engine, rows, strain, rc.preshear, _time.perf_counter() - wall0,
+                        engine.steps - step0)
+    return RunResult(rows=rows, summary=summary)
+
+
+def summarize(scene: Scene, engine: Engine, rows: list[dict], strain: float, preshear: float,
+              wall_s: float, steps: int) -> dict:
+    """The run summary: mean eta_r over the second half of ``rows`` with its block SEM, cost per unit
+    strain (preshear included, packing excluded) and the largest overlap seen in the samples."""
+    eta = np.array([r["eta_r"] for r in rows], dtype=float)
     half = eta[len(eta) // 2:]
     half = half[np.isfinite(half)]
-    total_strain = strain + rc.preshear
-    summary = {
+    total_strain = strain + preshear
+    return {
         "scene": scene.name, "n": engine.n, "phi": scene.system.phi,
-        "strain": strain, "preshear": rc.preshear,
+        "strain": strain, "preshear": preshear,
         "eta_r_mean": float(half.mean()) if half.size else math.nan,
         "eta_r_sem": _block_sem(half),
-        "steps": engine.steps - step0, "wall_s": wall,
-        "wall_s_per_strain": wall / total_strain if total_strain > 0 else math.nan,
-        "steps_per_strain": (engine.steps - step0) / total_strain if total_strain > 0 else math.nan,
+        "steps": steps, "wall_s": wall_s,
+        "wall_s_per_strain": wall_s / total_strain if total_strain > 0 else math.nan,
+        "steps_per_strain": steps / total_strain if total_strain > 0 else math.nan,
         "max_overlap": max((r["max_overlap"] for r in rows), default=0.0),
         "solver_fallbacks": engine.solver_failures,
         "effects": scene.effects(),
-        "integrator": rc.integrator, "solver": rc.solver,
+        "integrator": scene.run.integrator, "solver": scene.run.solver,
+        "samples": len(rows),
     }
-    return RunResult(rows=rows, summary=summary)
 
 
 def _block_sem(x: np.ndarray, blocks: int = 5) -> float:

@@ -1,0 +1,389 @@
+"""``shearloop viewer``: the viewer bridge, Zenoh -> Rerun, in its own process.
+
+::
+
+    shearloop viewer --session ID [--spawn | --serve-web | --save FILE.rrd] [--connect EP ...]
+                     [--duration S] [--until-finished]
+
+It subscribes to ``shearloop/<ID>/**`` and logs (one function per message type, shared with
+``shearloop replay --to-rrd``; :func:`log_message` dispatches):
+
+* ``StateSnapshot`` -> ``scene/particles`` (Points3D, true radii, coloured by contact count:
+  0 grey-blue ... >= 6 red), ``scene/box`` (the periodic box), ``scene/le_image`` (the upper
+  periodic image shifted by the Lees-Edwards shift) and ``scene/le_shift`` (an arrow, the shift);
+* ``StressSample`` -> ``series/viscosity/eta_r`` and ``.../setpoint``, ``series/omega``,
+  ``series/stress/{total,hydro,contact}``, ``series/dissipation``, ``series/contacts``;
+* ``ControllerTelemetry`` -> ``controller/{output,measurement,filtered,setpoint}`` and
+  ``controller/terms/<name>`` (numeric terms);
+* ``ActuatorCommand`` -> ``series/command/omega``; ``Event`` -> ``events`` (TextLog).
+
+Timelines: ``sim_time`` and ``strain`` (both logged as durations: 1 s = 1 unit of time / strain)
+and ``tick`` (sequence). :func:`blueprint` lays out the 3D view beside the time series.
+
+The simulation never waits for the viewer: Zenoh callbacks only queue; stress samples,
+telemetry, commands and events go through an unbounded queue (never dropped), snapshots through a
+size-1 latest-only slot (a slow viewer drops snapshots, never samples).
+"""
+from __future__ import annotations
+
+import argparse
+import queue
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from protocols import wire
+
+__all__ = [
+    "APP_ID",
+    "blueprint",
+    "set_times",
+    "log_stress",
+    "log_snapshot",
+    "log_telemetry",
+    "log_command",
+    "log_event",
+    "log_message",
+    "LatestSlot",
+    "ViewerBridge",
+    "register",
+]
+
+APP_ID = "shearloop"
+
+# ---------------------------------------------------------------------------------------------
+# message -> Rerun (shared with replay --to-rrd)
+# ---------------------------------------------------------------------------------------------
+
+_CONTACT_COLOURS = np.array([
+    [90, 120, 200], [70, 170, 210], [80, 190, 140], [190, 200, 70], [240, 170, 50], [240, 110, 40],
+    [220, 40, 40]], dtype=np.uint8)
+
+
+def contact_colours(contacts: Sequence[int]) -> np.ndarray:
+    """RGB per particle for its contact count (0 .. >=6)."""
+    c = np.clip(np.asarray(contacts, dtype=np.int64), 0, len(_CONTACT_COLOURS) - 1)
+    return _CONTACT_COLOURS[c]
+
+
+def set_times(rec, *, time: float | None = None, strain: float | None = None, tick: int | None = None) -> None:
+    if time is not None:
+        rec.set_time("sim_time", duration=float(time))
+    if strain is not None:
+        rec.set_time("strain", duration=float(strain))
+    if tick is not None:
+        rec.set_time("tick", sequence=int(tick))
+
+
+def _scalar(rec, path: str, value: Any) -> None:
+    import rerun as rr
+
+    if value is None:
+        return
+    v = float(value)
+    if np.isfinite(v):
+        rec.log(path, rr.Scalars(v))
+
+
+def log_stress(rec, m: wire.StressSample) -> None:
+    set_times(rec, time=m.time, strain=m.strain_xy, tick=m.tick)
+    _scalar(rec, "series/viscosity/eta_r", m.eta_r)
+    _scalar(rec, "series/viscosity/setpoint", m.setpoint)
+    _scalar(rec, "series/omega", m.omega)
+    _scalar(rec, "series/stress/total", m.sigma_xy)
+    _scalar(rec, "series/stress/hydro", m.sigma_xy_hydro)
+    _scalar(rec, "series/stress/contact", m.sigma_xy_contact)
+    _scalar(rec, "series/dissipation", m.dissipation_per_strain)
+    _scalar(rec, "series/contacts", m.contacts_per_particle)
+
+
+def log_snapshot(rec, m: wire.StateSnapshot) -> None:
+    import rerun as rr
+
+    set_times(rec, time=m.time, strain=m.strain_xy)
+    pos = np.asarray(m.positions, dtype=np.float32).reshape(-1, 3)
+    rec.log("scene/particles", rr.Points3D(pos, radii=np.asarray(m.radii, dtype=np.float32),
+                                           colors=contact_colours(m.contacts)))
+    L = np.asarray(m.box, dtype=np.float32)
+    sx, sz = (float(m.shift[0]), float(m.shift[1]))
+    rec.log("scene/box", rr.Boxes3D(centers=[L / 2], half_sizes=[L / 2], colors=[[200, 200, 200]]))
+    rec.log("scene/le_image", rr.Boxes3D(centers=[L / 2 + np.array([sx, L[1], sz], dtype=np.float32)],
+                                         half_sizes=[L / 2], colors=[[120, 120, 120]]))
+    rec.log("scene/le_shift", rr.Arrows3D(origins=[[0.0, float(L[1]), 0.0]], vectors=[[sx, 0.0, sz]],
+                                          colors=[[255, 200, 0]]))
+
+
+def log_telemetry(rec, m: wire.ControllerTelemetry) -> None:
+    set_times(rec, time=m.time, tick=m.tick)
+    _scalar(rec, "controller/output", m.output)
+    _scalar(rec, "controller/measurement", m.measurement)
+    _scalar(rec, "controller/filtered", m.filtered)
+    _scalar(rec, "controller/setpoint", m.setpoint)
+    for k, v in m.terms.items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            _scalar(rec, f"controller/terms/{k}", v)
+
+
+def log_command(rec, m: wire.ActuatorCommand) -> None:
+    rec.set_time("tick", sequence=int(m.tick))
+    _scalar(rec, "series/command/omega", m.omega)
+
+
+def log_event(rec, m: wire.Event) -> None:
+    import rerun as rr
+
+    set_times(rec, time=m.time)
+    level = "ERROR" if m.kind in ("error", "failsafe_entered") else \
+        "WARN" if m.kind in ("command_rejected", "behind_realtime", "lockstep_timeout", "controller_left") else "INFO"
+    rec.log("events", rr.TextLog(f"[{m.kind}] {m.message}", level=level))
+
+
+_LOGGERS = {
+    "StressSample": log_stress,
+    "StateSnapshot": log_snapshot,
+    "ControllerTelemetry": log_telemetry,
+    "ActuatorCommand": log_command,
+    "Event": log_event,
+}
+
+
+def log_message(rec, msg: Any) -> bool:
+    """Log one decoded wire message; False if its type is not shown (Status)."""
+    fn = _LOGGERS.get(type(msg).TYPE)
+    if fn is None:
+        return False
+    fn(rec, msg)
+    return True
+
+
+def blueprint():
+    """Layout: 3D scene left; viscosity + set point, frequency, stress split, dissipation, controller right."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(name="particles", origin="/scene"),
+                rrb.TextLogView(name="events", origin="/events"),
+                row_shares=[4, 1],
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="eta_r and set point", origin="/series/viscosity"),
+                rrb.TimeSeriesView(name="OCS frequency omega", contents=["/series/omega", "/series/command/**"]),
+                rrb.TimeSeriesView(name="shear stress: hydro / contact", origin="/series/stress"),
+                rrb.TimeSeriesView(name="dissipation per strain", contents=["/series/dissipation"]),
+                rrb.TimeSeriesView(name="controller terms", origin="/controller"),
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline="sim_time"),
+        collapse_panels=False,
+    )
+
+
+def new_recording(recording_id: str | None = None):
+    import rerun as rr
+
+    return rr.RecordingStream(APP_ID, recording_id=recording_id)
+
+
+# ---------------------------------------------------------------------------------------------
+# live bridge
+# ---------------------------------------------------------------------------------------------
+
+class LatestSlot:
+    """Size-1 latest-only buffer: ``put`` never blocks and replaces what is there (counted as dropped)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._item: Any = None
+        self.dropped = 0
+
+    def put(self, item: Any) -> None:
+        with self._lock:
+            if self._item is not None:
+                self.dropped += 1
+            self._item = item
+
+    def take(self) -> Any:
+        with self._lock:
+            item, self._item = self._item, None
+            return item
+
+
+class ViewerBridge:
+    """Subscribe to a session and log into ``rec`` from a worker thread (see module docstring)."""
+
+    def __init__(self, session: str, rec, *, connect: Sequence[str] = (), listen: Sequence[str] = (),
+                 zenoh_config: str | None = None):
+        import zenoh
+
+        from protocols.zenoh_config import zenoh_config_json5
+
+        self.sid = session
+        self.rec = rec
+        self.q: queue.Queue = queue.Queue()
+        self.snap = LatestSlot()
+        self.finished = threading.Event()
+        self.logged = {"StressSample": 0, "StateSnapshot": 0, "ControllerTelemetry": 0, "ActuatorCommand": 0,
+                       "Event": 0}
+        self.bad = 0
+        self._stop = threading.Event()
+        self._snap_key = wire.snapshot_key(session)
+        self.z = zenoh.open(zenoh.Config.from_json5(zenoh_config_json5(connect=connect, listen=listen,
+                                                                       config_file=zenoh_config)))
+        self._worker = threading.Thread(target=self._work, name="viewer-log", daemon=True)
+        self._worker.start()
+        self._sub = self.z.declare_subscriber(wire.session_glob(session), self._on_sample)
+
+    def _on_sample(self, s) -> None:  # Zenoh thread: never block
+        k = str(s.key_expr)
+        b = s.payload.to_bytes()
+        if k == self._snap_key:
+            self.snap.put(b)
+        else:
+            self.q.put(b)
+
+    def _log_payload(self, b: bytes) -> None:
+        try:
+            msg = wire.decode(b)
+        except wire.WireError:
+            self.bad += 1
+            return
+        if log_message(self.rec, msg):
+            self.logged[msg.TYPE] += 1
+        if isinstance(msg, wire.Event) and msg.kind == "finished":
+            self.finished.set()
+
+    def _work(self) -> None:
+        while not self._stop.is_set() or not self.q.empty():
+            try:
+                b = self.q.get(timeout=0.05)
+                self._log_payload(b)
+                while True:  # samples first, all of them
+                    try:
+                        self._log_payload(self.q.get_nowait())
+                    except queue.Empty:
+                        break
+            except queue.Empty:
+                pass
+            snap = self.snap.take()
+            if snap is not None:
+                self._log_payload(snap)
+        snap = self.snap.take()
+        if snap is not None:
+            self._log_payload(snap)
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        finally:
+            self.z.close()
+        self._stop.set()
+        self._worker.join(10.0)
+        self.rec.flush()
+
+
+# ---------------------------------------------------------------------------------------------
+# command line
+# ---------------------------------------------------------------------------------------------
+
+def register(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``viewer`` to an argparse subparsers object."""
+    p = subparsers.add_parser("viewer", help="show a live session in Rerun",
+                              description="Subscribe to a session and log it to Rerun (particles, viscosity, "
+                                          "set point, frequency, stress split, dissipation, controller terms).")
+    p.add_argument("--session", required=True)
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("--spawn", action="store_true", help="spawn a native Rerun viewer (default)")
+    out.add_argument("--serve-web", action="store_true", help="serve the web viewer (prints its URL)")
+    out.add_argument("--save", metavar="FILE.rrd", help="write an .rrd file instead of showing")
+    p.add_argument("--web-port", type=int, default=None, help="port of the web viewer (--serve-web)")
+    p.add_argument("--connect", action="append", default=[], metavar="EP")
+    p.add_argument("--listen", action="append", default=[], metavar="EP")
+    p.add_argument("--zenoh-config", metavar="FILE")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (wall clock)")
+    p.add_argument("--until-finished", action="store_true", help="stop 1 s after the session's 'finished' event")
+    p.add_argument("--ready-line", action="store_true", help=argparse.SUPPRESS)
+    p.set_defaults(func=_cli)
+    return p
+
+
+def _err(msg: str) -> int:
+    print(f"shearloop: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def _cli(args: argparse.Namespace) -> int:
+    from protocols.zenoh_config import validate_endpoint
+
+    try:
+        wire.validate_session(args.session)
+        for ep in [*args.connect, *args.listen]:
+            validate_endpoint(ep)
+    except ValueError as e:
+        return _err(f"viewer: {e}")
+    if args.save and not Path(args.save).resolve().parent.is_dir():
+        return _err(f"viewer: output folder of {args.save!r} does not exist")
+    rec = new_recording()
+    try:
+        if args.save:
+            rec.save(args.save, default_blueprint=blueprint())
+        elif args.serve_web:
+            import rerun as rr
+
+            url = rec.serve_grpc(default_blueprint=blueprint())
+            rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=url)
+            print(f"web viewer: http://localhost:{args.web_port or 9090}/?url={url}", file=sys.stderr, flush=True)
+        else:
+            rec.spawn(default_blueprint=blueprint())
+    except Exception as e:  # noqa: BLE001 - no viewer binary, port in use, ...
+        return _err(f"viewer: cannot open the Rerun sink: {type(e).__name__}: {e}")
+    stop = threading.Event()
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, lambda *_: stop.set())
+    bridge = ViewerBridge(args.session, rec, connect=args.connect, listen=args.listen, zenoh_config=args.zenoh_config)
+    if args.ready_line:
+        print("viewer ready", flush=True)
+    t0 = time.monotonic()
+    fin_at = None
+    try:
+        while not stop.is_set():
+            if args.duration is not None and time.monotonic() - t0 >= args.duration:
+                break
+            if args.until_finished and bridge.finished.is_set():
+                fin_at = fin_at or time.monotonic()
+                if time.monotonic() - fin_at >= 1.0:
+                    break
+            stop.wait(0.05)
+    finally:
+        bridge.close()
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        try:
+            rec.disconnect()
+        except Exception:  # noqa: BLE001
+            pass
+    n = bridge.logged
+    print(f"viewer: logged {n['StressSample']} samples, {n['StateSnapshot']} snapshots "
+          f"({bridge.snap.dropped} dropped), {n['ControllerTelemetry']} telemetry, {n['Event']} events",
+          file=sys.stderr)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="shearloop")
+    register(ap.add_subparsers())
+    a = ap.parse_args(["viewer", *(sys.argv[1:] if argv is None else argv)])
+    return a.func(a)
+
+
+if __name__ == "__main__":  # python -m shearloop.viewer ...
+    sys.exit(main())

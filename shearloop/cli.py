@@ -113,7 +113,8 @@ def _positive_float(text: str) -> float:
 #: each sets ``func(args) -> int`` as the command's handler
 COMMAND_MODULES: list[str] = ["sim_server.service", "shearloop.run", "shearloop.controllers_cmd",
                               "shearloop.tune", "shearloop.fit_surrogate", "shearloop.sweep",
-                              "shearloop.validate", "shearloop.configs"]
+                              "shearloop.validate", "shearloop.configs", "shearloop.recorder",
+                              "shearloop.replay", "shearloop.viewer", "shearloop.sessions_cmd"]
 BENCH_MODULES: list[str] = ["shearloop.bench_solver", "shearloop.bench_viscosity", "shearloop.bench_latency",
                             "shearloop.bench_accuracy"]
 

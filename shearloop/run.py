@@ -50,6 +50,8 @@ from typing import Any
 from protocols import wire
 from protocols.zenoh_config import loopback_endpoint, zenoh_config_json5
 
+from .recorder import start_recorder_process
+
 __all__ = ["register", "cmd_run", "summarize", "SETTLE_WINDOW"]
 
 SETTLE_WINDOW = 5
@@ -237,6 +239,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
         if threading.current_thread() is threading.main_thread() else {}
     watch = None
+    recorder = None
+    record_path = None
     rc = 0
     try:
         procs.append(_spawn(server_argv, logdir / "sim-server.log"))
@@ -245,11 +249,22 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"shearloop run: session {session} on {ep}, scene {scene.name}, {args.mode}, {total} ticks "
                   f"(logs in {logdir})", file=sys.stderr, flush=True)
         rc = _wait(lambda: watch.sim_alive(), args.start_timeout, stop, procs, "the sim server to come up")
+        if rc == 0 and args.record_dir:
+            # before the controller: the server waits for a controller before tick 0, so the
+            # recorder sees every message of the session
+            record_path = Path(args.record_dir) / f"{session}.mcap"
+            recorder = start_recorder_process(session, record_path, [ep], log_path=logdir / "recorder.log")
         if rc == 0:
             procs.append(_spawn(ctl_argv, logdir / "controller.log"))
             rc = _follow(watch, procs, total, args, stop)
     finally:
         _stop(procs)
+        if recorder is not None:
+            try:
+                recorder.wait(5)  # it exits by itself once the session has finished
+            except subprocess.TimeoutExpired:
+                recorder.send_signal(signal.SIGTERM)  # still writes the file's footer
+                recorder.wait(10)
         for s, h in old.items():
             signal.signal(s, h)
     summary: dict[str, Any] = {}
@@ -259,6 +274,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         summary["session"] = session
         watch.close()
         print_summary(summary)
+        if record_path is not None and record_path.exists():
+            summary["recording"] = str(record_path)
+            print(f"  session recorded  {record_path} (replay: shearloop replay {record_path})")
         if args.summary_json:
             Path(args.summary_json).write_text(json.dumps(summary, indent=2) + "\n")
     troubled = watch is not None and bool(summary.get("failsafe_events") or summary.get("commands_rejected"))
@@ -339,6 +357,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--stall-timeout", type=float, default=120.0, help="seconds without a sample before giving up")
     p.add_argument("--keep-logs", action="store_true", help="keep the children's logs (always kept on trouble)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--record-dir", default="sessions", metavar="DIR",
+                   help="record the session to DIR/<session>.mcap (default sessions/; '' to not record)")
     p.set_defaults(func=cmd_run)
     return p
 

@@ -239,24 +239,28 @@ class Engine:
         dt = min(dt, self.flow.next_boundary(self.time) - self.time, t_limit - self.time)
         dt = max(dt, 0.0)
         disp0 = (self._affine(self.pos, ev0.rate_xy, ev0.rate_zy) + ev0.vel[:, :3]) * dt
+        unpaid = 0.0
         if s.integrator == "midpoint":
             pos1 = self.pos + disp0
             sxy1, szy1 = self.strain_xy + ev0.rate_xy * dt, self.strain_zy + ev0.rate_zy * dt
-            spring0 = self.contacts.spring.copy() if self.contacts is not None and self.contacts.frictional else None
-            if spring0 is not None:
+            frictional = self.contacts is not None and self.contacts.frictional
+            spring0 = self.contacts.spring.copy() if frictional else None
+            sliding0 = self.contacts.sliding.copy() if frictional else None
+            if frictional:
                 self.contacts.advance(self.frame, dt, ev0.slip)
             # rates at the end of the step, but from inside the same protocol phase
             t1 = self.time + dt
             ev1 = self.evaluate(pos1, sxy1, szy1, math.nextafter(t1, -math.inf) if dt > 0 else t1, dt)
-            slid += ev1.sliding_energy
+            # ev1's clipping acts on the predicted springs, which are discarded: not dissipation
             disp1 = (self._affine(pos1, ev1.rate_xy, ev1.rate_zy) + ev1.vel[:, :3]) * dt
             self.pos += 0.5 * (disp0 + disp1)
             self.strain_xy += 0.5 * (ev0.rate_xy + ev1.rate_xy) * dt
             self.strain_zy += 0.5 * (ev0.rate_zy + ev1.rate_zy) * dt
-            if spring0 is not None:
+            if frictional:
                 # springs: geometry of the final state is applied by the next prepare()
                 self.contacts.spring[:] = spring0
-                self.contacts.advance(self.frame, dt, 0.5 * (ev0.slip + ev1.slip))
+                self.contacts.sliding[:] = sliding0
+                unpaid = self.contacts.advance(self.frame, dt, 0.5 * (ev0.slip + ev1.slip), sliding0)
             vel = 0.5 * (ev0.vel + ev1.vel)
             ev = _average(ev0, ev1, vel)
             self.vel = ev1.vel.copy()
@@ -265,8 +269,10 @@ class Engine:
             self.strain_xy += ev0.rate_xy * dt
             self.strain_zy += ev0.rate_zy * dt
             if self.contacts is not None:
-                self.contacts.advance(self.frame, dt, ev0.slip)
+                unpaid = self.contacts.advance(self.frame, dt, ev0.slip)
             ev = ev0
+        if unpaid and dt > 0:
+            ev.diss_contact -= unpaid / (dt * self.volume)
         wrap_positions(self.pos, self.box, self.shift)
         self.pairs.advance(float(np.sqrt(np.einsum("ij,ij->i", ev.vel[:, :3], ev.vel[:, :3]).max())) * dt,
                            (abs(ev.rate_xy) + abs(ev.rate_zy)) * dt)
@@ -285,4 +291,4 @@ def _average(a: Evaluation, b: Evaluation, vel: np.ndarray) -> Evaluation:
         elastic=b.elastic, contacts=b.contacts, sliding=b.sliding,
         max_overlap=max(a.max_overlap, b.max_overlap), vmax=max(a.vmax, b.vmax),
         iterations=a.iterations + b.iterations, rate_xy=h * (a.rate_xy + b.rate_xy),
-        rate_zy=h * (a.rate_zy + b.rate_zy), slip=None, sliding_energy=a.sliding_energy + b.sliding_energy)
+        rate_zy=h * (a.rate_zy + b.rate_zy), slip=None, sliding_energy=a.sliding_energy)

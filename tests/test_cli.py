@@ -181,7 +181,7 @@ def test_keyboard_interrupt_keeps_rows(tmp_path, capsys, monkeypatch):
 
     def step(self, *a, **k):
         calls["n"] += 1
-        if calls["n"] > 60:  # past the preshear (~25 steps) and a few samples
+        if calls["n"] > 200:  # past the preshear and a few samples
             raise KeyboardInterrupt
         return real_step(self, *a, **k)
 

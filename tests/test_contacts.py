@@ -118,7 +118,7 @@ def test_spring_follows_rigid_rotation_in_tangent_plane():
         vmax = ck.slip_velocities(pi, pj, s, rr, radii, 6, vel, np.zeros(3), 0.0, 0.0, slip)
         assert vmax < 1e-12
         spring = u[None, :].copy()
-        ck.advance_springs(pi, pj, s, rr, radii, spring, slip, dt)
+        ck.advance_springs(pi, pj, s, rr, radii, spring, slip, dt, kt, np.zeros(1, np.int8))
         u = spring[0]
     assert np.linalg.norm(u) == pytest.approx(length0, rel=1e-9)
     # after a quarter turn about z the y component has turned into -x, z is unchanged
@@ -135,7 +135,7 @@ def test_spin_about_normal_turns_spring():
     slip = np.zeros((1, 4))
     ck.slip_velocities(pi, pj, s, rr, radii, 6, vel, np.zeros(3), 0.0, 0.0, slip)
     spring = u[None, :].copy()
-    ck.advance_springs(pi, pj, s, rr, radii, spring, slip, 1e-3)
+    ck.advance_springs(pi, pj, s, rr, radii, spring, slip, 1e-3, 5e3, np.zeros(1, np.int8))
     np.testing.assert_allclose(spring[0], [0, 1e-4, 2e-3 * 1e-4], rtol=1e-9, atol=1e-15)
 
 

@@ -62,25 +62,27 @@ def test_forces_sum_to_zero_and_matrix_spd(make_engine):
 
 
 def test_energy_balance_over_a_steady_stretch(make_engine):
-    """Power input by the flow = lubrication + drag + sliding dissipation + change of spring energy.
-
-    Euler steps make the spring-energy update first order in dt, so the balance closes to O(dt);
-    with disp_max = 1e-3 we ask for 1.5 % over a stretch that dissipates thousands of energy units.
+    """Power input by the flow = lubrication + drag + sliding dissipation + the numerical terms of
+    the contact springs + change of spring energy, and the numerical terms stay small when disp_max
+    resolves the contacts (here 2.5e-4 with kn = 1e5: the sliding springs then overshoot the Coulomb
+    cone by little). With Euler the bookkeeping is exact up to the solver tolerance and round-off.
     """
-    eng = make_engine(**{"system.n": 60, "system.phi": 0.5})
-    for _ in range(400):  # leave the start-up transient
+    eng = make_engine(**{"system.n": 60, "system.phi": 0.5, "run.disp_max": 2.5e-4})
+    for _ in range(1600):  # leave the start-up transient
         eng.step()
-    power = dissipated = slid = 0.0
+    power = dissipated = numerical = slid = 0.0
     dt, ev, _ = eng.step()
     e0 = ev.elastic
-    for _ in range(1500):
+    for _ in range(6000):
         power += (ev.stress_hydro[0, 1] + ev.stress_contact[0, 1]) * ev.rate_xy * dt
-        dissipated += (ev.diss_lub + ev.diss_drag + ev.diss_contact) * dt
+        dissipated += (ev.diss_lub + ev.diss_drag) * dt
+        numerical += ev.diss_contact * dt
         dt, ev, s = eng.step()
         slid += s / eng.volume
-    balance = dissipated + slid + (ev.elastic - e0)
-    assert slid > 0  # frictional sliding really happens in this stretch
-    assert balance == pytest.approx(power, rel=0.015)
+    balance = dissipated + numerical + slid + (ev.elastic - e0)
+    assert slid > 0.02 * power  # frictional sliding really happens in this stretch
+    assert abs(numerical) < 0.05 * power
+    assert balance == pytest.approx(power, rel=0.01)
 
 
 def test_energy_balance_midpoint_closes_better(make_engine):

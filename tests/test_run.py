@@ -31,8 +31,10 @@ def _children_of_session(session: str) -> list[int]:
 
 def test_run_surrogate_loop_writes_summary(tmp_path):
     out = tmp_path / "summary.json"
+    rec = tmp_path / "sessions"
     r = subprocess.run([sys.executable, "-m", "shearloop.run", "--controller-cmd", TINY, "--duration", "20",
-                        "--summary-json", str(out)], capture_output=True, text=True, timeout=120, cwd=ROOT)
+                        "--summary-json", str(out), "--record-dir", str(rec)],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     s = json.loads(out.read_text())
     for k in ("setpoint", "eta_r_mean_last_quarter", "steady_error_rel", "settling_strain", "omega_mean",
@@ -45,12 +47,19 @@ def test_run_surrogate_loop_writes_summary(tmp_path):
     assert 0 < s["dissipation_vs_steady_shear"] < 1  # OCS flows the paste more cheaply than steady shear
     assert "settling strain" in r.stdout and "W/W_SS" in r.stdout
     assert not _children_of_session(s["session"])
+    # recorded by default: a real MCAP file holding every tick's sample and every command
+    from shearloop.recorder import iter_recording
+
+    assert s["recording"] == str(rec / f"{s['session']}.mcap") and "session recorded" in r.stdout
+    topics = [m.key for m in iter_recording(s["recording"])]
+    assert sum(t.endswith("/sim/stress") for t in topics) == 400
+    assert sum(t.endswith("/actuator/ocs") for t in topics) == 399
 
 
 def test_run_constant_setpoint_and_bad_input(tmp_path):
     out = tmp_path / "s.json"
     r = subprocess.run([sys.executable, "-m", "shearloop.run", "--controller-cmd", TINY, "--duration", "5",
-                        "--setpoint", "150", "--summary-json", str(out), "--quiet"],
+                        "--setpoint", "150", "--summary-json", str(out), "--quiet", "--record-dir", ""],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     s = json.loads(out.read_text())
@@ -62,7 +71,8 @@ def test_run_constant_setpoint_and_bad_input(tmp_path):
 
 def test_run_interrupted_kills_children(tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "shearloop.run", "--controller-cmd", TINY, "--duration", "50",
-                          "--mode", "realtime", "--rtf", "0.5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          "--mode", "realtime", "--rtf", "0.5", "--record-dir", str(tmp_path)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, cwd=ROOT, start_new_session=True)
     session = None
     try:

@@ -71,12 +71,16 @@ class Contacts:
                            f.diag, f.off, f.rhs)
 
     def measure(self, f: Frame, vel: np.ndarray) -> float:
-        """Add the implicit part of the contact forces to ``f.stress_contact``; return its dissipation
-        (the numerical damping of backward Euler, zero for explicit stepping)."""
+        """Add the implicit part of the contact forces to ``f.stress_contact``; return the numerical
+        damping of backward Euler (zero for explicit stepping).
+
+        Over a step the particles work against ``F(x) - K dx``; with ``E(x + dx) = E(x) - F.dx +
+        dx K dx / 2`` that work is ``dE + dx K dx / 2``: half the dashpot's ``dx K dx``, which is what
+        is returned (as a power, ``sum k dt v^2 / 2``)."""
         if self.implicit_dt == 0.0:
             return 0.0
-        return mode_forces(f.pi, f.pj, f.sep, f.dist, self._coef, f.dof, f.rate_xy, f.rate_zy, vel,
-                           f.stress_contact, self._force)
+        return 0.5 * mode_forces(f.pi, f.pj, f.sep, f.dist, self._coef, f.dof, f.rate_xy, f.rate_zy, vel,
+                                 f.stress_contact, self._force)
 
     def slip(self, f: Frame, vel: np.ndarray) -> float:
         """Compute the slip velocities for ``advance``; return the largest slip speed."""
@@ -88,10 +92,18 @@ class Contacts:
     def slip_snapshot(self) -> np.ndarray:
         return self._slip.copy()
 
-    def advance(self, f: Frame, dt: float, slip: np.ndarray | None = None) -> None:
-        if self.frictional:
-            k.advance_springs(f.pi, f.pj, f.sep, f.dist, f.radii, self.spring,
-                              self._slip if slip is None else slip, dt)
+    def advance(self, f: Frame, dt: float, slip: np.ndarray | None = None,
+                sliding: np.ndarray | None = None) -> float:
+        """Advance the springs by ``dt`` with ``slip`` (default: the last computed) for contacts whose
+        sliding state over the step is ``sliding`` (default: as prepared at the step's start).
+
+        Returns the spring energy this added without work (explicit sliding springs, O(dt^2) per
+        step), which the engine books as negative numerical dissipation."""
+        if not self.frictional:
+            return 0.0
+        return k.advance_springs(f.pi, f.pj, f.sep, f.dist, f.radii, self.spring,
+                                 self._slip if slip is None else slip, dt, self.kt,
+                                 self.sliding if sliding is None else sliding)
 
     @property
     def n_sliding(self) -> int:

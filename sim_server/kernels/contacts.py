@@ -206,8 +206,15 @@ def slip_velocities(pi, pj, sep, dist, radii, dof, vel, omega_inf, rate_xy, rate
 
 
 @njit(cache=True)
-def advance_springs(pi, pj, sep, dist, radii, spring, slip, dt):
-    """``u += (v_slip + w_n n x u) dt`` for every contact."""
+def advance_springs(pi, pj, sep, dist, radii, spring, slip, dt, kt, sliding):
+    """``u += (v_slip + w_n n x u) dt`` for every contact.
+
+    Returns the part of the spring energy gained by sliding contacts that no force paid for:
+    a sliding contact pushes with its Coulomb-limited ``kt u`` (no implicit term), so of
+    ``kt/2 (|u + v dt|^2 - |u|^2)`` only ``kt u . v dt`` was work; the rest, ``kt/2 |v dt|^2``,
+    must not be counted as sliding dissipation when the spring is clipped back next step.
+    """
+    unpaid = 0.0
     for p in range(pi.shape[0]):
         if dist[p] >= radii[pi[p]] + radii[pj[p]]:
             continue
@@ -218,6 +225,9 @@ def advance_springs(pi, pj, sep, dist, radii, spring, slip, dt):
         spring[p, 0] = ux + (slip[p, 0] + w * (ny * uz - nz * uy)) * dt
         spring[p, 1] = uy + (slip[p, 1] + w * (nz * ux - nx * uz)) * dt
         spring[p, 2] = uz + (slip[p, 2] + w * (nx * uy - ny * ux)) * dt
+        if sliding[p]:
+            unpaid += 0.5 * kt * (slip[p, 0] ** 2 + slip[p, 1] ** 2 + slip[p, 2] ** 2) * dt * dt
+    return unpaid
 
 
 # --- numpy twins ------------------------------------------------------------------------------------

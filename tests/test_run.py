@@ -53,7 +53,7 @@ def test_run_surrogate_loop_writes_summary(tmp_path):
     assert s["recording"] == str(rec / f"{s['session']}.mcap") and "session recorded" in r.stdout
     topics = [m.key for m in iter_recording(s["recording"])]
     assert sum(t.endswith("/sim/stress") for t in topics) == 400
-    assert sum(t.endswith("/actuator/ocs") for t in topics) == 399
+    assert sum(t.endswith("/actuator/ocs") for t in topics) == 400  # the answer to the last tick too
 
 
 def test_run_constant_setpoint_and_bad_input(tmp_path):

@@ -154,6 +154,7 @@ class ControllerHost:
         self._cmd_seq = 0
         self._tel_seq = 0
         self._started = False
+        self._limits: tuple[float, float, float] | None = None  # (omega_min, omega_max, max_step)
         self._others: set[str] = set()
         self._others_at_start: set[str] = set()
         self._foreign_tick = -1            # highest tick another controller has commanded
@@ -335,8 +336,10 @@ class ControllerHost:
                 return
             if ev.session == self.cfg.session and ev.kind == "finished" and self.cfg.exit_on_finished:
                 self.stop("the simulation finished", 0)
-            elif ev.session == self.cfg.session and ev.kind == "started" and self.last_sample is not None:
-                self._new_run = True
+            elif ev.session == self.cfg.session and ev.kind == "started":
+                self._adopt_limits(ev.detail)
+                if self.last_sample is not None:
+                    self._new_run = True
         elif kind == "command":
             try:
                 cmd = wire.decode(data, wire.ActuatorCommand)
@@ -386,6 +389,28 @@ class ControllerHost:
         self._log(f"newcomer {newcomer!r}: stopped commanding after tick "
                   f"{self.last_command.tick if self.last_command else -1}; waiting for its first command")
 
+    def _adopt_limits(self, detail: dict) -> None:
+        """Take the actuator limits the server announces (``started`` event): tell the plugin, if it
+        has such parameters (so its anti-windup sees them), and clamp every command to them."""
+        try:
+            lo, hi, step = float(detail["omega_min"]), float(detail["omega_max"]), float(detail["max_step"])
+            interval = float(detail["interval"])
+        except (KeyError, TypeError, ValueError):
+            return
+        self._limits = (lo, hi, step)
+        try:  # a plugin without these parameters rejects them; the host clamp still applies
+            self.plugin.configure({"omega_min": lo, "omega_max": hi, "rate_limit": 0.99 * step / interval})
+        except ValueError:
+            pass
+        self._log(f"actuator limits from the server: omega in [{lo:g}, {hi:g}], step <= {step:g} per tick")
+
+    def _clamp(self, omega: float, applied: float) -> float:
+        if self._limits is None:
+            return omega
+        lo, hi, step = self._limits
+        omega = min(max(omega, lo), hi)
+        return min(max(omega, applied - step), applied + step)
+
     def _take_over(self, sample: wire.StressSample) -> None:
         handover: dict[str, Any] = {"plugin": "host", "omega": sample.omega}
         if self._foreign_tick == sample.tick + 1 and self._foreign_omega is not None:
@@ -431,6 +456,7 @@ class ControllerHost:
             self._log(f"plugin step failed at tick {sample.tick}: {type(exc).__name__}: {exc}; holding")
             omega = self.last_command.omega if self.last_command is not None else sample.omega
             gamma0 = None
+        omega = self._clamp(omega, sample.omega)
         cmd = wire.ActuatorCommand(session=self.cfg.session, seq=self._cmd_seq, tick=sample.tick + 1,
                                    omega=omega, gamma0=None if gamma0 is None else float(gamma0), source=self.id)
         self._cmd_pub.put(wire.encode(cmd))

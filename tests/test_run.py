@@ -96,3 +96,28 @@ def test_run_interrupted_kills_children(tmp_path):
             p.wait(10)
         for pid in _children_of_session(session) if session else []:
             os.kill(pid, signal.SIGKILL)
+
+
+def test_closed_loop_on_the_real_engine_moves_eta_toward_the_setpoint(tmp_path):
+    """The product end to end on the particle engine (N = 50): sim server + the real PID host.
+
+    The set point sits far below the steady-shear viscosity, so the controller must raise the OCS
+    frequency, and the oscillatory cross shear must bring eta_r down toward it (the paper's effect,
+    a factor ~3 at omega 5 for this system)."""
+    out = tmp_path / "s.json"
+    r = subprocess.run([sys.executable, "-m", "shearloop.run", "--scene", "extruder", "--set", "system.n=50",
+                        "--set", "run.preshear=0.5", "--duration", "2.0", "--setpoint", "150",
+                        "--summary-json", str(out), "--quiet", "--record-dir", str(tmp_path)],
+                       capture_output=True, text=True, timeout=400, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(out.read_text())
+    assert s["commands_rejected"] == 0 and s["failsafe_events"] == 0
+    assert s["omega_mean"] > 2.0  # the controller drove the actuator
+    from shearloop.recorder import iter_recording
+    from protocols import wire
+
+    samples = [wire.decode(m.payload, wire.StressSample) for m in iter_recording(s["recording"])
+               if m.key.endswith("/sim/stress")]
+    eta = [x.eta_r for x in samples if x.eta_r is not None]
+    first, last = sum(eta[:8]) / 8, s["eta_r_mean_last_quarter"]
+    assert abs(last - 150.0) < 0.6 * abs(first - 150.0), (first, last)

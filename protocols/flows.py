@@ -321,7 +321,49 @@ class Biaxial(_ParamsMixin):
 
 
 @dataclass(frozen=True)
-class SimpleOscillatory(_ParamsMixin):
+class _CrossOscillation(_ParamsMixin):
+    """Shared part of SO and pure oscillation: ``strain_zy = gamma0 sin(w t)``, ``w = omega rate / gamma0``,
+    with steady primary shear at ``rate`` when ``_primary`` is true and none otherwise."""
+
+    _primary: ClassVar[bool] = True
+    rate: float = 1.0
+    gamma0: float = 0.01
+    omega: float = 1.0
+
+    def __post_init__(self) -> None:
+        o = type(self).__name__
+        object.__setattr__(self, "rate", _positive(o, "rate", self.rate))
+        object.__setattr__(self, "gamma0", _non_negative(o, "gamma0", self.gamma0))
+        object.__setattr__(self, "omega", _non_negative(o, "omega", self.omega))
+
+    @property
+    def angular_frequency(self) -> float:
+        """Cross angular frequency ``w = omega rate / gamma0``, in ``rate_ref``."""
+        return _angular(self.omega, self.rate, self.gamma0)
+
+    @property
+    def period(self) -> float:
+        """Cross-oscillation period ``2 pi / w``, in ``1/rate_ref`` (``inf`` if ``w = 0``)."""
+        w = self.angular_frequency
+        return TWO_PI / w if w > 0.0 else math.inf
+
+    def rates(self, t: float) -> tuple[float, float]:
+        """``(rate or 0, gamma0 w cos(w t))`` in ``rate_ref``."""
+        w = self.angular_frequency
+        return (self.rate if self._primary else 0.0, self.gamma0 * w * math.cos(w * t))
+
+    def strains(self, t: float) -> tuple[float, float]:
+        """``(rate t or 0, gamma0 sin(w t))``, dimensionless."""
+        w = self.angular_frequency
+        return (self.rate * t if self._primary else 0.0, self.gamma0 * math.sin(w * t))
+
+    def next_boundary(self, t: float) -> float:
+        """Always ``math.inf`` (the rates are smooth)."""
+        return math.inf
+
+
+@dataclass(frozen=True)
+class SimpleOscillatory(_CrossOscillation):
     """Simple oscillatory cross shear (SO): steady primary shear plus cross oscillation.
 
     ``strain_xy = rate t``, ``strain_zy = gamma0 sin(w t)``, with
@@ -340,40 +382,6 @@ class SimpleOscillatory(_ParamsMixin):
     """
 
     name: ClassVar[str] = "SO"
-    rate: float = 1.0
-    gamma0: float = 0.01
-    omega: float = 1.0
-
-    def __post_init__(self) -> None:
-        o = "SimpleOscillatory"
-        object.__setattr__(self, "rate", _positive(o, "rate", self.rate))
-        object.__setattr__(self, "gamma0", _non_negative(o, "gamma0", self.gamma0))
-        object.__setattr__(self, "omega", _non_negative(o, "omega", self.omega))
-
-    @property
-    def angular_frequency(self) -> float:
-        """Cross angular frequency ``w = omega rate / gamma0``, in ``rate_ref``."""
-        return _angular(self.omega, self.rate, self.gamma0)
-
-    @property
-    def period(self) -> float:
-        """Cross-oscillation period ``2 pi / w``, in ``1/rate_ref`` (``inf`` if ``w = 0``)."""
-        w = self.angular_frequency
-        return TWO_PI / w if w > 0.0 else math.inf
-
-    def rates(self, t: float) -> tuple[float, float]:
-        """``(rate, gamma0 w cos(w t))`` in ``rate_ref``."""
-        w = self.angular_frequency
-        return (self.rate, self.gamma0 * w * math.cos(w * t))
-
-    def strains(self, t: float) -> tuple[float, float]:
-        """``(rate t, gamma0 sin(w t))``, dimensionless."""
-        w = self.angular_frequency
-        return (self.rate * t, self.gamma0 * math.sin(w * t))
-
-    def next_boundary(self, t: float) -> float:
-        """Always ``math.inf`` (the rates are smooth)."""
-        return math.inf
 
 
 @dataclass(frozen=True)
@@ -512,7 +520,7 @@ class AlternatingOscillatory(_ParamsMixin):
 
 
 @dataclass(frozen=True)
-class PureOscillation(_ParamsMixin):
+class PureOscillation(_CrossOscillation):
     """Pure oscillatory cross shear (random organisation), no primary shear.
 
     ``strain_xy = 0``, ``strain_zy = gamma0 sin(w t)``, ``w = omega rate / gamma0``.
@@ -530,26 +538,7 @@ class PureOscillation(_ParamsMixin):
     """
 
     name: ClassVar[str] = "oscillation"
-    rate: float = 1.0
-    gamma0: float = 0.01
-    omega: float = 1.0
-
-    def __post_init__(self) -> None:
-        o = "PureOscillation"
-        object.__setattr__(self, "rate", _positive(o, "rate", self.rate))
-        object.__setattr__(self, "gamma0", _non_negative(o, "gamma0", self.gamma0))
-        object.__setattr__(self, "omega", _non_negative(o, "omega", self.omega))
-
-    @property
-    def angular_frequency(self) -> float:
-        """``w = omega rate / gamma0``, in ``rate_ref``."""
-        return _angular(self.omega, self.rate, self.gamma0)
-
-    @property
-    def period(self) -> float:
-        """Oscillation period ``2 pi / w``, in ``1/rate_ref`` (``inf`` if ``w = 0``)."""
-        w = self.angular_frequency
-        return TWO_PI / w if w > 0.0 else math.inf
+    _primary: ClassVar[bool] = False
 
     def cycle_index(self, t: float) -> int:
         """Index of the oscillation cycle containing ``t`` (``k P <= t < (k+1) P``); 0 if ``P`` is infinite."""
@@ -562,20 +551,6 @@ class PureOscillation(_ParamsMixin):
         elif t >= (k + 1) * P:
             k += 1
         return k
-
-    def rates(self, t: float) -> tuple[float, float]:
-        """``(0, gamma0 w cos(w t))`` in ``rate_ref``."""
-        w = self.angular_frequency
-        return (0.0, self.gamma0 * w * math.cos(w * t))
-
-    def strains(self, t: float) -> tuple[float, float]:
-        """``(0, gamma0 sin(w t))``, dimensionless."""
-        w = self.angular_frequency
-        return (0.0, self.gamma0 * math.sin(w * t))
-
-    def next_boundary(self, t: float) -> float:
-        """Always ``math.inf`` (the rates are smooth)."""
-        return math.inf
 
 
 class ControlledOscillatory:

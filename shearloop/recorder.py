@@ -44,6 +44,8 @@ from typing import Any, Iterator, Optional, Sequence, Union, get_args, get_origi
 
 from protocols import wire
 
+from .peer_args import add_zenoh_arguments, check_peer_arguments, error
+
 __all__ = [
     "Recorder",
     "RecordingError",
@@ -457,9 +459,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
                                           "file (crash-safe: a killed recorder loses at most the last chunk).")
     p.add_argument("--session", required=True, help="session id")
     p.add_argument("--out", required=True, metavar="FILE.mcap")
-    p.add_argument("--connect", action="append", default=[], metavar="EP", help="Zenoh endpoint to connect to")
-    p.add_argument("--listen", action="append", default=[], metavar="EP", help="Zenoh endpoint to listen on")
-    p.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 config file")
+    add_zenoh_arguments(p)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (wall clock)")
     p.add_argument("--until-finished", action="store_true", help="stop 1 s after the session's 'finished' event")
     p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK, metavar="BYTES",
@@ -471,27 +471,18 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-def _err(msg: str) -> int:
-    print(f"shearloop: error: {msg}", file=sys.stderr)
-    return 2
-
-
 def _cli(args: argparse.Namespace) -> int:
-    from protocols.zenoh_config import validate_endpoint
-
     try:
-        wire.validate_session(args.session)
-        for ep in [*args.connect, *args.listen]:
-            validate_endpoint(ep)
+        check_peer_arguments(args.session, [*args.connect, *args.listen])
     except ValueError as e:
-        return _err(f"record: {e}")
+        return error(f"record: {e}")
     if args.duration is not None and not args.duration > 0:
-        return _err("record: --duration must be > 0")
+        return error("record: --duration must be > 0")
     if args.chunk_size < 256:
-        return _err("record: --chunk-size must be >= 256")
+        return error("record: --chunk-size must be >= 256")
     out = Path(args.out)
     if not out.parent.is_dir():
-        return _err(f"record: output folder {str(out.parent)!r} does not exist")
+        return error(f"record: output folder {str(out.parent)!r} does not exist")
     stop = threading.Event()
     old = {}
     if threading.current_thread() is threading.main_thread():
@@ -507,9 +498,9 @@ def _cli(args: argparse.Namespace) -> int:
                    until_finished=args.until_finished, chunk_size=args.chunk_size, flush_s=args.flush_s,
                    zenoh_config=args.zenoh_config, stop=stop, ready=ready)
     except OSError as e:
-        return _err(f"record: cannot write {str(out)!r}: {e.strerror or e}")
+        return error(f"record: cannot write {str(out)!r}: {e.strerror or e}")
     except ValueError as e:
-        return _err(f"record: {e}")
+        return error(f"record: {e}")
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)

@@ -39,6 +39,8 @@ from typing import Any, Iterable, Sequence
 
 from protocols import wire
 
+from .peer_args import add_zenoh_arguments, check_peer_arguments, error
+
 from .recorder import RecordedMessage, Recording, RecordingError, read_recording
 
 __all__ = ["select", "rewrite_session", "publish", "to_rrd", "drive_controller", "register"]
@@ -253,9 +255,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
                    help="only keys matching this Zenoh key expression (full, or relative to the session)")
     p.add_argument("--loop", action="store_true", help="start over at the end, until interrupted")
     p.add_argument("--session", metavar="NEWID", help="republish under another session id")
-    p.add_argument("--connect", action="append", default=[], metavar="EP")
-    p.add_argument("--listen", action="append", default=[], metavar="EP")
-    p.add_argument("--zenoh-config", metavar="FILE")
+    add_zenoh_arguments(p)
     p.add_argument("--wait", type=float, default=10.0, metavar="S",
                    help="seconds to wait for a subscriber before publishing (default 10)")
     mode = p.add_mutually_exclusive_group()
@@ -265,11 +265,6 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--csv", metavar="FILE.csv", help="output of --drive-controller (default FILE-NAME.csv)")
     p.set_defaults(func=_cli)
     return p
-
-
-def _err(msg: str) -> int:
-    print(f"shearloop: error: {msg}", file=sys.stderr)
-    return 2
 
 
 def _params(items: Sequence[str]) -> dict[str, Any]:
@@ -286,17 +281,12 @@ def _params(items: Sequence[str]) -> dict[str, Any]:
 
 
 def _cli(args: argparse.Namespace) -> int:
-    from protocols.zenoh_config import validate_endpoint
-
     try:
         if not args.max and not (args.rate > 0 and math.isfinite(args.rate)):
             raise _Usage("--rate must be > 0")
         if args.start is not None and args.end is not None and args.end < args.start:
             raise _Usage("--end is before --start")
-        if args.session is not None:
-            wire.validate_session(args.session)
-        for ep in [*args.connect, *args.listen]:
-            validate_endpoint(ep)
+        check_peer_arguments(args.session, [*args.connect, *args.listen])
         params = _params(args.param)
         try:
             rec = read_recording(args.file)
@@ -307,11 +297,11 @@ def _cli(args: argparse.Namespace) -> int:
                   "messages of its complete chunks", file=sys.stderr)
         msgs = select(rec, start=args.start, end=args.end, keys=args.keys)
     except (_Usage, ValueError) as e:
-        return _err(f"replay: {e}")
+        return error(f"replay: {e}")
     if args.to_rrd:
         out = Path(args.to_rrd)
         if not out.resolve().parent.is_dir():
-            return _err(f"replay: output folder of {args.to_rrd!r} does not exist")
+            return error(f"replay: output folder of {args.to_rrd!r} does not exist")
         counts = to_rrd(msgs, out)
         print(f"wrote {out}: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())), file=sys.stderr)
         return 0
@@ -321,13 +311,13 @@ def _cli(args: argparse.Namespace) -> int:
         try:
             n = drive_controller(msgs, args.drive_controller, params, out)
         except (LookupError, ValueError, RuntimeError) as e:
-            return _err(f"replay: {str(e).splitlines()[0]}")
+            return error(f"replay: {str(e).splitlines()[0]}")
         except OSError as e:
-            return _err(f"replay: cannot write {str(out)!r}: {e.strerror or e}")
+            return error(f"replay: cannot write {str(out)!r}: {e.strerror or e}")
         print(f"wrote {out}: {n} samples driven through {args.drive_controller!r}", file=sys.stderr)
         return 0
     if not msgs:
-        return _err("replay: no message to replay (check --start/--end/--keys)")
+        return error("replay: no message to replay (check --start/--end/--keys)")
     stop = threading.Event()
     old = {}
     if threading.current_thread() is threading.main_thread():
@@ -338,7 +328,7 @@ def _cli(args: argparse.Namespace) -> int:
                     old_session=_session_of(rec), connect=args.connect, listen=args.listen,
                     zenoh_config=args.zenoh_config, wait_s=args.wait, stop=stop)
     except ValueError as e:
-        return _err(f"replay: {e}")
+        return error(f"replay: {e}")
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)

@@ -39,6 +39,8 @@ import numpy as np
 
 from protocols import wire
 
+from .peer_args import add_zenoh_arguments, check_peer_arguments, error
+
 __all__ = [
     "APP_ID",
     "blueprint",
@@ -304,9 +306,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     out.add_argument("--serve-web", action="store_true", help="serve the web viewer (prints its URL)")
     out.add_argument("--save", metavar="FILE.rrd", help="write an .rrd file instead of showing")
     p.add_argument("--web-port", type=int, default=None, help="port of the web viewer (--serve-web)")
-    p.add_argument("--connect", action="append", default=[], metavar="EP")
-    p.add_argument("--listen", action="append", default=[], metavar="EP")
-    p.add_argument("--zenoh-config", metavar="FILE")
+    add_zenoh_arguments(p)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (wall clock)")
     p.add_argument("--until-finished", action="store_true", help="stop 1 s after the session's 'finished' event")
     p.add_argument("--ready-line", action="store_true", help=argparse.SUPPRESS)
@@ -314,22 +314,13 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-def _err(msg: str) -> int:
-    print(f"shearloop: error: {msg}", file=sys.stderr)
-    return 2
-
-
 def _cli(args: argparse.Namespace) -> int:
-    from protocols.zenoh_config import validate_endpoint
-
     try:
-        wire.validate_session(args.session)
-        for ep in [*args.connect, *args.listen]:
-            validate_endpoint(ep)
+        check_peer_arguments(args.session, [*args.connect, *args.listen])
     except ValueError as e:
-        return _err(f"viewer: {e}")
+        return error(f"viewer: {e}")
     if args.save and not Path(args.save).resolve().parent.is_dir():
-        return _err(f"viewer: output folder of {args.save!r} does not exist")
+        return error(f"viewer: output folder of {args.save!r} does not exist")
     rec = new_recording()
     try:
         if args.save:
@@ -343,7 +334,7 @@ def _cli(args: argparse.Namespace) -> int:
         else:
             rec.spawn(default_blueprint=blueprint())
     except Exception as e:  # noqa: BLE001 - no viewer binary, port in use, ...
-        return _err(f"viewer: cannot open the Rerun sink: {type(e).__name__}: {e}")
+        return error(f"viewer: cannot open the Rerun sink: {type(e).__name__}: {e}")
     stop = threading.Event()
     old = {}
     if threading.current_thread() is threading.main_thread():

@@ -15,7 +15,7 @@ knob                   values (full scale)                          most accurat
 run.disp_max           3e-3, 1e-3*, 3e-4, 1e-4                      smallest
 run.tol                1e-3, 1e-4, 1e-6*, 1e-8                      smallest
 system.n               50, 100*, 200                                largest
-physics.contacts.kn    1e4*, 3e4, 1e5, 3e5 (kt = kn / 2)            stiffest (hard spheres)
+physics.contacts.kn    1e4, 3e4, 1e5*, 3e5 (kt = kn / 2)            stiffest (hard spheres)
 lubrication.delta      1e-2, 3e-3, 1e-3*, 3e-4                      smallest (closest to the
                                                                     unregularised 1/h)
 lubrication.model      squeeze, full*                               full
@@ -51,7 +51,7 @@ __all__ = ["KNOBS", "Scale", "SCALES", "accuracy_specs", "analyse", "register", 
 TINY_ENV = "SHEARLOOP_BENCH_TINY"
 
 #: Shipped defaults of the knobs (the built-in scenes' values).
-DEFAULTS = {"run.disp_max": "0.001", "run.tol": "1e-06", "physics.contacts.kn": "10000.0",
+DEFAULTS = {"run.disp_max": "0.001", "run.tol": "1e-06", "physics.contacts.kn": "100000.0",
             "physics.lubrication.delta": "0.001", "physics.lubrication.model": "full", "run.integrator": "euler"}
 
 
@@ -381,7 +381,7 @@ def cmd_bench_accuracy(args: argparse.Namespace, out: TextIO | None = None, err:
              f"({time.perf_counter() - t0:.0f} s for this invocation, {len(res.failures)} failed runs).", ""]
     lines += table_lines(points)
     lines += ["", "## Defaults", ""]
-    lines.append("The project ships (scene files): disp_max = 1e-3, tol = 1e-6, kn = 1e4 (kt = kn/2), "
+    lines.append("The project ships (scene files): disp_max = 1e-3, tol = 1e-6, kn = 1e5 (kt = kn/2), "
                  "delta = 1e-3, full lubrication, Euler stepping. Cheapest setting per knob whose error is "
                  "statistically invisible (|error| <= 2 sigma) with sigma small enough to bound it below 10 %, "
                  "at this run length:")
@@ -395,8 +395,8 @@ def cmd_bench_accuracy(args: argparse.Namespace, out: TextIO | None = None, err:
                                                            f" (shipped: {shipped})") + f"; {note}")
     lines += ["", "Why the project ships these defaults (the table above says what each costs here): disp_max = 1e-3 "
               "and tol = 1e-6 are LF_DEM's choices; kn = 1e4 is the LF_DEM comparison value (MACHINE-NOTES), but "
-              "overlaps pass 3 % above phi = 0.54 (max-overlap column), so dense runs (and `shearloop validate`) "
-              "use kn = 1e5; delta = 1e-3 is the paper's h_min (a model parameter as much as an accuracy knob: "
+              "overlaps pass 3 % above phi = 0.54 (max-overlap column) and eta_r moves by tens of percent, so the "
+              "scenes ship kn = 1e5 (only `lfdem-reference` keeps 1e4); delta = 1e-3 is the paper's h_min (a model parameter as much as an accuracy knob: "
               "smaller delta changes the physics, not only the error); Euler costs one solve per step against "
               "two for midpoint; pure-oscillation irreversibility needs midpoint regardless (its 1e-5 a threshold "
               "is below Euler's error of the net displacement per cycle).",

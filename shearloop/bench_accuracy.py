@@ -277,6 +277,24 @@ def table_lines(points: list[Point]) -> list[str]:
     return lines
 
 
+#: one character per knob in the text Pareto plot
+MARKERS = {"run.disp_max": "d", "run.tol": "t", "physics.contacts.kn": "k", "physics.lubrication.delta": "r",
+           "physics.lubrication.model": "m", "run.integrator": "i", "system.n": "n"}
+
+
+def text_pareto(points: list[Point], proto: str, width: int = 60, height: int = 14) -> list[str]:
+    """The Pareto plot of one protocol in characters (|relative error| against s per strain, log-log);
+    the same points as :func:`plot_pareto`, for the terminal and for Markdown."""
+    from .textplot import Series, scatter
+
+    pts = [p for p in points if p.proto == proto and not p.is_reference and math.isfinite(p.rel)]
+    series = [Series(knob, MARKERS.get(knob, "?"),
+                     [(p.s_per_strain, max(abs(p.rel), 1e-4)) for p in pts if p.knob == knob])
+              for knob in dict.fromkeys(p.knob for p in pts)]
+    return scatter(series, width=width, height=height, logx=True, logy=True, xlabel="wall s per unit strain",
+                   ylabel="relative error of eta_r, abs", title=f"{proto}: error against cost")
+
+
 def plot_pareto(points: list[Point], path: Path, title: str) -> None:
     import matplotlib
 
@@ -401,7 +419,11 @@ def cmd_bench_accuracy(args: argparse.Namespace, out: TextIO | None = None, err:
               "two for midpoint; pure-oscillation irreversibility needs midpoint regardless (its 1e-5 a threshold "
               "is below Euler's error of the net displacement per cycle).",
               "", "![Pareto](accuracy_pareto.png)", ""]
+    for proto in sorted({p.proto for p in points}):
+        lines += ["```text", *text_pareto(points, proto), "```", ""]
     (d / "accuracy.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     print("\n".join(table_lines(points)), file=out)
+    for proto in sorted({p.proto for p in points}):
+        print("\n" + "\n".join(text_pareto(points, proto)), file=out)
     print(f"\nwritten: {d / 'accuracy.md'}, {d / 'accuracy_pareto.png'}, {d / 'accuracy.csv'}", file=out)
     return 1 if res.failures else 0

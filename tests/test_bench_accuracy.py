@@ -33,6 +33,13 @@ def test_tiny_accuracy_bench_end_to_end(tmp_path, monkeypatch):
     assert md.count("reference") >= 2 * (len(scale.knobs) + 1)
     assert "shipped default" in md and "## Defaults" in md
     assert "| SS | run.integrator | midpoint |" in out.getvalue()
+    # the text Pareto plot: one per protocol, in the terminal and in accuracy.md, one marker per
+    # non-reference point (tiny scale: tol 1e-4, euler, n = 8)
+    for text in (out.getvalue(), md):
+        assert text.count("error against cost") == 2
+    block = md.split("SS: error against cost", 1)[1].split("```", 1)[0]
+    grid = "".join(ln.split("|", 1)[1] for ln in block.splitlines() if "|" in ln)
+    assert sum(grid.count(c) for c in "tin#") >= 2
 
 
 def _row(tag, n, eta, sem, wall, **params):
@@ -70,3 +77,7 @@ def test_analysis_errors_against_the_most_accurate_setting():
             ba.Point("SS", "k", "b", 90, 40, -10, 60, -0.1, 0.5, 0, False, True)]
     p, note = ba.recommend(wide)[("SS", "k")]
     assert p is None and "not resolved" in note
+    # the text plot draws exactly the non-reference points, with the knob's marker
+    text = ba.text_pareto(list(pts.values()), "SS", width=30, height=8)
+    grid = "".join(ln.split("|", 1)[1] for ln in text if "|" in ln)
+    assert grid.count("t") + grid.count("i") + grid.count("n") + 2 * grid.count("#") == 3

@@ -7,12 +7,15 @@
 Reproduces, at reduced scale, Ness, Mari & Cates (2018) Fig. 1C/D (eta_r against the reduced
 frequency omega gamma0 / rate at several phi; SS against SO), 1E (lower friction), 1F (W / W_SS for
 SO with its xy and zy parts), 2A (contact and hydrodynamic parts of eta_r), 2C (irreversibility
-against cycles of pure oscillation at several phi) and 3A-C (AO: eta_r against n; W / W_SS against
-alpha). All runs go through the sweep machinery (:mod:`shearloop.sweep`: Dask, one tidy table
-``DIR/runs.csv``, restartable: rerunning with the same ``--out`` skips finished runs). Then
-``DIR/report.md`` is written with one PNG per figure and a table that puts every statement of
-PHYSICS.md "What the paper found" beside the measured value and a verdict (see
-:mod:`shearloop.validate_report`).
+against cycles of pure oscillation at several phi) and 3A-C (AO: 3A eta_r against n; 3B the relative
+viscosity drop of AO, n = 1 at the reference alpha, against steady shear as a function of phi; 3C
+W / W_SS against alpha). All runs go through the sweep machinery (:mod:`shearloop.sweep`: Dask, one
+tidy table ``DIR/runs.csv``, restartable: rerunning with the same ``--out`` skips finished runs);
+each parameter set is run once, so Fig 3B's point at ``phi_ao`` is the Fig 3A/3C run and its steady
+shear references are the Fig 1D runs. Then ``DIR/report.md`` is written with one PNG per figure and
+a table that puts every statement of PHYSICS.md "What the paper found" beside the measured value
+and a verdict (:mod:`shearloop.validate_report`; the figures are in :mod:`shearloop.validate_figures`,
+the verdicts in :mod:`shearloop.validate_statements`, table access in :mod:`shearloop.validate_data`).
 
 Scales (:data:`PLANS`): ``quick`` (N = 40, short strains, about 5 minutes on 2 idle cores; what CI
 may run), the default full run (N = 150, strains of a few units; its expected duration is printed
@@ -71,18 +74,30 @@ class Plan:
     cycles: int = 15
     osc_omega: float = 1.0
     osc_disp_max: float = 3e-4
-    # AO (Fig 3A-C)
+    # AO (Fig 3A-C): n and alpha at phi_ao (3A, 3C); n = 1, alpha = ao_alpha_ref against phi (3B)
     phi_ao: float = 0.56
     ao_ns: tuple[int, ...] = (1, 2)
     ao_alpha_ref: float = 0.8
     ao_alphas: tuple[float, ...] = (0.5, 0.8, 0.9)
     ao_alpha_ns: tuple[int, ...] = (1,)
     strain_ao: float = 0.3
+    phis_ao_drop: tuple[float, ...] | None = None  # None: every SS phi (``phis``), whose SS runs exist anyway
     notes: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        lacking = [p for p in self.ao_drop_phis if p not in self.phis]
+        if lacking:
+            raise ValueError(f"Plan {self.name!r}: phis_ao_drop {lacking} have no steady-shear run "
+                             f"(Fig 3B divides by eta_SS; phis = {self.phis})")
 
     @property
     def omega_hi(self) -> float:
         return max(self.omegas)
+
+    @property
+    def ao_drop_phis(self) -> tuple[float, ...]:
+        """Volume fractions of the Fig 3B AO runs (n = 1, alpha = ``ao_alpha_ref``)."""
+        return tuple(self.phis if self.phis_ao_drop is None else self.phis_ao_drop)
 
 
 PLANS: dict[str, Plan] = {
@@ -132,10 +147,12 @@ def plan_specs(plan: Plan) -> list[RunSpec]:
             plan.cycles * period,
             extra=("run.integrator=midpoint", f"run.disp_max={plan.osc_disp_max!r}", "run.tol=1e-08",
                    f"run.sample_every={period / 4!r}"))
-    ao_points = {(n_, plan.ao_alpha_ref) for n_ in plan.ao_ns}
-    ao_points |= {(n_, a) for n_ in plan.ao_alpha_ns for a in plan.ao_alphas}
-    for n_, alpha in sorted(ao_points):
-        add("AO", "ao", [("system.phi", plan.phi_ao), ("protocol.n", n_), ("protocol.alpha", alpha)],
+    # a set: the Fig 3B point at phi_ao is the Fig 3A/3C run (n = 1, alpha_ref), not a second one
+    ao_points = {(plan.phi_ao, n_, plan.ao_alpha_ref) for n_ in plan.ao_ns}
+    ao_points |= {(plan.phi_ao, n_, a) for n_ in plan.ao_alpha_ns for a in plan.ao_alphas}
+    ao_points |= {(phi, 1, plan.ao_alpha_ref) for phi in plan.ao_drop_phis}
+    for phi, n_, alpha in sorted(ao_points):
+        add("AO", "ao", [("system.phi", phi), ("protocol.n", n_), ("protocol.alpha", alpha)],
             plan.strain_ao, extra=("run.sample_every=0.01",))  # one AO cycle (Gamma = 0.01) per window
     return specs
 

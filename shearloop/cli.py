@@ -293,6 +293,8 @@ def print_summary(summary: dict, out: TextIO, target: str | None = None) -> None
     print(f"  wall time         {_fmt(s['wall_s'], '.2f')} s ({_fmt(s['wall_s_per_strain'], '.3g')} s per unit "
           f"strain, preshear included, packing excluded)", file=out)
     print(f"  max overlap       {_fmt(s['max_overlap'], '.3g')} a (sampled windows)", file=out)
+    if s.get("stiffness_warning"):
+        print(f"  WARNING           {s['stiffness_warning']}", file=out)
     if s.get("solver_fallbacks"):
         print(f"  solver fallbacks  {s['solver_fallbacks']} (CG did not converge; direct solve used)", file=out)
     if target:

@@ -50,6 +50,7 @@ from protocols.flows import SteadyShear, make_flow
 
 from .effects import Contacts, Lubrication, StokesDrag
 from .engine import Engine, Evaluation, StepSettings
+from .hardness import stiffness_warning
 from .packing import random_packing
 from .scene import Scene
 
@@ -241,8 +242,10 @@ def simulate(scene: Scene, strain: float | None = None, progress: Callable[[floa
 def summarize(scene: Scene, engine: Engine, rows: list[dict], strain: float, preshear: float,
               wall_s: float, steps: int) -> dict:
     """The run summary: mean eta_r over the second half of ``rows`` with its block SEM, cost per unit
-    strain (preshear included, packing excluded) and the largest overlap seen in the samples."""
+    strain (preshear included, packing excluded), the largest overlap seen in the samples and, when
+    it is too large for the protocol, a warning (:mod:`sim_server.hardness`)."""
     eta = np.array([r["eta_r"] for r in rows], dtype=float)
+    max_overlap = max((r["max_overlap"] for r in rows), default=0.0)
     half = eta[len(eta) // 2:]
     half = half[np.isfinite(half)]
     total_strain = strain + preshear
@@ -254,7 +257,8 @@ def summarize(scene: Scene, engine: Engine, rows: list[dict], strain: float, pre
         "steps": steps, "wall_s": wall_s,
         "wall_s_per_strain": wall_s / total_strain if total_strain > 0 else math.nan,
         "steps_per_strain": steps / total_strain if total_strain > 0 else math.nan,
-        "max_overlap": max((r["max_overlap"] for r in rows), default=0.0),
+        "max_overlap": max_overlap,
+        "stiffness_warning": stiffness_warning(max_overlap, engine.flow) if scene.contacts is not None else None,
         "solver_fallbacks": engine.solver_failures,
         "effects": scene.effects(),
         "integrator": scene.run.integrator, "solver": scene.run.solver,

@@ -68,9 +68,12 @@ class _Watch:
         self.z = zenoh.open(zenoh.Config.from_json5(zenoh_config_json5(connect=[connect])))
         self.samples: list[wire.StressSample] = []
         self.events: list[wire.Event] = []
+        self.commands: list[wire.ActuatorCommand] = []
         self.cond = threading.Condition()
         self.subs = [self.z.declare_subscriber(wire.stress_key(session), self._on(self.samples, wire.StressSample)),
-                     self.z.declare_subscriber(wire.events_key(session), self._on(self.events, wire.Event))]
+                     self.z.declare_subscriber(wire.events_key(session), self._on(self.events, wire.Event)),
+                     self.z.declare_subscriber(wire.actuator_key(session),
+                                               self._on(self.commands, wire.ActuatorCommand))]
 
     def _on(self, into: list, cls: type):
         def cb(sample) -> None:
@@ -86,6 +89,20 @@ class _Watch:
     def event(self, kind: str) -> wire.Event | None:
         with self.cond:
             return next((e for e in self.events if e.kind == kind), None)
+
+    def wait_last_answer(self, timeout: float) -> bool:
+        """Wait (at most ``timeout`` s) for the controller's answer to the last sample, so that a
+        recording of the session holds it; True once it has been seen."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                last = self.samples[-1].tick if self.samples else -1
+                if any(c.tick > last for c in self.commands):
+                    return True
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self.cond.wait(left)
 
     def sim_alive(self) -> bool:
         return any(r.ok is not None for r in self.z.liveliness().get(wire.sim_alive_key(self.sid), timeout=1.0))
@@ -316,6 +333,8 @@ def _follow(watch: _Watch, procs, total: int, args, stop: threading.Event) -> in
             n = len(watch.samples)
         _progress(watch, total, shown, args.quiet)
         if watch.event("finished") is not None or server.poll() is not None:
+            if ctl.poll() is None:
+                watch.wait_last_answer(2.0)  # before the controller is stopped
             server.wait(15)
             return 0 if server.returncode == 0 else 1
         if stop.is_set():

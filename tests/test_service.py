@@ -231,8 +231,9 @@ def test_realtime_reports_when_behind(tmp_path):
     ep = endpoint()
     srv = ctl = lst = None
     try:
-        # rtf 1e4 asks for 5 us per tick: the server cannot keep up and says so
-        srv = start_server(tmp_path, SID, ep, "--mode", "realtime", "--rtf", "1e4", "--duration", "20")
+        # rtf 1e4 asks for 5 us per tick: the server cannot keep up and says so once it is more than
+        # 50 ms behind; 2000 ticks make sure it gets there (400 ticks of ~0.1 ms sometimes did not)
+        srv = start_server(tmp_path, SID, ep, "--mode", "realtime", "--rtf", "1e4", "--duration", "100")
         lst = Listener(SID, ep)
         lst.wait_alive(20)
         ctl = start_tiny(tmp_path, SID, ep, "--setpoint", "150")
@@ -240,7 +241,7 @@ def test_realtime_reports_when_behind(tmp_path):
         assert srv.wait(10) == 0, log_of(srv)
         behind = [e for e in lst.events if e.kind == "behind_realtime"]
         assert behind and behind[0].detail["rtf"] < 1e4 and behind[0].detail["lag_s"] > 0
-        assert len(lst.samples) == 400
+        assert len(lst.samples) == 2000
     finally:
         if lst:
             lst.close()

@@ -5,12 +5,16 @@ Two limits on the largest overlap ``delta`` (units of the small radius ``a``):
 * every protocol: ``delta <= 0.03`` — PHYSICS.md's "overlaps below a few percent of a at the
   highest stresses reached";
 * protocols with an oscillation of strain amplitude ``gamma0`` (SO, AO, biaxial, pure and
-  controlled oscillation): ``delta <= gamma0 / 5``.  A cycle displaces touching neighbours by about
+  controlled oscillation): ``delta <= gamma0``.  A cycle displaces touching neighbours by about
   ``2 gamma0 a``; a contact holds a normal overlap ``delta`` and, before it slides, a tangential
-  stretch ``mu kn delta / kt`` (``2 delta`` for ``mu = 1``, ``kt = kn / 2``).  When these are not
-  small against the cycle's displacement, the springs store the oscillation elastically instead of
-  breaking and re-forming contacts, and the OCS effect is lost (measured: at phi = 0.56,
-  kn = 1e5 gives overlaps near 0.1 a and an AO viscosity that changes 5x with alpha; see README).
+  stretch ``mu kn delta / kt`` (``2 delta`` for ``mu = 1``, ``kt = kn / 2``).  When these are as
+  large as the cycle's displacement, the springs store the oscillation elastically instead of
+  breaking and re-forming contacts, and the OCS effect is lost (measured at phi = 0.56: kn = 1e5
+  gives overlaps of 6-10 % of a and an AO viscosity that changes 5x with alpha; see README).
+
+Stiffer is not always better at a fixed ``disp_max``: the sliding springs are explicit, so a step
+must not stretch a spring by more than its Coulomb range ``2 delta``; at kn = 1e7 (overlaps ~1e-4 a)
+and disp_max = 1e-3 most contacts jump straight to sliding (README, "contact stiffness").
 
 Pure functions of the protocol object and the measured overlap; the run summary reports the verdict.
 """
@@ -23,14 +27,14 @@ __all__ = ["HARD_OVERLAP", "OSCILLATION_FRACTION", "overlap_limit", "stiffness_w
 #: largest overlap (units of a) for hard-sphere behaviour under any protocol
 HARD_OVERLAP = 0.03
 #: largest overlap as a fraction of the oscillation amplitude gamma0
-OSCILLATION_FRACTION = 0.2
+OSCILLATION_FRACTION = 1.0
 
 
 def overlap_limit(flow) -> tuple[float, str]:
     """The largest acceptable overlap (units of a) under ``flow``, and the rule that sets it."""
     gamma0 = float(getattr(flow, "gamma0", 0.0) or 0.0)
     if gamma0 > 0.0 and OSCILLATION_FRACTION * gamma0 < HARD_OVERLAP:
-        return OSCILLATION_FRACTION * gamma0, f"gamma0 / {1 / OSCILLATION_FRACTION:g} (oscillation amplitude {gamma0:g})"
+        return OSCILLATION_FRACTION * gamma0, f"the oscillation amplitude gamma0 = {gamma0:g}"
     return HARD_OVERLAP, "a few percent of a (hard-sphere limit)"
 
 

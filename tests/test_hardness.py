@@ -9,10 +9,10 @@ from tests.conftest import small_scene
 
 @pytest.mark.parametrize("name, params, limit", [
     ("SS", {}, HARD_OVERLAP),
-    ("SO", {"gamma0": 0.01, "omega": 3.0}, 0.002),
-    ("AO", {"gamma0": 0.02, "Gamma": 0.01, "n": 1, "alpha": 0.8}, 0.004),
-    ("oscillation", {"gamma0": 0.01, "omega": 1.0}, 0.002),
-    ("SO", {"gamma0": 0.5, "omega": 1.0}, HARD_OVERLAP),  # large amplitude: the hard-sphere rule binds
+    ("SO", {"gamma0": 0.01, "omega": 3.0}, 0.01),
+    ("AO", {"gamma0": 0.02, "Gamma": 0.01, "n": 1, "alpha": 0.8}, 0.02),
+    ("oscillation", {"gamma0": 0.01, "omega": 1.0}, 0.01),
+    ("SO", {"gamma0": 0.05, "omega": 1.0}, HARD_OVERLAP),  # large amplitude: the hard-sphere rule binds
     ("SO", {"gamma0": 0.0, "omega": 1.0}, HARD_OVERLAP),  # no oscillation
 ])
 def test_limits(name, params, limit):
@@ -21,9 +21,9 @@ def test_limits(name, params, limit):
 
 def test_warning_names_the_overlap_the_limit_and_the_fix():
     so = make_flow("SO", gamma0=0.01, omega=3.0)
-    assert stiffness_warning(0.0019, so) is None
-    w = stiffness_warning(0.01, so)
-    assert "0.01 a exceeds 0.002 a" in w and "gamma0 / 5" in w and "physics.contacts.kn" in w and "5.0x" in w
+    assert stiffness_warning(0.0099, so) is None
+    w = stiffness_warning(0.05, so)
+    assert "0.05 a exceeds 0.01 a" in w and "gamma0 = 0.01" in w and "physics.contacts.kn" in w and "5.0x" in w
     assert stiffness_warning(float("nan"), so) is None
 
 
@@ -31,9 +31,9 @@ def test_summary_flags_soft_contacts_only():
     """Same tiny dense run with soft and with stiff contacts: only the soft one is flagged, and the
     flagged overlap is the measured one."""
     base = {"system.n": 40, "system.phi": 0.56, "run.preshear": 0.1, "run.strain": 0.05,
-            "run.sample_every": 0.01}
-    soft = simulate(small_scene("so", **base, **{"physics.contacts.kn": 1e3, "physics.contacts.kt": 5e2})).summary
-    stiff = simulate(small_scene("so", **base, **{"physics.contacts.kn": 1e7, "physics.contacts.kt": 5e6})).summary
+            "run.sample_every": 0.01, "protocol.gamma0": 0.002}  # limit: 0.002 a
+    soft = simulate(small_scene("so", **base, **{"physics.contacts.kn": 1e2})).summary
+    stiff = simulate(small_scene("so", **base, **{"physics.contacts.kn": 1e7})).summary
     assert soft["max_overlap"] > 0.002 and f"{soft['max_overlap']:.3g} a" in soft["stiffness_warning"]
     assert stiff["max_overlap"] < 0.002 and stiff["stiffness_warning"] is None
 

@@ -15,7 +15,7 @@ knob                   values (full scale)                          most accurat
 run.disp_max           3e-3, 1e-3*, 3e-4, 1e-4                      smallest
 run.tol                1e-3, 1e-4, 1e-6*, 1e-8                      smallest
 system.n               50, 100*, 200                                largest
-physics.contacts.kn    1e4, 3e4, 1e5*, 3e5 (kt = kn / 2)            stiffest (hard spheres)
+physics.contacts.kn    1e5, 3e5, 1e6*, 3e6 (kt = kn / 2)            stiffest (hard spheres)
 lubrication.delta      1e-2, 3e-3, 1e-3*, 3e-4                      smallest (closest to the
                                                                     unregularised 1/h)
 lubrication.model      squeeze, full*                               full
@@ -51,7 +51,7 @@ __all__ = ["KNOBS", "Scale", "SCALES", "accuracy_specs", "analyse", "register", 
 TINY_ENV = "SHEARLOOP_BENCH_TINY"
 
 #: Shipped defaults of the knobs (the built-in scenes' values).
-DEFAULTS = {"run.disp_max": "0.001", "run.tol": "1e-06", "physics.contacts.kn": "100000.0",
+DEFAULTS = {"run.disp_max": "0.001", "run.tol": "1e-06", "physics.contacts.kn": "1000000.0",
             "physics.lubrication.delta": "0.001", "physics.lubrication.model": "full", "run.integrator": "euler"}
 
 
@@ -81,8 +81,8 @@ def _knobs(full: bool) -> tuple[Knob, ...]:
         Knob("run.disp_max", ("0.003", "0.001", "0.0003", "0.0001") if full else ("0.003", "0.001", "0.0003"),
              "0.0001" if full else "0.0003", "smallest step"),
         Knob("run.tol", ("0.001", "0.0001", "1e-06", "1e-08"), "1e-08", "tightest CG tolerance"),
-        Knob("physics.contacts.kn", ("10000.0", "30000.0", "100000.0", "300000.0") if full
-             else ("10000.0", "30000.0", "100000.0"), "300000.0" if full else "100000.0",
+        Knob("physics.contacts.kn", ("100000.0", "300000.0", "1000000.0", "3000000.0") if full
+             else ("100000.0", "1000000.0", "3000000.0"), "3000000.0",
              "stiffest contacts: the hard-sphere limit"),
         Knob("physics.lubrication.delta", ("0.01", "0.003", "0.001", "0.0003"), "0.0003",
              "smallest regularisation: closest to the 1/h singularity"),
@@ -399,7 +399,7 @@ def cmd_bench_accuracy(args: argparse.Namespace, out: TextIO | None = None, err:
              f"({time.perf_counter() - t0:.0f} s for this invocation, {len(res.failures)} failed runs).", ""]
     lines += table_lines(points)
     lines += ["", "## Defaults", ""]
-    lines.append("The project ships (scene files): disp_max = 1e-3, tol = 1e-6, kn = 1e5 (kt = kn/2), "
+    lines.append("The project ships (scene files): disp_max = 1e-3, tol = 1e-6, kn = 1e6 (kt = kn/2), "
                  "delta = 1e-3, full lubrication, Euler stepping. Cheapest setting per knob whose error is "
                  "statistically invisible (|error| <= 2 sigma) with sigma small enough to bound it below 10 %, "
                  "at this run length:")
@@ -413,8 +413,10 @@ def cmd_bench_accuracy(args: argparse.Namespace, out: TextIO | None = None, err:
                                                            f" (shipped: {shipped})") + f"; {note}")
     lines += ["", "Why the project ships these defaults (the table above says what each costs here): disp_max = 1e-3 "
               "and tol = 1e-6 are LF_DEM's choices; kn = 1e4 is the LF_DEM comparison value (MACHINE-NOTES), but "
-              "overlaps pass 3 % above phi = 0.54 (max-overlap column) and eta_r moves by tens of percent, so the "
-              "scenes ship kn = 1e5 (only `lfdem-reference` keeps 1e4); delta = 1e-3 is the paper's h_min (a model parameter as much as an accuracy knob: "
+              "overlaps pass 10 % above phi = 0.54, and kn = 1e5 still lets them reach 6-10 % at phi = 0.56 "
+              "(max-overlap column), so the scenes ship kn = 1e6 (`lfdem-reference` keeps 1e4, the live `extruder` "
+              "loop 1e5); stiffer still needs a finer disp_max, because the explicit sliding springs must not be "
+              "stretched past their Coulomb range (2 x overlap) in one step; delta = 1e-3 is the paper's h_min (a model parameter as much as an accuracy knob: "
               "smaller delta changes the physics, not only the error); Euler costs one solve per step against "
               "two for midpoint; pure-oscillation irreversibility needs midpoint regardless (its 1e-5 a threshold "
               "is below Euler's error of the net displacement per cycle).",

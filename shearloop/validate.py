@@ -22,8 +22,9 @@ may run), the default full run (N = 150, strains of a few units; its expected du
 before it starts) and ``tiny`` (N = 16, a smoke test for the unit tests only: ``--tiny`` is hidden,
 or set ``SHEARLOOP_VALIDATE_TINY=1``).
 
-Choices common to every scale (stated in the report): contact stiffness kn = 1e5, kt = kn / 2
-(MACHINE-NOTES: kn = 1e4 lets overlaps reach 10 % at phi >= 0.54; 1e5 keeps them near 3 %);
+Choices common to every scale (stated in the report): contact stiffness kn = 1e6, kt = kn / 2
+(measured at phi = 0.56: kn = 1e5 lets overlaps reach 6-10 % of a, 1e6 keeps them at 1-4 %;
+see :mod:`sim_server.hardness`);
 lubrication delta = 1e-3, cutoff 0.5; gamma0 = Gamma = 0.01; preshear by steady shear; averages
 over the second half of the protocol with block error bars. Pure-oscillation runs use the
 midpoint integrator with disp_max = 3e-4: with Euler steps and disp_max = 1e-3 the integration
@@ -54,7 +55,7 @@ class Plan:
 
     name: str
     n: int
-    kn: float = 1e5
+    kn: float = 1e6
     seed: int = 1
     preshear: float = 0.5
     sample_every: float = 0.01

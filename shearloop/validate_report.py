@@ -108,12 +108,14 @@ def _settings(plan) -> list[str]:
              "Run-to-run (sample-to-sample) scatter is not in them either: one seed per point. Small systems close to "
              "their (finite-size) jamming point jump between flowing and nearly jammed states, so single points can "
              "be off by several times their error bar.")
-    L.append("* Contact stiffness and rate independence: kn is fixed in units of 6 pi eta a rate_ref, so phases "
-             "driven faster than rate_ref (AO primary phases at rate/(1-alpha), SO cross rates up to omega rate) see "
-             "relatively softer contacts. A check at N = 40, phi = 0.56 (AO n = 1, 0.3 strain) found "
-             "eta_AO,primary = 518 ± 22 (alpha 0.5) against 82 ± 20 (alpha 0.9) at kn = 1e5, but 63 ± 12 against "
-             "48 ± 12 at kn = 1e6: the hard-sphere (rate-independent) limit needs kn to grow with the peak rate. "
-             "AO and high-frequency SO verdicts at this kn are therefore provisional.")
+    L.append("* Contact stiffness: kn is fixed in units of 6 pi eta a rate_ref, so phases driven faster than "
+             "rate_ref (AO primary phases at rate/(1-alpha), SO cross rates up to omega rate) load the springs "
+             "harder. Measured at phi = 0.56 (N = 100, 1.5 strain units): kn = 1e5 lets overlaps reach 6-10 % of a "
+             "and the AO primary viscosity changes 5x between alpha = 0.5 and 0.9, i.e. it is not rate independent; "
+             "kn = 1e6 keeps overlaps at 1-4 %. kn = 1e7 is not better at disp_max = 1e-3: the explicit sliding springs "
+             "then jump past their Coulomb range in one step and most contacts slide (sliding fraction 0.6-0.8 "
+             "against 0.1-0.5). Runs whose largest overlap exceeds the protocol's limit are flagged by the engine "
+             "(`sim_server/hardness.py`; max-overlap column of the run table).")
     L.append("* Verdicts: the measured quantities are sampled from their error distributions and each statement's "
              "criterion is evaluated on every sample: P >= 0.95 agree, P <= 0.05 disagree, otherwise not resolved.")
     L.append("")

@@ -142,15 +142,15 @@ class ContactsConfig(_Model):
     tangential springs).
     """
 
-    kn: _num(gt=0) = 1e5
-    kt: _num(ge=0) = 5e4
+    kn: _num(gt=0) = 1e6
+    kt: _num(ge=0) = 5e5
     mu: _num(ge=0) = 1.0
 
     @model_validator(mode="before")
     @classmethod
     def _default_kt(cls, data: Any) -> Any:
         if isinstance(data, Mapping) and "kt" not in data:
-            kn = data.get("kn", 1e5)
+            kn = data.get("kn", 1e6)
             if isinstance(kn, (int, float)) and not isinstance(kn, bool) and math.isfinite(kn):
                 data = {**data, "kt": float(kn) / 2}
         return data

@@ -17,7 +17,7 @@ a table that puts every statement of PHYSICS.md "What the paper found" beside th
 and a verdict (:mod:`shearloop.validate_report`; the figures are in :mod:`shearloop.validate_figures`,
 the verdicts in :mod:`shearloop.validate_statements`, table access in :mod:`shearloop.validate_data`).
 
-Scales (:data:`PLANS`): ``quick`` (N = 40, short strains, about 5 minutes on 2 idle cores; what CI
+Scales (:data:`PLANS`): ``quick`` (N = 40, short strains, about 9 minutes on 2 cores; what CI
 may run), the default full run (N = 150, strains of a few units; its expected duration is printed
 before it starts) and ``tiny`` (N = 16, a smoke test for the unit tests only: ``--tiny`` is hidden,
 or set ``SHEARLOOP_VALIDATE_TINY=1``).
@@ -163,14 +163,15 @@ def _params(spec: RunSpec) -> dict[str, float]:
 
 
 #: Cost model calibration (this machine class, one worker, numba warm): seconds per engine step
-#: ~ STEP_S0 + STEP_S1 * N; steady-shear steps per unit strain ~ SS_STEPS(phi). Refit from
-#: runs.csv (wall_s, steps) when the engine changes; it orders the queue and sizes the up-front
-#: estimate, nothing else.
+#: ~ STEP_S0 + STEP_S1 * N; steady-shear steps per unit strain ~ SS_STEPS(phi) at kn = 1e6 (2.5x
+#: the kn = 1e5 count: stiff contacts make the rearrangements faster). Refit from runs.csv
+#: (wall_s, steps) when the engine or the plans' kn change; it orders the queue and sizes the
+#: up-front estimate, nothing else.
 STEP_S0, STEP_S1 = 3e-4, 2.5e-5
 
 
 def _ss_steps(phi: float) -> float:
-    return 2500.0 + 5500.0 * min(max((phi - 0.45) / 0.11, 0.0), 1.5)
+    return 2.5 * (2500.0 + 5500.0 * min(max((phi - 0.45) / 0.11, 0.0), 1.5))
 
 
 def estimate_seconds(spec: RunSpec, n: int) -> float:
@@ -187,7 +188,7 @@ def estimate_seconds(spec: RunSpec, n: int) -> float:
     elif spec.tag == "biaxial":
         factor = 1.0 + 0.15 * p["protocol.omega_pri"]
     elif spec.tag == "AO":
-        factor = 0.35 * (2 * math.pi * p["protocol.n"] / p["protocol.alpha"] + 1.0 / (1.0 - p["protocol.alpha"]))
+        factor = 0.18 * (2 * math.pi * p["protocol.n"] / p["protocol.alpha"] + 1.0 / (1.0 - p["protocol.alpha"]))
     elif spec.tag == "osc":
         dm = float(over.get("run.disp_max", 1e-3))
         return per_step * 2 * ss * (pre + 0.6 * strain) * (1e-3 / dm)  # midpoint: two solves per step
@@ -270,7 +271,7 @@ def register(subparsers) -> argparse.ArgumentParser:
                     "scale) through Dask and write DIR/report.md with one PNG per figure and a table of "
                     "the paper's statements against the measured values. Rerunning with the same --out "
                     "resumes.")
-    p.add_argument("--quick", action="store_true", help="small scale (N = 40, short strains; about 5 minutes "
+    p.add_argument("--quick", action="store_true", help="small scale (N = 40, short strains; about 9 minutes "
                    "on 2 idle cores)")
     p.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)  # unit-test smoke scale
     p.add_argument("--out", default="validation", metavar="DIR", help="output directory (default: validation)")

@@ -115,48 +115,10 @@ from .wire_validate import (
     validate_session,
 )
 
-__all__ = [
-    "SCHEMA_VERSION",
-    "ENCODING",
-    "PREFIX",
-    "WireError",
-    "validate_session",
-    "validate_id",
-    "key",
-    "STRESS",
-    "SNAPSHOT",
-    "STATUS",
-    "SIM_ALIVE",
-    "ACTUATOR",
-    "TELEMETRY",
-    "CONTROLLER_ALIVE",
-    "EVENTS",
-    "stress_key",
-    "snapshot_key",
-    "status_key",
-    "sim_alive_key",
-    "actuator_key",
-    "telemetry_key",
-    "controller_alive_key",
-    "controller_alive_prefix",
-    "controller_alive_glob",
-    "events_key",
-    "session_glob",
-    "StressSample",
-    "StateSnapshot",
-    "ActuatorCommand",
-    "ControllerTelemetry",
-    "Status",
-    "Event",
-    "MESSAGES",
-    "EVENT_KINDS",
-    "STATES",
-    "MODES",
-    "encode",
-    "decode",
-    "to_dict",
-    "from_dict",
-]
+from . import wire_keys as _keys, wire_messages as _messages
+
+__all__ = ["SCHEMA_VERSION", "ENCODING", "WireError", "validate_session", "validate_id",
+           *_keys.__all__, *_messages.__all__, "encode", "decode", "to_dict", "from_dict"]
 
 SCHEMA_VERSION = 1
 """Version of this contract; carried as ``"v"`` in every payload."""

@@ -31,7 +31,9 @@ different (chaotic) trajectories, so an error smaller than its uncertainty is *s
 invisible* at this run length, not zero.
 Output: ``DIR/accuracy.csv`` (the sweep table, restartable), ``DIR/accuracy.md`` (table, verdict on
 the defaults) and ``DIR/accuracy_pareto.png`` (|relative error| against s per strain, per protocol).
-``--quick`` is the CI-sized version (N = 32, short strains, three values per knob).
+``--quick`` is the small version (N = 64, short strains, three values per knob; about 25 minutes on 2 cores).
+At N = 32 the steady-shear reference at phi = 0.55 sat at its finite-size jamming point (eta_r from 400 to
+23000 between knob settings), so the quick scale uses N = 64.
 """
 from __future__ import annotations
 
@@ -93,7 +95,7 @@ def _knobs(full: bool) -> tuple[Knob, ...]:
 
 SCALES: dict[str, Scale] = {
     "full": Scale("full", n=100, ns=(50, 100, 200), preshear=1.0, strain=3.0, sample_every=0.02, knobs=_knobs(True)),
-    "quick": Scale("quick", n=32, ns=(16, 32, 64), preshear=0.3, strain=0.6, sample_every=0.01, knobs=_knobs(False)),
+    "quick": Scale("quick", n=64, ns=(32, 64, 128), preshear=0.3, strain=0.6, sample_every=0.01, knobs=_knobs(False)),
     "tiny": Scale("tiny", n=12, ns=(8, 12), preshear=0.01, strain=0.02, sample_every=0.002,
                   knobs=(Knob("run.tol", ("0.0001", "1e-06"), "1e-06", "tightest CG tolerance"),
                          Knob("run.integrator", ("euler", "midpoint"), "midpoint", "second-order stepping"))),
@@ -349,7 +351,7 @@ def register(bench_subparsers) -> argparse.ArgumentParser:
                     "delta and model, integrator) on a fixed reference problem (phi = 0.55, SS and SO) and "
                     "report the eta_r error against the most accurate setting, with its uncertainty, "
                     "against wall time per unit strain.")
-    p.add_argument("--quick", action="store_true", help="CI-sized (N = 32, short strains, 3 values per knob)")
+    p.add_argument("--quick", action="store_true", help="small scale (N = 64, short strains, 3 values per knob)")
     p.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--out", default="bench-accuracy", metavar="DIR", help="output directory (default bench-accuracy)")
     p.add_argument("--jobs", "-j", type=int, default=max(1, min(2, os.cpu_count() or 1)), metavar="J",

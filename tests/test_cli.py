@@ -177,11 +177,9 @@ def test_keyboard_interrupt_keeps_rows(tmp_path, capsys, monkeypatch):
     from sim_server import engine as engine_mod
 
     real_step = engine_mod.Engine.step
-    calls = {"n": 0}
 
     def step(self, *a, **k):
-        calls["n"] += 1
-        if calls["n"] > 200:  # past the preshear and a few samples
+        if self.strain_xy > 0.04:  # past the preshear (0.01) and a few samples (0.005 each)
             raise KeyboardInterrupt
         return real_step(self, *a, **k)
 

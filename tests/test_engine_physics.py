@@ -67,7 +67,7 @@ def test_energy_balance_over_a_steady_stretch(make_engine):
     resolves the contacts (here 2.5e-4 with kn = 1e5: the sliding springs then overshoot the Coulomb
     cone by little). With Euler the bookkeeping is exact up to the solver tolerance and round-off.
     """
-    eng = make_engine(**{"system.n": 60, "system.phi": 0.5, "run.disp_max": 2.5e-4})
+    eng = make_engine(**{"system.n": 60, "system.phi": 0.5, "run.disp_max": 2.5e-4, "physics.contacts.kn": 1e5})
     for _ in range(1600):  # leave the start-up transient
         eng.step()
     power = dissipated = numerical = slid = 0.0

@@ -24,11 +24,14 @@ mkdir -p "$build"
 
 if [[ $force_base == 1 ]] || ! docker image inspect "$BASE_IMAGE" >/dev/null 2>&1; then
   if [[ -z "${MIRROR:-}" ]]; then
-    MIRROR="$(grep -hoE '^(URIs:|deb) +[^ ]+' /etc/apt/sources.list /etc/apt/sources.list.d/* 2>/dev/null \
+    # (grep exits 2 when one of the files is missing, e.g. no /etc/apt/sources.list: not an error here)
+    MIRROR="$( { grep -hoE '^(URIs:|deb) +[^ ]+' /etc/apt/sources.list /etc/apt/sources.list.d/* 2>/dev/null || true; } \
               | grep -v security | head -1 | awk '{print $NF}')"
     MIRROR="${MIRROR:-http://deb.debian.org/debian}"
   fi
-  command -v debootstrap >/dev/null || apt-get install -y debootstrap
+  command -v debootstrap >/dev/null || DEBIAN_FRONTEND=noninteractive apt-get install -y debootstrap \
+    || { DEBIAN_FRONTEND=noninteractive apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y debootstrap; } \
+    || { echo "build-base.sh: error: debootstrap is missing and could not be installed" >&2; exit 1; }
   rm -rf "$build/rootfs"
   echo "debootstrap bookworm from $MIRROR ..."
   t0=$SECONDS

@@ -112,7 +112,8 @@ def _settings(plan) -> list[str]:
              "rate_ref (AO primary phases at rate/(1-alpha), SO cross rates up to omega rate) load the springs "
              "harder. Measured at phi = 0.56 (N = 100, 1.5 strain units): kn = 1e5 lets overlaps reach 6-10 % of a "
              "and the AO primary viscosity changes 5x between alpha = 0.5 and 0.9, i.e. it is not rate independent; "
-             "kn = 1e6 keeps overlaps at 1-4 %. kn = 1e7 is not better at disp_max = 1e-3: the explicit sliding springs "
+             "kn = 1e6 keeps overlaps at 1-4 % and shrinks the alpha dependence to 1.9x (99 ± 19 against 51 ± 7), "
+             "still not rate independent (the alpha = 0.5 cross phase runs 12.6x faster than rate_ref). kn = 1e7 is not better at disp_max = 1e-3: the explicit sliding springs "
              "then jump past their Coulomb range in one step and most contacts slide (sliding fraction 0.6-0.8 "
              "against 0.1-0.5). Runs whose largest overlap exceeds the protocol's limit are flagged by the engine "
              "(`sim_server/hardness.py`; max-overlap column of the run table).")

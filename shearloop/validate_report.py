@@ -58,8 +58,18 @@ def _runs_table(rows: Sequence[dict]) -> list[str]:
         for k, _ in meas:
             v, s = cell(r, k), cell(r, k + "_sem")
             cells.append("" if not math.isfinite(v) else (f"{v:.3g} ± {s:.2g}" if math.isfinite(s) else f"{v:.3g}"))
+            if k == "max_overlap" and math.isfinite(v) and v > _overlap_limit(r.get("tag", "")):
+                cells[-1] += " (over limit)"
         lines.append("| " + " | ".join(cells) + " |")
     return lines
+
+
+def _overlap_limit(tag: str) -> float:
+    """The engine's hardness limit (:mod:`sim_server.hardness`) for a validation run: every run but SS
+    oscillates with the plans' amplitude gamma0 = 0.01."""
+    from sim_server.hardness import HARD_OVERLAP, OSCILLATION_FRACTION
+
+    return HARD_OVERLAP if tag == "SS" else min(HARD_OVERLAP, OSCILLATION_FRACTION * 0.01)
 
 
 def write_report(out_dir: Path, plan, rows: Sequence[dict], failures: Sequence[dict] = (), wall_s: float = math.nan,
@@ -157,7 +167,9 @@ def _ao_drop_table(data: Data, plan) -> list[str]:
 
 
 def _runs_section(rows: Sequence[dict], failures: Sequence[dict]) -> list[str]:
-    L = ["## Runs", "", f"{len(rows)} runs in `runs.csv` (one row per run: parameters, all measurements, wall time).", ""]
+    L = ["## Runs", "", f"{len(rows)} runs in `runs.csv` (one row per run: parameters, all measurements, wall time). "
+         "'over limit': the largest overlap exceeds the hardness limit of `sim_server/hardness.py` (3 % of a; "
+         "gamma0 = 0.01 under oscillation): contacts too soft for that run to stand for hard spheres.", ""]
     L += _runs_table(rows)
     L.append("")
     if failures:

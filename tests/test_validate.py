@@ -190,3 +190,13 @@ def test_oscillation_verdict_needs_a_plateau():
     assert vs._osc_verdict(d, 0.55).verdict == vr.OPEN  # still decaying: no verdict against the paper
     assert vs._osc_verdict(d, 0.56).verdict == vr.DISAGREE  # active plateau well above threshold at 0.56
     assert vs._osc_verdict(d, 0.6).verdict == vr.AGREE  # active above the transition
+
+
+def test_runs_table_flags_overlaps_over_the_hardness_limit():
+    from shearloop.validate_report import _runs_table
+
+    rows = [{"tag": "SS", "system.phi": "0.56", "max_overlap": "0.02"},   # SS limit 0.03: fine
+            {"tag": "SO", "system.phi": "0.56", "max_overlap": "0.02"},   # oscillation limit gamma0 = 0.01
+            {"tag": "AO", "system.phi": "0.56", "max_overlap": "0.005"}]
+    flagged = [ln for ln in _runs_table(rows)[2:] if "(over limit)" in ln]
+    assert len(flagged) == 1 and flagged[0].startswith("| SO ")

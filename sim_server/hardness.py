@@ -33,7 +33,9 @@ OSCILLATION_FRACTION = 1.0
 def overlap_limit(flow) -> tuple[float, str]:
     """The largest acceptable overlap (units of a) under ``flow``, and the rule that sets it."""
     gamma0 = float(getattr(flow, "gamma0", 0.0) or 0.0)
-    if gamma0 > 0.0 and OSCILLATION_FRACTION * gamma0 < HARD_OVERLAP:
+    still = (getattr(flow, "angular_frequency", None) == 0.0
+             and float(getattr(flow, "angular_frequency_pri", 0.0) or 0.0) == 0.0)  # e.g. SO at omega = 0
+    if gamma0 > 0.0 and not still and OSCILLATION_FRACTION * gamma0 < HARD_OVERLAP:
         return OSCILLATION_FRACTION * gamma0, f"the oscillation amplitude gamma0 = {gamma0:g}"
     return HARD_OVERLAP, "a few percent of a (hard-sphere limit)"
 

@@ -14,6 +14,8 @@ from tests.conftest import small_scene
     ("oscillation", {"gamma0": 0.01, "omega": 1.0}, 0.01),
     ("SO", {"gamma0": 0.05, "omega": 1.0}, HARD_OVERLAP),  # large amplitude: the hard-sphere rule binds
     ("SO", {"gamma0": 0.0, "omega": 1.0}, HARD_OVERLAP),  # no oscillation
+    ("SO", {"gamma0": 0.01, "omega": 0.0}, HARD_OVERLAP),  # no oscillation either
+    ("biaxial", {"gamma0": 0.01, "omega": 0.0, "omega_pri": 3.0}, 0.01),  # primary-direction oscillation
 ])
 def test_limits(name, params, limit):
     assert overlap_limit(make_flow(name, **params))[0] == pytest.approx(limit)

@@ -423,11 +423,12 @@ def cmd_bench_accuracy(args: argparse.Namespace, out: TextIO | None = None, err:
               "two for midpoint; pure-oscillation irreversibility needs midpoint regardless (its 1e-5 a threshold "
               "is below Euler's error of the net displacement per cycle).",
               "", "![Pareto](accuracy_pareto.png)", ""]
-    for proto in sorted({p.proto for p in points}):
-        lines += ["```text", *text_pareto(points, proto), "```", ""]
+    text_plots = [text_pareto(points, proto) for proto in sorted({p.proto for p in points})]
+    for plot in text_plots:
+        lines += ["```text", *plot, "```", ""]
     (d / "accuracy.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     print("\n".join(table_lines(points)), file=out)
-    for proto in sorted({p.proto for p in points}):
-        print("\n" + "\n".join(text_pareto(points, proto)), file=out)
+    for plot in text_plots:
+        print("\n" + "\n".join(plot), file=out)
     print(f"\nwritten: {d / 'accuracy.md'}, {d / 'accuracy_pareto.png'}, {d / 'accuracy.csv'}", file=out)
     return 1 if res.failures else 0

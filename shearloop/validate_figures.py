@@ -24,6 +24,13 @@ def _plt():
     return plt
 
 
+def _save(fig, path: Path) -> None:
+    """Write ``fig`` as a PNG and free it."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+
+
 def _err(x: float, s: float) -> float:
     return s if math.isfinite(s) else 0.0
 
@@ -53,9 +60,7 @@ def fig_1c(data: Data, plan, path: Path) -> None:
     ax.set_ylabel("eta_r")
     ax.set_title(f"Fig 1C: SO, gamma0 = 0.01, N = {plan.n}")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_1d(data: Data, plan, path: Path) -> None:
@@ -78,9 +83,7 @@ def fig_1d(data: Data, plan, path: Path) -> None:
     ax2.set_xlabel("phi")
     ax2.set_ylabel("eta_SS - eta_SO")
     ax2.set_title("inset of 1D: difference")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_1e(data: Data, plan, path: Path) -> None:
@@ -97,9 +100,7 @@ def fig_1e(data: Data, plan, path: Path) -> None:
     ax.set_ylabel("eta_r")
     ax.set_title("Fig 1E: friction dependence of the SO reduction")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_1f(data: Data, plan, path: Path) -> None:
@@ -122,9 +123,7 @@ def fig_1f(data: Data, plan, path: Path) -> None:
         ax.set_ylabel("W / W_SS")
         ax.set_title(f"Fig 1F: phi = {phi:g}")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_2a(data: Data, plan, path: Path) -> None:
@@ -144,9 +143,7 @@ def fig_2a(data: Data, plan, path: Path) -> None:
     ax.set_ylabel("share of eta_r")
     ax.set_title(f"Fig 2A: contact and hydrodynamic parts, phi = {phi:g}")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_2c(data: Data, plan, path: Path) -> None:
@@ -170,9 +167,7 @@ def fig_2c(data: Data, plan, path: Path) -> None:
     ax2.set_xlabel("cycle")
     ax2.set_ylabel("median net displacement per cycle / a")
     ax2.set_title("net displacement (dashed: 1e-5 threshold)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_3a(data: Data, plan, path: Path) -> None:
@@ -197,9 +192,7 @@ def fig_3a(data: Data, plan, path: Path) -> None:
     ax.set_ylabel("eta_r (primary phases)")
     ax.set_title(f"Fig 3A: AO, gamma0 = Gamma = 0.01, phi = {plan.phi_ao:g}")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_3b(data: Data, plan, path: Path) -> None:
@@ -235,9 +228,7 @@ def fig_3b(data: Data, plan, path: Path) -> None:
     ax2.set_ylabel("relative viscosity drop 1 - eta / eta_SS")
     ax2.set_title("relative drop against steady shear")
     ax2.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_3c(data: Data, plan, path: Path) -> None:
@@ -261,9 +252,7 @@ def fig_3c(data: Data, plan, path: Path) -> None:
     ax.set_ylabel("W / W_SS")
     ax.set_title(f"Fig 3C: AO dissipation, phi = {plan.phi_ao:g}")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 FIGURES: dict[str, tuple[str, Callable]] = {

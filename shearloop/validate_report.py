@@ -67,9 +67,9 @@ def _runs_table(rows: Sequence[dict]) -> list[str]:
 def _overlap_limit(tag: str) -> float:
     """The engine's hardness limit (:mod:`sim_server.hardness`) for a validation run: every run but SS
     oscillates with the plans' amplitude gamma0 = 0.01."""
-    from sim_server.hardness import HARD_OVERLAP, OSCILLATION_FRACTION
+    from sim_server.hardness import limit_for
 
-    return HARD_OVERLAP if tag == "SS" else min(HARD_OVERLAP, OSCILLATION_FRACTION * 0.01)
+    return limit_for(0.0 if tag == "SS" else 0.01)[0]
 
 
 def write_report(out_dir: Path, plan, rows: Sequence[dict], failures: Sequence[dict] = (), wall_s: float = math.nan,

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["HARD_OVERLAP", "OSCILLATION_FRACTION", "overlap_limit", "stiffness_warning"]
+__all__ = ["HARD_OVERLAP", "OSCILLATION_FRACTION", "limit_for", "overlap_limit", "stiffness_warning"]
 
 #: largest overlap (units of a) for hard-sphere behaviour under any protocol
 HARD_OVERLAP = 0.03
@@ -30,14 +30,20 @@ HARD_OVERLAP = 0.03
 OSCILLATION_FRACTION = 1.0
 
 
-def overlap_limit(flow) -> tuple[float, str]:
-    """The largest acceptable overlap (units of a) under ``flow``, and the rule that sets it."""
-    gamma0 = float(getattr(flow, "gamma0", 0.0) or 0.0)
-    still = (getattr(flow, "angular_frequency", None) == 0.0
-             and float(getattr(flow, "angular_frequency_pri", 0.0) or 0.0) == 0.0)  # e.g. SO at omega = 0
-    if gamma0 > 0.0 and not still and OSCILLATION_FRACTION * gamma0 < HARD_OVERLAP:
+def limit_for(gamma0: float) -> tuple[float, str]:
+    """The largest acceptable overlap (units of a) for an oscillation of amplitude ``gamma0``
+    (0: none), and the rule that sets it."""
+    if gamma0 > 0.0 and OSCILLATION_FRACTION * gamma0 < HARD_OVERLAP:
         return OSCILLATION_FRACTION * gamma0, f"the oscillation amplitude gamma0 = {gamma0:g}"
     return HARD_OVERLAP, "a few percent of a (hard-sphere limit)"
+
+
+def overlap_limit(flow) -> tuple[float, str]:
+    """:func:`limit_for` the oscillation of ``flow`` (none when its frequencies are zero, e.g. SO at
+    omega = 0)."""
+    still = (getattr(flow, "angular_frequency", None) == 0.0
+             and float(getattr(flow, "angular_frequency_pri", 0.0) or 0.0) == 0.0)
+    return limit_for(0.0 if still else float(getattr(flow, "gamma0", 0.0) or 0.0))
 
 
 def stiffness_warning(max_overlap: float, flow) -> str | None:

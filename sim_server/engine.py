@@ -1,14 +1,18 @@
 """The inertia-free particle engine: state, effects, velocity solve and time stepping.
 
-Step order (fixed, per force evaluation): pair list (rebuilt only when the skin may be crossed) ->
-pair geometry -> springs to the geometry (``prepare``) -> resistance and right-hand side
-(``assemble``) -> solve ``(R_drag + R_lub) U' = F_contact - R_lub U_inf`` for the non-affine
-velocities -> stress and dissipation (``measure``). Then the time step is chosen so that no particle
-moves more than ``disp_max`` relative to the background flow (and never more than
-``disp_max / peak_rate`` in time, nor past the protocol's next phase boundary or the next sample),
-particles move, strains advance by ``rate * dt``, positions wrap through the Lees-Edwards boundaries,
-and tangential springs advance. ``midpoint`` is the predictor-corrector (Heun) variant: a second
-evaluation at the predicted state, then the average of both velocities.
+Step order: the step ``dt`` is chosen first — ``disp_max`` over the previous step's largest
+non-affine speed, never more than ``disp_max / peak_rate``, nor past the protocol's next phase
+boundary or the next sample — because the implicit springs need it in the matrix. Then, per force
+evaluation: pair list (rebuilt only when the skin may be crossed) -> pair geometry -> springs to the
+geometry and first stick/slip guess (``prepare``) -> resistance and right-hand side (``assemble``)
+-> solve ``(R_drag + R_lub + K dt) U' = F_contact - R_lub U_inf`` for the non-affine velocities ->
+check Coulomb's law and solve again while contacts switch (stick/slip active set) -> stress and
+dissipation (``measure``). If the solved speeds move something farther than ``REJECT x disp_max``
+the step is redone shorter; so the step taken is the step the matrix was built with. Particles
+move, strains advance by ``rate * dt``, positions wrap through the Lees-Edwards boundaries, and
+tangential springs advance (return mapping of sliding ones). ``midpoint`` is the
+predictor-corrector (Heun) variant: a second evaluation at the predicted state, then the average
+of both velocities.
 
 Units: a = 1 (small radius), eta = 1, time in 1/rate_ref; stress in eta * rate_ref.
 """
@@ -27,6 +31,9 @@ from .geometry import le_shift, pair_geometry, wrap_positions
 from .kernels.blocks import block_apply, block_inverse, pcg, to_csc
 from .neighbours import PairList
 
+#: a step is redone when its solved speeds move something farther than REJECT x disp_max
+REJECT = 1.25
+
 
 @dataclass(frozen=True)
 class StepSettings:
@@ -38,6 +45,7 @@ class StepSettings:
     tol: float = 1e-6
     max_iter: int = 2000
     skin: float = 0.3
+    friction_passes: int = 8  # most solves of the stick/slip active set per evaluation
 
 
 @dataclass
@@ -60,6 +68,7 @@ class Evaluation:
     rate_zy: float
     slip: np.ndarray | None
     sliding_energy: float = 0.0  # spring energy removed by Coulomb clipping at this evaluation
+    passes: int = 1  # velocity solves of the stick/slip active set
 
 
 class Engine:
@@ -105,13 +114,15 @@ class Engine:
         self._dinv = np.empty_like(self._drag_diag)
         self.vel = np.zeros((self.n, self.dof))  # warm start of the iterative solve
         self.solver_failures = 0
-        # Springs are implicit whenever a solve exists; the matrix needs the step before the solve,
-        # so it uses a bound dt_m that the actual step never exceeds (then backward Euler is stable).
+        # Springs are implicit (backward Euler) whenever a solve exists; the matrix needs the step
+        # before the solve, so the step is chosen first and redone when it proves too long.
         self.implicit = self.lub is not None and self.contacts is not None
         self._explicit_cap = math.inf
         if self.contacts is not None and not self.implicit:
             self._explicit_cap = self.contacts.explicit_time_limit(float(self._drag_diag[:, 0, 0].min()))
-        self._dt_matrix = self.dt_cap()
+        self._dt_next = self.dt_cap()
+        self.rejected_steps = 0
+        self.friction_unconverged = 0
         wrap_positions(self.pos, self.box, self.shift)
 
     # -- geometry -------------------------------------------------------------------------------
@@ -130,10 +141,13 @@ class Engine:
 
     # -- one force evaluation --------------------------------------------------------------------
     def evaluate(self, pos: np.ndarray, strain_xy: float, strain_zy: float, t: float,
-                 dt_matrix: float = 0.0) -> Evaluation:
+                 dt: float = 0.0) -> Evaluation:
         """Solve the velocities at configuration ``pos`` (pair list must be valid) and measure.
 
-        ``dt_matrix`` is the implicit step of the contact springs (ignored without a solve)."""
+        ``dt`` is the step the implicit contact springs are integrated over (ignored without a
+        solve). Frictional contacts are solved with a stick/slip active set: solve, check Coulomb's
+        law at the end of the step, switch the contacts that violate it, solve again, until no
+        contact switches (at most ``settings.friction_passes`` solves)."""
         f = self.frame
         f.rate_xy, f.rate_zy = self.flow.rates(t)
         pair_geometry(pos, self.radii, self.box, le_shift(self.box, strain_xy, strain_zy),
@@ -144,27 +158,46 @@ class Engine:
         f.stress_contact[:] = 0.0
         sliding_energy = 0.0
         iterations = 0
+        passes = 0
+        c = self.contacts
         if self.lub is not None:
             f.off[:] = 0.0
             self.lub.assemble(f)
-        if self.contacts is not None:
-            sliding_energy = self.contacts.prepare(f)
-            self.contacts.assemble(f, dt_matrix if self.implicit else 0.0)
-        if self.lub is not None:
-            x = self.vel.reshape(-1).copy()
-            iterations = self._solve(f, x)
-            vel = x.reshape(self.n, self.dof)
-        else:
-            x = np.empty(self.n * self.dof)
-            block_apply(self._drag_inv, f.rhs, x)
-            vel = x.reshape(self.n, self.dof)
+        implicit_dt = dt if self.implicit else 0.0
+        if c is not None:
+            sliding_energy = c.prepare(f)
+        active_set = c is not None and c.frictional and self.implicit and dt > 0.0
+        if active_set:
+            c.guess_states(f, dt)
+        base = (f.diag.copy(), f.off.copy(), f.rhs.copy()) if active_set else None
+        while True:
+            passes += 1
+            if c is not None:
+                c.assemble(f, implicit_dt)
+            if self.lub is not None:
+                x = self.vel.reshape(-1).copy()
+                iterations += self._solve(f, x)
+                vel = x.reshape(self.n, self.dof)
+            else:
+                x = np.empty(self.n * self.dof)
+                block_apply(self._drag_inv, f.rhs, x)
+                vel = x.reshape(self.n, self.dof)
+            if not active_set:
+                break
+            switches = c.update_states(f, vel, dt)
+            if switches == 0 or passes >= self.settings.friction_passes:
+                c.keep_solved_states()
+                self.friction_unconverged += switches > 0
+                break
+            self.vel = vel  # warm start of the next pass
+            f.diag, f.off, f.rhs = base[0].copy(), base[1].copy(), base[2].copy()
+            f.stress_contact[:] = 0.0
         diss_lub = self.lub.measure(f, vel) if self.lub is not None else 0.0
         diss_drag = self.drag.dissipation(f, vel)
-        diss_contact = self.contacts.measure(f, vel) if self.contacts is not None else 0.0
+        diss_contact = c.measure(f, vel) if c is not None else 0.0
         vmax = float(np.sqrt(np.einsum("ij,ij->i", vel[:, :3], vel[:, :3]).max()))
         if self.dof == 6:
             vmax = max(vmax, float(np.sqrt((self.radii**2 * np.einsum("ij,ij->i", vel[:, 3:], vel[:, 3:])).max())))
-        c = self.contacts
         slip = None
         if c is not None and c.frictional:
             vmax = max(vmax, c.slip(f, vel))
@@ -176,7 +209,7 @@ class Engine:
             elastic=(c.energy / v) if c else 0.0, contacts=c.n_contacts if c else 0,
             sliding=c.n_sliding if c else 0, max_overlap=c.max_overlap if c else 0.0,
             vmax=vmax, iterations=iterations, rate_xy=f.rate_xy, rate_zy=f.rate_zy, slip=slip,
-            sliding_energy=sliding_energy)
+            sliding_energy=sliding_energy, passes=passes)
 
     def _solve(self, f: Frame, x: np.ndarray) -> int:
         s = self.settings
@@ -222,32 +255,40 @@ class Engine:
     def step(self, t_limit: float = math.inf) -> tuple[float, Evaluation, float]:
         """Advance one adaptive step, not past ``t_limit``; return ``(dt, evaluation, sliding energy)``.
 
+        The step is chosen before the solve (the implicit springs need it): ``disp_max`` over the
+        previous step's largest speed, capped by :meth:`dt_cap`, the protocol's next phase boundary
+        and ``t_limit``. If the solved speeds then move something farther than
+        ``REJECT x disp_max``, the step is redone with the step those speeds ask for. So the step
+        taken is always the step the matrix was built with.
+
         The returned evaluation holds the step's velocities and its stress (the average of both
-        evaluations for the midpoint scheme); the sliding energy is what Coulomb clipping removed.
+        evaluations for the midpoint scheme); the sliding energy is the sliding dissipation of the
+        step (clipping to a shrinking cone plus the work of sliding forces, less spring energy gained).
         """
         s = self.settings
         self._update_pairs()
-        dt_m = self._dt_matrix
-        ev0 = self.evaluate(self.pos, self.strain_xy, self.strain_zy, self.time, dt_m)
-        slid = ev0.sliding_energy
-        self.vel = ev0.vel.copy()
         cap = self.dt_cap()
-        dt_wanted = min(s.disp_max / max(ev0.vmax, 1e-300), cap)
-        # never beyond the implicit step the matrix was built with; let that bound catch up
-        dt = min(dt_wanted, dt_m) if self.implicit else dt_wanted
-        self._dt_matrix = min(1.25 * dt_wanted, cap)
-        dt = min(dt, self.flow.next_boundary(self.time) - self.time, t_limit - self.time)
+        dt = min(self._dt_next, cap, self.flow.next_boundary(self.time) - self.time, t_limit - self.time)
         dt = max(dt, 0.0)
+        slid = 0.0
+        for _attempt in range(4):
+            ev0 = self.evaluate(self.pos, self.strain_xy, self.strain_zy, self.time, dt)
+            slid += ev0.sliding_energy
+            if ev0.vmax * dt <= REJECT * s.disp_max:
+                break
+            self.rejected_steps += 1
+            dt = s.disp_max / ev0.vmax
+        self._dt_next = min(s.disp_max / max(ev0.vmax, 1e-300), cap)
+        self.vel = ev0.vel.copy()
         disp0 = (self._affine(self.pos, ev0.rate_xy, ev0.rate_zy) + ev0.vel[:, :3]) * dt
+        frictional = self.contacts is not None and self.contacts.frictional
         unpaid = 0.0
         if s.integrator == "midpoint":
             pos1 = self.pos + disp0
             sxy1, szy1 = self.strain_xy + ev0.rate_xy * dt, self.strain_zy + ev0.rate_zy * dt
-            frictional = self.contacts is not None and self.contacts.frictional
-            spring0 = self.contacts.spring.copy() if frictional else None
-            sliding0 = self.contacts.sliding.copy() if frictional else None
+            state0 = self.contacts.state() if frictional else None
             if frictional:
-                self.contacts.advance(self.frame, dt, ev0.slip)
+                self.contacts.advance(self.frame, dt, ev0.slip, self.implicit)
             # rates at the end of the step, but from inside the same protocol phase
             t1 = self.time + dt
             ev1 = self.evaluate(pos1, sxy1, szy1, math.nextafter(t1, -math.inf) if dt > 0 else t1, dt)
@@ -257,10 +298,13 @@ class Engine:
             self.strain_xy += 0.5 * (ev0.rate_xy + ev1.rate_xy) * dt
             self.strain_zy += 0.5 * (ev0.rate_zy + ev1.rate_zy) * dt
             if frictional:
-                # springs: geometry of the final state is applied by the next prepare()
-                self.contacts.spring[:] = spring0
-                self.contacts.sliding[:] = sliding0
-                unpaid = self.contacts.advance(self.frame, dt, 0.5 * (ev0.slip + ev1.slip), sliding0)
+                # springs from the step's start with the mean slip and the corrector's states;
+                # the geometry of the final state is applied by the next prepare()
+                sliding1, direction1 = self.contacts.sliding.copy(), self.contacts.direction.copy()
+                self.contacts.restore(state0)
+                self.contacts.sliding[:], self.contacts.direction[:] = sliding1, direction1
+                d_slide, unpaid = self.contacts.advance(self.frame, dt, 0.5 * (ev0.slip + ev1.slip), self.implicit)
+                slid += d_slide
             vel = 0.5 * (ev0.vel + ev1.vel)
             ev = _average(ev0, ev1, vel)
             self.vel = ev1.vel.copy()
@@ -268,8 +312,9 @@ class Engine:
             self.pos += disp0
             self.strain_xy += ev0.rate_xy * dt
             self.strain_zy += ev0.rate_zy * dt
-            if self.contacts is not None:
-                unpaid = self.contacts.advance(self.frame, dt, ev0.slip)
+            if frictional:
+                d_slide, unpaid = self.contacts.advance(self.frame, dt, ev0.slip, self.implicit)
+                slid += d_slide
             ev = ev0
         if unpaid and dt > 0:
             ev.diss_contact -= unpaid / (dt * self.volume)
@@ -291,4 +336,5 @@ def _average(a: Evaluation, b: Evaluation, vel: np.ndarray) -> Evaluation:
         elastic=b.elastic, contacts=b.contacts, sliding=b.sliding,
         max_overlap=max(a.max_overlap, b.max_overlap), vmax=max(a.vmax, b.vmax),
         iterations=a.iterations + b.iterations, rate_xy=h * (a.rate_xy + b.rate_xy),
-        rate_zy=h * (a.rate_zy + b.rate_zy), slip=None, sliding_energy=a.sliding_energy)
+        rate_zy=h * (a.rate_zy + b.rate_zy), slip=None, sliding_energy=a.sliding_energy,
+        passes=a.passes + b.passes)

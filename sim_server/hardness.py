@@ -12,9 +12,9 @@ Two limits on the largest overlap ``delta`` (units of the small radius ``a``):
   breaking and re-forming contacts, and the OCS effect is lost (measured at phi = 0.56: kn = 1e5
   gives overlaps of 6-10 % of a and an AO viscosity that changes 5x with alpha; see README).
 
-Stiffer is not always better at a fixed ``disp_max``: the sliding springs are explicit, so a step
-must not stretch a spring by more than its Coulomb range ``2 delta``; at kn = 1e7 (overlaps ~1e-4 a)
-and disp_max = 1e-3 most contacts jump straight to sliding (README, "contact stiffness").
+Stick and slip are solved implicitly (an active set, :mod:`sim_server.kernels.contacts`), so a
+step may slip a contact by more than its Coulomb range ``2 delta`` without the friction going
+wrong; stiffer contacts cost more solver iterations and active-set passes, not accuracy.
 
 Pure functions of the protocol object and the measured overlap; the run summary reports the verdict.
 """

@@ -14,12 +14,13 @@ def _arrays(sep, ai, aj):
     return np.array([0]), np.array([1]), sep, np.linalg.norm(sep, axis=1), np.array([ai, aj], float)
 
 
-def _forces(sep, ai, aj, kn, kt, spring, dof=6):
+def _forces(sep, ai, aj, kn, kt, spring, dof=6, mu=1.0, sliding=0, direction=(0.0, 0.0, 0.0)):
     pi, pj, s, r, radii = _arrays(sep, ai, aj)
     rhs = np.zeros(2 * dof)
     stress = np.zeros((3, 3))
     f = np.zeros((1, 3))
-    e, nc, mo = ck.contact_forces(pi, pj, s, r, radii, kn, kt, dof, np.asarray(spring, float)[None, :],
+    e, nc, mo = ck.contact_forces(pi, pj, s, r, radii, kn, kt, mu, dof, np.asarray(spring, float)[None, :],
+                                  np.array([sliding], np.int8), np.asarray(direction, float)[None, :],
                                   rhs, stress, f)
     return rhs.reshape(2, dof), stress, e, nc, mo
 
@@ -62,7 +63,7 @@ def _prepare(spring, sep, ai, aj, kn, kt, mu):
     pi, pj, s, r, radii = _arrays(sep, ai, aj)
     u = np.asarray(spring, float)[None, :].copy()
     sl = np.zeros(1, np.int8)
-    d = ck.prepare_springs(pi, pj, s, r, radii, kn, kt, mu, u, sl)
+    d = ck.prepare_springs(pi, pj, s, r, radii, kn, kt, mu, u, sl, np.zeros((1, 3)))
     return u[0], bool(sl[0]), d
 
 
@@ -118,7 +119,8 @@ def test_spring_follows_rigid_rotation_in_tangent_plane():
         vmax = ck.slip_velocities(pi, pj, s, rr, radii, 6, vel, np.zeros(3), 0.0, 0.0, slip)
         assert vmax < 1e-12
         spring = u[None, :].copy()
-        ck.advance_springs(pi, pj, s, rr, radii, spring, slip, dt, kt, np.zeros(1, np.int8))
+        ck.advance_springs(pi, pj, s, rr, radii, kn, kt, mu, spring, slip, dt, np.zeros(1, np.int8),
+                           np.zeros((1, 3)), True)
         u = spring[0]
     assert np.linalg.norm(u) == pytest.approx(length0, rel=1e-9)
     # after a quarter turn about z the y component has turned into -x, z is unchanged
@@ -135,7 +137,8 @@ def test_spin_about_normal_turns_spring():
     slip = np.zeros((1, 4))
     ck.slip_velocities(pi, pj, s, rr, radii, 6, vel, np.zeros(3), 0.0, 0.0, slip)
     spring = u[None, :].copy()
-    ck.advance_springs(pi, pj, s, rr, radii, spring, slip, 1e-3, 5e3, np.zeros(1, np.int8))
+    ck.advance_springs(pi, pj, s, rr, radii, 1e4, 5e3, 1.0, spring, slip, 1e-3, np.zeros(1, np.int8),
+                       np.zeros((1, 3)), True)
     np.testing.assert_allclose(spring[0], [0, 1e-4, 2e-3 * 1e-4], rtol=1e-9, atol=1e-15)
 
 
@@ -183,3 +186,81 @@ def test_contact_only_steps_stay_below_explicit_stability_limit():
     limit = c.explicit_time_limit(6 * math.pi)
     # explicit Euler on a spring against drag zeta is stable for dt < 2 zeta / k (relative motion: zeta/2)
     assert limit <= 0.5 * 6 * math.pi / c.kn + 1e-18
+
+
+def _one_contact(slip_vec, spin=0.0):
+    sep = np.array([1.99, 0.0, 0.0])  # overlap 0.01, n = x
+    pi, pj, s, r, radii = _arrays(sep, 1, 1)
+    slip = np.array([[*slip_vec, spin]], float)
+    return pi, pj, s, r, radii, slip
+
+
+def test_active_set_applies_coulomb_law_at_the_end_of_the_step():
+    """Stick -> slide when the trial spring u + v dt leaves the cone (sliding along the trial
+    direction); slide -> stick (frozen, state 2) when the slip runs against the sliding force;
+    a sliding contact whose slip follows its force keeps sliding, its direction following the trial."""
+    kn, kt, mu, dt = 1e4, 5e3, 0.5, 1e-3
+    cone = mu * kn * 0.01 / kt  # largest |u| = 1e-2
+    pi, pj, s, r, radii, slip = _one_contact([0.0, 0.0, 0.0])
+    cases = [
+        # (state, spring, slip, expected state, expected direction or None)
+        (0, [0, 0.5 * cone, 0], [0, 0.4 * cone / dt, 0], 0, None),       # stays inside: sticks
+        (0, [0, 0.5 * cone, 0], [0, 0.6 * cone / dt, 0], 1, [0, 1, 0]),  # leaves the cone: slides
+        (1, [0, cone, 0], [0, -1.0, 0], 2, None),                        # slip reverses: sticks
+        (1, [0, cone, 0], [0, 1.0, 1.0], 1, None),                       # follows: slides on
+        (2, [0, cone, 0], [0, 50 * cone / dt, 0], 2, None),              # frozen for the step
+    ]
+    for state, spring, v, want, direction in cases:
+        sl = np.array([state], np.int8)
+        d = np.array([[0.0, 1.0, 0.0]])
+        slip[0, :3] = v
+        switches = ck.update_states(pi, pj, s, r, radii, kn, kt, mu, dt, np.array([spring], float), slip, sl, d)
+        assert sl[0] == want and switches == int(want != state)
+        if direction is not None:
+            np.testing.assert_allclose(d[0], direction)
+    # a contact that slides on turns its direction toward the trial spring u + v dt
+    sl, d = np.array([1], np.int8), np.array([[0.0, 1.0, 0.0]])
+    slip[0, :3] = [0, 0, 3 * cone / dt]
+    ck.update_states(pi, pj, s, r, radii, kn, kt, mu, dt, np.array([[0, cone, 0]]), slip, sl, d)
+    np.testing.assert_allclose(d[0], np.array([0, 1, 3]) / math.sqrt(10))
+
+
+def test_return_mapping_keeps_sliding_springs_on_the_cone_and_dissipates_their_work():
+    """A sliding contact ends on the cone along the trial spring; its sliding dissipation is the
+    work of the Coulomb force mu kn delta t over the step less the spring energy it gained, and it
+    is positive whenever the slip follows the force."""
+    kn, kt, mu, dt = 1e4, 5e3, 0.5, 1e-3
+    limit = mu * kn * 0.01
+    cone = limit / kt
+    pi, pj, s, r, radii, slip = _one_contact([0.0, 2.0, 1.0])
+    u0 = np.array([[0.0, 0.6 * cone, 0.8 * cone]])  # on the cone: slid last step
+    t = u0 / cone
+    spring = u0.copy()
+    diss, unpaid = ck.advance_springs(pi, pj, s, r, radii, kn, kt, mu, spring, slip, dt,
+                                      np.array([1], np.int8), t, True)
+    trial = u0[0] + slip[0, :3] * dt
+    np.testing.assert_allclose(spring[0], cone * trial / np.linalg.norm(trial), rtol=1e-12)
+    work = limit * (t[0] @ slip[0, :3]) * dt
+    assert diss == pytest.approx(work, rel=1e-12) and diss > 0 and unpaid == 0  # |u| stays: no energy gained
+    # a contact that starts sliding this step (from inside the cone) books the spring energy it gained
+    u_in = np.array([[0.0, 0.0, 0.5 * cone]])
+    spring = u_in.copy()
+    diss, _ = ck.advance_springs(pi, pj, s, r, radii, kn, kt, mu, spring, slip, dt, np.array([1], np.int8), t, True)
+    gained = 0.5 * kt * (cone**2 - u_in[0] @ u_in[0])
+    assert np.linalg.norm(spring[0]) == pytest.approx(cone) and diss == pytest.approx(work - gained, rel=1e-12)
+    # a sticking implicit spring just stretches; explicit stepping reports the unpaid kt |v dt|^2 / 2
+    for implicit, expected in ((True, 0.0), (False, 0.5 * kt * 5.0 * dt**2)):
+        spring = u0.copy()
+        diss, unpaid = ck.advance_springs(pi, pj, s, r, radii, kn, kt, mu, spring, slip, dt,
+                                          np.array([0], np.int8), t, implicit)
+        np.testing.assert_allclose(spring[0], u0[0] + slip[0, :3] * dt, rtol=1e-12)
+        assert diss == 0 and unpaid == pytest.approx(expected, rel=1e-12, abs=1e-300)
+
+
+def test_sliding_contact_pushes_with_the_coulomb_force_along_its_direction():
+    kn, kt, mu = 1e4, 5e3, 0.5
+    sep = np.array([1.99, 0, 0])
+    t = np.array([0.0, 0.6, 0.8])
+    gen, _, e, _, _ = _forces(sep, 1, 1, kn, kt, [0, 1e-4, 0], mu=mu, sliding=1, direction=t)
+    np.testing.assert_allclose(gen[0, 1:3], mu * kn * 0.01 * t[1:], rtol=1e-12)
+    assert e == pytest.approx(0.5 * kn * 1e-4 + 0.5 * kt * 1e-8)  # energy is the stored spring's

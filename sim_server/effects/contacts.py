@@ -29,6 +29,7 @@ class Contacts:
         self.kt = float(kt) * STIFFNESS_UNIT if self.frictional else 0.0
         self.spring = np.zeros((0, 3))
         self.sliding = np.zeros(0, dtype=np.int8)
+        self.direction = np.zeros((0, 3))
         self._slip = np.zeros((0, 4))
         self._force = np.zeros((0, 3))
         self._coef = np.zeros((0, 5))
@@ -41,28 +42,43 @@ class Contacts:
         m = new_keys.shape[0]
         if self.frictional:
             self.spring = carry_pair_state(old_keys, self.spring, new_keys)
+            self.sliding = carry_pair_state(old_keys, self.sliding, new_keys)
+            self.direction = np.zeros((m, 3))
             self._slip = np.zeros((m, 4))
-        self.sliding = np.zeros(m, dtype=np.int8)
+        else:
+            self.sliding = np.zeros(m, dtype=np.int8)
         self._force = np.zeros((m, 3))
         self._coef = np.zeros((m, 5))
+
+    @property
+    def kn_scene(self) -> float:
+        """kn in the scene's units (6 pi eta a rate_ref)."""
+        return self.kn / STIFFNESS_UNIT
+
+    def set_stiffness(self, kn: float) -> None:
+        """Change kn (scene units) keeping the ratio kt / kn (automatic stiffness)."""
+        ratio = self.kt / self.kn
+        self.kn = float(kn) * STIFFNESS_UNIT
+        self.kt = ratio * self.kn
 
     def explicit_time_limit(self, drag_min: float) -> float:
         """Stability bound of explicit stepping against the smallest one-body drag (no solve)."""
         return 0.5 * drag_min / max(self.kn, self.kt)
 
     def prepare(self, f: Frame) -> float:
-        """Turn and clip springs to the current geometry; return the sliding dissipation (energy)."""
+        """Turn and clip springs to the current geometry and guess the stick/slip states; return the
+        energy the clipping removed (sliding dissipation)."""
         if not self.frictional:
             return 0.0
         return k.prepare_springs(f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, self.mu,
-                                 self.spring, self.sliding)
+                                 self.spring, self.sliding, self.direction)
 
     def assemble(self, f: Frame, implicit_dt: float = 0.0) -> None:
         """Spring forces into the right-hand side; with ``implicit_dt > 0`` also their backward-Euler
         part into the matrix (needs off-diagonal storage)."""
         self.energy, self.n_contacts, self.max_overlap = k.contact_forces(
-            f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, f.dof, self.spring, f.rhs,
-            f.stress_contact, self._force)
+            f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, self.mu, f.dof, self.spring, self.sliding,
+            self.direction, f.rhs, f.stress_contact, self._force)
         self.implicit_dt = implicit_dt
         if implicit_dt > 0.0:
             k.damping_coefficients(f.pi, f.pj, f.dist, f.radii, self.kn, self.kt, implicit_dt, self.sliding,
@@ -92,19 +108,47 @@ class Contacts:
     def slip_snapshot(self) -> np.ndarray:
         return self._slip.copy()
 
-    def advance(self, f: Frame, dt: float, slip: np.ndarray | None = None,
-                sliding: np.ndarray | None = None) -> float:
-        """Advance the springs by ``dt`` with ``slip`` (default: the last computed) for contacts whose
-        sliding state over the step is ``sliding`` (default: as prepared at the step's start).
+    def guess_states(self, f: Frame, dt: float) -> None:
+        """Refine the stick/slip guess with the slip of the last solve (same pair list)."""
+        if self.frictional and self._slip.shape[0] == f.pi.shape[0]:
+            k.guess_states(f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, self.mu, dt, self.spring,
+                           self._slip, self.sliding)
 
-        Returns the spring energy this added without work (explicit sliding springs, O(dt^2) per
-        step), which the engine books as negative numerical dissipation."""
+    def update_states(self, f: Frame, vel: np.ndarray, dt: float) -> int:
+        """Check the stick/slip states against the solved velocities (Coulomb's law at the end of
+        the step, :func:`sim_server.kernels.contacts.update_states`) and return the number of
+        switches; :meth:`keep_solved_states` undoes the update when no further solve follows, so that
+        the step advances with the states its forces were computed with."""
         if not self.frictional:
-            return 0.0
-        return k.advance_springs(f.pi, f.pj, f.sep, f.dist, f.radii, self.spring,
-                                 self._slip if slip is None else slip, dt, self.kt,
-                                 self.sliding if sliding is None else sliding)
+            return 0
+        self._solved_states = (self.sliding.copy(), self.direction.copy())
+        self.slip(f, vel)
+        return k.update_states(f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, self.mu, dt,
+                               self.spring, self._slip, self.sliding, self.direction)
+
+    def keep_solved_states(self) -> None:
+        self.sliding[:], self.direction[:] = self._solved_states
+
+    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Copies of (springs, sliding flags, sliding directions), for a predictor step to restore."""
+        return self.spring.copy(), self.sliding.copy(), self.direction.copy()
+
+    def restore(self, state: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        self.spring[:], self.sliding[:], self.direction[:] = state
+
+    def advance(self, f: Frame, dt: float, slip: np.ndarray | None = None, implicit: bool = True) -> tuple[float, float]:
+        """Advance the springs by ``dt`` with ``slip`` (default: the last computed): sticking springs
+        stretch, sliding ones are return-mapped onto the cone.
+
+        Returns ``(sliding dissipation, unpaid energy)``: the work of the sliding forces less the
+        spring energy they gained, and the energy explicit sticking springs gain without work
+        (``kt |v dt|^2 / 2``, zero when ``implicit``), which the engine books as negative numerical
+        dissipation."""
+        if not self.frictional:
+            return 0.0, 0.0
+        return k.advance_springs(f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, self.mu, self.spring,
+                                 self._slip if slip is None else slip, dt, self.sliding, self.direction, implicit)
 
     @property
     def n_sliding(self) -> int:
-        return int(self.sliding.sum())
+        return int(np.count_nonzero(self.sliding == 1))

@@ -14,9 +14,24 @@ A listed pair is in contact when ``r < a_i + a_j``; overlap ``delta = a_i + a_j 
 The contact slip velocity (j relative to i) is ``v_c = P (U_j - U_i) + ~a_i n x Omega_i + ~a_j n x Omega_j``;
 its affine part is ``r P E n``. ``kn`` and ``kt`` here are in engine units (force / length).
 
-When a velocity solve exists (lubrication present), the springs are integrated semi-implicitly:
-:func:`damping_coefficients` adds their backward-Euler part to the resistance matrix, which keeps
-stiff contacts stable whatever the ratio of time step to contact relaxation time.
+When a velocity solve exists (lubrication present), the contacts are integrated implicitly over
+the step ``dt`` that is taken (backward Euler), with Coulomb's law imposed at the end of the step:
+
+* normal spring and sticking tangential spring: the end-of-step force ``F(x) - k dt v`` enters the
+  solve (:func:`damping_coefficients` adds ``k dt`` to the resistance matrix), so stiff springs are
+  stable whatever ``dt`` over the contact relaxation time; their numerical damping is
+  ``k (v dt)^2 / 2`` per step, which vanishes as dt -> 0;
+* sliding contact: force ``mu kn delta t`` on the cone, no tangential spring in the solve;
+* stick/slip active set (:func:`update_states`): after each solve a sticking contact whose trial
+  spring ``u + v dt`` leaves the cone slides, a sliding contact whose slip runs against its force
+  (or does not reach the cone) sticks, and the velocities are solved again until no contact
+  switches; then sticking springs stretch to ``u + v dt`` and sliding ones are return-mapped onto
+  the cone (:func:`advance_springs`). A sliding contact therefore never pushes the particles along
+  its slip: the contacts are passive, whatever ``dt`` over the Coulomb range ``mu kn delta / kt``.
+
+Without a solve (no lubrication) the springs are explicit and the step is bounded by their
+stability limit. The numpy twins below and the analytic tests in ``tests/test_contacts.py`` check
+each kernel; :mod:`sim_server.ledger` checks the energy budget of a whole run.
 """
 from __future__ import annotations
 
@@ -27,18 +42,24 @@ from numba import njit
 
 
 @njit(cache=True)
-def prepare_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, sliding):
-    """Bring every tangential spring to the current geometry, in place.
+def prepare_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, sliding, direction):
+    """Bring every tangential spring to the current geometry, in place, and set the initial guess
+    of the stick/slip state.
 
     Springs of pairs no longer in contact are reset; the others are turned into the new tangent
-    plane keeping their length, then clipped to the Coulomb cone. ``sliding`` (m,) int8 marks
-    clipped contacts. Returns the elastic energy removed by sliding (the sliding dissipation).
+    plane keeping their length, then clipped to the Coulomb cone ``kt |u| <= mu kn delta``.
+    ``sliding`` (m,) int8 comes in as the previous step's final states and leaves as this step's
+    first guess: contacts that slid last step, or whose spring is on the cone (clipped here), slide
+    along ``direction`` (m, 3) ``= u / |u|``; the others stick. :func:`update_states` corrects
+    the guess against the solved velocities.
+    Returns the elastic energy removed by the clipping (sliding dissipation when the cone shrinks).
     """
     dissipated = 0.0
     for p in range(pi.shape[0]):
         i, j = pi[p], pj[p]
         r = dist[p]
         overlap = radii[i] + radii[j] - r
+        was_sliding = sliding[p] == 1
         sliding[p] = 0
         if overlap <= 0.0 or kt == 0.0:
             spring[p, 0] = 0.0
@@ -59,13 +80,18 @@ def prepare_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, sliding):
         tz *= scale
         limit = mu * kn * overlap
         ft = kt * math.sqrt(u2)
+        if was_sliding or ft >= limit * (1.0 - 1e-9):
+            sliding[p] = 1
+            inv = 1.0 / math.sqrt(u2)
+            direction[p, 0] = tx * inv
+            direction[p, 1] = ty * inv
+            direction[p, 2] = tz * inv
         if ft > limit:
             f = limit / ft
             dissipated += 0.5 * kt * u2 * (1.0 - f * f)
             tx *= f
             ty *= f
             tz *= f
-            sliding[p] = 1
         spring[p, 0] = tx
         spring[p, 1] = ty
         spring[p, 2] = tz
@@ -73,11 +99,15 @@ def prepare_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, sliding):
 
 
 @njit(cache=True)
-def contact_forces(pi, pj, sep, dist, radii, kn, kt, dof, spring, rhs, stress, force_i):
-    """Add contact forces and torques to ``rhs`` (n * dof,), their stresslets (``spring`` is not read
-    when ``kt == 0``, so frictionless runs pass an empty array)
+def contact_forces(pi, pj, sep, dist, radii, kn, kt, mu, dof, spring, sliding, direction, rhs, stress,
+                   force_i):
+    """Add contact forces and torques to ``rhs`` (n * dof,), their stresslets
     ``sym(F_i (x) (x_j - x_i))`` to ``stress`` (3, 3), write ``force_i`` (m, 3) and return
-    ``(elastic_energy, contacts, max_overlap)``."""
+    ``(elastic_energy, contacts, max_overlap)``.
+
+    The tangential force on i is ``kt u`` for a sticking contact and ``mu kn delta t`` (``t`` =
+    ``direction``) for a sliding one. ``spring``, ``sliding`` and ``direction`` are not read when
+    ``kt == 0``, so frictionless runs pass empty arrays."""
     energy = 0.0
     n_contacts = 0
     max_overlap = 0.0
@@ -99,7 +129,11 @@ def contact_forces(pi, pj, sep, dist, radii, kn, kt, dof, spring, rhs, stress, f
         if kt > 0.0:
             ux, uy, uz = spring[p, 0], spring[p, 1], spring[p, 2]
         energy += 0.5 * kn * overlap * overlap + 0.5 * kt * (ux * ux + uy * uy + uz * uz)
-        ftx, fty, ftz = kt * ux, kt * uy, kt * uz
+        if kt > 0.0 and sliding[p] == 1:
+            limit = mu * kn * overlap
+            ftx, fty, ftz = limit * direction[p, 0], limit * direction[p, 1], limit * direction[p, 2]
+        else:
+            ftx, fty, ftz = kt * ux, kt * uy, kt * uz
         fx = -kn * overlap * nx + ftx
         fy = -kn * overlap * ny + fty
         fz = -kn * overlap * nz + ftz
@@ -151,7 +185,7 @@ def damping_coefficients(pi, pj, dist, radii, kn, kt, dt, sliding, coef):
                 coef[p, k] = 0.0
             continue
         coef[p, 0] = kn * dt
-        coef[p, 1] = kt * dt if (kt > 0.0 and sliding[p] == 0) else 0.0
+        coef[p, 1] = kt * dt if (kt > 0.0 and sliding[p] != 1) else 0.0
         coef[p, 2] = 0.0
         coef[p, 3] = r * radii[i] / asum
         coef[p, 4] = r * radii[j] / asum
@@ -206,28 +240,100 @@ def slip_velocities(pi, pj, sep, dist, radii, dof, vel, omega_inf, rate_xy, rate
 
 
 @njit(cache=True)
-def advance_springs(pi, pj, sep, dist, radii, spring, slip, dt, kt, sliding):
-    """``u += (v_slip + w_n n x u) dt`` for every contact.
+def _trial(p, sep, dist, spring, slip, dt):
+    """The spring of contact ``p`` advanced by ``dt`` as if it stuck: ``u + (v_slip + w_n n x u) dt``."""
+    r = dist[p]
+    nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
+    ux, uy, uz = spring[p, 0], spring[p, 1], spring[p, 2]
+    w = slip[p, 3]
+    return (ux + (slip[p, 0] + w * (ny * uz - nz * uy)) * dt,
+            uy + (slip[p, 1] + w * (nz * ux - nx * uz)) * dt,
+            uz + (slip[p, 2] + w * (nx * uy - ny * ux)) * dt)
 
-    Returns the part of the spring energy gained by sliding contacts that no force paid for:
-    a sliding contact pushes with its Coulomb-limited ``kt u`` (no implicit term), so of
-    ``kt/2 (|u + v dt|^2 - |u|^2)`` only ``kt u . v dt`` was work; the rest, ``kt/2 |v dt|^2``,
-    must not be counted as sliding dissipation when the spring is clipped back next step.
+
+@njit(cache=True)
+def update_states(pi, pj, sep, dist, radii, kn, kt, mu, dt, spring, slip, sliding, direction):
+    """One pass of the stick/slip active set after a velocity solve; return the number of switches.
+
+    Coulomb's law for the step's end-of-step slip ``v`` (the solve's) and trial spring
+    ``u_tr = u + v dt``: a sticking contact (``sliding`` 0) whose trial spring leaves the cone
+    ``kt |u| <= mu kn delta`` slides (1), along ``u_tr``; a sliding contact whose slip runs against
+    its force (``v . t < 0``: friction would drive the motion instead of resisting it), or whose
+    trial spring does not reach the cone (the cone grew more than the slip stretched it), sticks for
+    the rest of the step (2: the exact solution then sits on the cone's edge, where the two guesses
+    would otherwise alternate; the next step's clipping returns its spring to the cone).
+    Sliding directions follow the trial spring.
     """
+    switches = 0
+    for p in range(pi.shape[0]):
+        overlap = radii[pi[p]] + radii[pj[p]] - dist[p]
+        if overlap <= 0.0:
+            continue
+        tx, ty, tz = _trial(p, sep, dist, spring, slip, dt)
+        tn = math.sqrt(tx * tx + ty * ty + tz * tz)
+        if sliding[p] == 0:
+            if kt * tn > mu * kn * overlap * (1.0 + 1e-9):
+                sliding[p] = 1
+                direction[p, 0], direction[p, 1], direction[p, 2] = tx / tn, ty / tn, tz / tn
+                switches += 1
+        elif sliding[p] == 2:
+            continue
+        elif (slip[p, 0] * direction[p, 0] + slip[p, 1] * direction[p, 1] + slip[p, 2] * direction[p, 2] < 0.0
+              or kt * tn < mu * kn * overlap * (1.0 - 1e-9)):
+            sliding[p] = 2
+            switches += 1
+        else:
+            direction[p, 0], direction[p, 1], direction[p, 2] = tx / tn, ty / tn, tz / tn
+    return switches
+
+
+@njit(cache=True)
+def guess_states(pi, pj, sep, dist, radii, kn, kt, mu, dt, spring, slip, sliding):
+    """Refine the first guess of :func:`prepare_springs` with the previous step's slip ``slip``:
+    a contact that slid but whose cone has grown by more than that slip would stretch its spring in
+    ``dt`` is guessed to stick (0). Saves active-set passes; the solve still decides."""
+    for p in range(pi.shape[0]):
+        if sliding[p] != 1:
+            continue
+        overlap = radii[pi[p]] + radii[pj[p]] - dist[p]
+        tx, ty, tz = _trial(p, sep, dist, spring, slip, dt)
+        if kt * math.sqrt(tx * tx + ty * ty + tz * tz) < mu * kn * overlap * (1.0 - 1e-9):
+            sliding[p] = 0
+
+
+@njit(cache=True)
+def advance_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, slip, dt, sliding, direction, implicit):
+    """Advance every contact's spring by ``dt``; return ``(sliding dissipation, unpaid energy)``.
+
+    Sticking contacts: ``u += (v_slip + w_n n x u) dt`` (the step's force ``kt (u + v dt)`` was
+    in the solve when ``implicit``). Sliding contacts: return mapping of that trial spring onto the
+    cone, ``u = (mu kn delta / kt) u_trial / |u_trial|``; the step's force was ``mu kn delta t``, so the
+    sliding dissipation is its work ``mu kn delta (t . v_slip) dt`` less the spring energy gained.
+    ``unpaid`` is the energy explicit sticking springs gain without work, ``kt |v dt|^2 / 2``
+    (explicit stepping only).
+    """
+    dissipated = 0.0
     unpaid = 0.0
     for p in range(pi.shape[0]):
-        if dist[p] >= radii[pi[p]] + radii[pj[p]]:
+        overlap = radii[pi[p]] + radii[pj[p]] - dist[p]
+        if overlap <= 0.0:
             continue
-        r = dist[p]
-        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
-        ux, uy, uz = spring[p, 0], spring[p, 1], spring[p, 2]
-        w = slip[p, 3]
-        spring[p, 0] = ux + (slip[p, 0] + w * (ny * uz - nz * uy)) * dt
-        spring[p, 1] = uy + (slip[p, 1] + w * (nz * ux - nx * uz)) * dt
-        spring[p, 2] = uz + (slip[p, 2] + w * (nx * uy - ny * ux)) * dt
-        if sliding[p]:
+        tx, ty, tz = _trial(p, sep, dist, spring, slip, dt)
+        if sliding[p] == 1:
+            limit = mu * kn * overlap
+            work = limit * (direction[p, 0] * slip[p, 0] + direction[p, 1] * slip[p, 1]
+                            + direction[p, 2] * slip[p, 2]) * dt
+            e0 = 0.5 * kt * (spring[p, 0] ** 2 + spring[p, 1] ** 2 + spring[p, 2] ** 2)
+            tn = math.sqrt(tx * tx + ty * ty + tz * tz)
+            f = limit / (kt * tn) if tn > 0.0 else 0.0
+            tx, ty, tz = tx * f, ty * f, tz * f
+            dissipated += work - (0.5 * kt * (tx * tx + ty * ty + tz * tz) - e0)
+        elif not implicit:
             unpaid += 0.5 * kt * (slip[p, 0] ** 2 + slip[p, 1] ** 2 + slip[p, 2] ** 2) * dt * dt
-    return unpaid
+        spring[p, 0] = tx
+        spring[p, 1] = ty
+        spring[p, 2] = tz
+    return dissipated, unpaid
 
 
 # --- numpy twins ------------------------------------------------------------------------------------

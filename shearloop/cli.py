@@ -293,8 +293,16 @@ def print_summary(summary: dict, out: TextIO, target: str | None = None) -> None
     print(f"  wall time         {_fmt(s['wall_s'], '.2f')} s ({_fmt(s['wall_s_per_strain'], '.3g')} s per unit "
           f"strain, preshear included, packing excluded)", file=out)
     print(f"  max overlap       {_fmt(s['max_overlap'], '.3g')} a (sampled windows)", file=out)
-    if s.get("stiffness_warning"):
-        print(f"  WARNING           {s['stiffness_warning']}", file=out)
+    e = s.get("energy")
+    if e and e["power"] > 0:
+        p = e["power"]
+        print(f"  energy ledger     P = {_fmt(p, '.4g')} (power into the particles, per volume): lubrication "
+              f"{e['diss_lub'] / p:.1%}, drag {e['diss_drag'] / p:.1%}, sliding {e['diss_sliding'] / p:.1%}, "
+              f"implicit-spring damping {e['diss_numerical'] / p:.1%}, spring energy {e['elastic_rate'] / p:+.1%}, "
+              f"remainder {e['remainder'] / p:+.2%}", file=out)
+    for key in ("stiffness_warning", "energy_warning"):
+        if s.get(key):
+            print(f"  WARNING           {s[key]}", file=out)
     if s.get("solver_fallbacks"):
         print(f"  solver fallbacks  {s['solver_fallbacks']} (CG did not converge; direct solve used)", file=out)
     if target:

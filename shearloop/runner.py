@@ -177,18 +177,10 @@ def _g_of_h(engine) -> dict[str, float]:
 # ---------------------------------------------------------------------------------------------
 
 def run_preshear(engine, scene) -> None:
-    """Steady-shear preshear exactly as :func:`sim_server.simulation.simulate` does it."""
-    from protocols.flows import SteadyShear
-    from sim_server.simulation import run_windows
+    """The preshear of every run driver (:func:`sim_server.simulation.preshear`)."""
+    from sim_server.simulation import preshear
 
-    rc = scene.run
-    rate = float(scene.protocol.params["rate"])
-    if rc.preshear > 0:
-        flow = engine.flow
-        engine.flow = SteadyShear(rate=rate)
-        run_windows(engine, rc.preshear / rate, max(rc.sample_every, rc.preshear / 20) / rate)
-        engine.flow = flow
-        engine.time = 0.0
+    preshear(engine, scene)
 
 
 def run_oscillation(engine, scene, threshold: float = M.IRREVERSIBILITY_THRESHOLD,

@@ -24,7 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from protocols.flows import ControlledOscillatory, SteadyShear
+from protocols.flows import ControlledOscillatory
 
 from .scene import Scene
 
@@ -63,7 +63,7 @@ class EnginePlant:
     """The particle engine as a plant (see module docstring)."""
 
     def __init__(self, scene: Scene, progress=None):
-        from .simulation import build_engine, run_windows  # numba import only when needed
+        from .simulation import build_engine, preshear, run_windows  # numba import only when needed
 
         self._run_windows = run_windows
         self.engine = build_engine(scene)
@@ -72,14 +72,8 @@ class EnginePlant:
         self.steady_shear_dissipation = (
             scene.control.steady_shear_eta if scene.control is not None else None
         )
-        pre = scene.run.preshear
-        if pre > 0:
-            self.engine.flow = SteadyShear(rate=self.rate)
-            step = max(pre / 10, min(pre, 0.05))
-            run_windows(self.engine, pre / self.rate, step / self.rate,
-                        (lambda row: progress(step)) if progress else None)
         self.engine.flow = self.flow
-        self.engine.time = 0.0
+        preshear(self.engine, scene, progress)
         self._sxy0 = self.engine.strain_xy
         self._szy0 = self.engine.strain_zy
 

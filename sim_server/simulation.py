@@ -13,13 +13,18 @@ eta_r                  sigma_xy / rate_xy (NaN without primary shear)
 pressure               particle pressure -tr(sigma_particles)/3, eta rate_ref
 power                  power input per volume, the window mean of sigma_xy rate_xy + sigma_zy rate_zy
                        (instantaneous products, solvent included), eta rate_ref^2
-diss_lub, diss_drag,   dissipated power per volume by lubrication, Stokes drag, sliding, and
-diss_sliding,          the numerical damping of the semi-implicit springs (``diss_contact``,
-diss_contact           vanishes as dt -> 0)
+diss_lub, diss_drag,   dissipated power per volume by lubrication, Stokes drag, sliding
+diss_sliding,          (clipping to a shrinking Coulomb cone, and the work of sliding forces less
+diss_contact           the spring energy they gained), and the numerical damping of the
+                       backward-Euler springs (``diss_contact``, ``k (v dt)^2 / 2`` per step; it
+                       vanishes as dt -> 0)
+diss_solvent           the solvent's dissipation 2 eta E:E, window mean of rate_xy^2 + rate_zy^2
 elastic_energy         contact spring energy per volume (window end)
 contacts_per_particle  2 * contacts / n (window end); sliding_fraction: sliding / contacts
 max_overlap            largest overlap in the window, units of a
-dt                     mean time step in the window; steps, cg_iterations: per window
+dt                     mean time step in the window; steps, cg_iterations: per window;
+solver_passes          velocity solves in the window (the stick/slip active set may solve a step
+                       more than once; see :mod:`sim_server.engine`)
 duration               length of the window, 1/rate_ref
 power_xy, power_zy     window means of the *instantaneous* products sigma_xy rate_xy and
                        sigma_zy rate_zy (solvent included), eta rate_ref^2; their sum is the mean
@@ -50,9 +55,11 @@ from protocols.flows import SteadyShear, make_flow
 
 from .effects import Contacts, Lubrication, StokesDrag
 from .engine import Engine, Evaluation, StepSettings
-from .hardness import stiffness_warning
+from .hardness import overlap_limit, stiffness_warning
+from .ledger import energy_ledger, ledger_warning
 from .packing import random_packing
 from .scene import Scene
+from .stiffness import KN_START, AutoStiffness
 
 COLUMNS = [
     "time", "strain_xy", "strain_zy", "rate_xy", "rate_zy", "sigma_xy", "sigma_zy",
@@ -62,6 +69,7 @@ COLUMNS = [
     # exact power and primary-phase accounting (appended; the keys above keep their meaning)
     "duration", "power_xy", "power_zy", "t_primary", "strain_primary", "sigma_xy_primary",
     "sigma_xy_hydro_primary", "sigma_xy_contact_primary", "eta_r_primary",
+    "diss_solvent", "solver_passes",
 ]
 
 
@@ -75,7 +83,8 @@ def build_effects(scene: Scene) -> list:
         effects.append(Lubrication(lc.model, lc.delta, lc.cutoff))
     if scene.contacts is not None:
         cc = scene.contacts
-        effects.append(Contacts(cc.kn, cc.kt, cc.mu))
+        kn = KN_START if cc.auto else cc.kn
+        effects.append(Contacts(kn, kn / 2 if cc.kt is None else cc.kt, cc.mu))
     return effects
 
 
@@ -87,7 +96,7 @@ def build_engine(scene: Scene, positions=None, radii=None, box=None) -> Engine:
         positions, radii, box = pk.positions, pk.radii, pk.box
     rc = scene.run
     settings = StepSettings(disp_max=rc.disp_max, integrator=rc.integrator, solver=rc.solver,
-                            tol=rc.tol, max_iter=rc.max_iter)
+                            tol=rc.tol, max_iter=rc.max_iter, friction_passes=rc.friction_passes)
     rate = float(scene.protocol.params["rate"])
     return Engine(positions, radii, box, build_effects(scene), scene.rotation,
                   make_flow(scene.protocol.name, **scene.protocol.params), settings, rate_ref=rate)
@@ -105,6 +114,8 @@ class _Window:
     d_lub: float = 0.0
     d_drag: float = 0.0
     d_contact: float = 0.0
+    d_solvent: float = 0.0
+    passes: int = 0
     slid: float = 0.0
     max_overlap: float = 0.0
     work_xy: float = 0.0  # integral of sigma_xy rate_xy dt (solvent included)
@@ -124,6 +135,8 @@ class _Window:
         self.d_lub += ev.diss_lub * dt
         self.d_drag += ev.diss_drag * dt
         self.d_contact += ev.diss_contact * dt
+        self.d_solvent += (ev.rate_xy**2 + ev.rate_zy**2) * dt
+        self.passes += ev.passes
         self.slid += slid
         self.max_overlap = max(self.max_overlap, ev.max_overlap)
         sh_xy, sc_xy = ev.stress_hydro[0, 1], ev.stress_contact[0, 1]
@@ -168,6 +181,7 @@ def _row(engine: Engine, w: _Window, start_strains: tuple[float, float], last: E
         "sigma_xy_hydro_primary": w.s_pri_h / w.t_pri if w.t_pri > 0 else math.nan,
         "sigma_xy_contact_primary": w.s_pri_c / w.t_pri if w.t_pri > 0 else math.nan,
         "eta_r_primary": w.s_pri / w.strain_pri if abs(w.strain_pri) > 1e-300 else math.nan,
+        "diss_solvent": w.d_solvent / t, "solver_passes": w.passes,
     }
 
 
@@ -195,6 +209,39 @@ def run_windows(engine: Engine, duration: float, sample_every: float,
     return rows
 
 
+def preshear(engine: Engine, scene: Scene, progress: Callable[[float], None] | None = None) -> None:
+    """Shear the packing steadily for ``run.preshear`` strain units (not sampled), in windows of
+    ``max(run.sample_every, run.preshear / 20)``, then restart the protocol clock at 0 with the
+    engine's own flow. Every run driver (``simulate``, the sweep runner, the server's engine plant)
+    calls this, so all take the same steps from the same packing. ``progress(d_strain)`` is called
+    after each window."""
+    rc = scene.run
+    if rc.preshear <= 0:
+        return
+    rate = float(scene.protocol.params["rate"])
+    window = max(rc.sample_every, rc.preshear / 20)
+    protocol_flow = engine.flow
+    auto = None
+    if scene.contacts is not None and scene.contacts.auto:
+        target = min(scene.contacts.target_overlap, overlap_limit(protocol_flow)[0])
+        auto = AutoStiffness(target, engine.contacts.kn_scene)
+
+    def after_window(row: dict) -> None:
+        if auto is not None:
+            engine.contacts.set_stiffness(auto.update(row["max_overlap"]))
+        if progress is not None:
+            progress(window)
+
+    engine.flow = SteadyShear(rate=rate)
+    try:
+        run_windows(engine, rc.preshear / rate, window / rate, after_window)
+    finally:
+        engine.flow = protocol_flow
+    if auto is not None:
+        engine.contacts.set_stiffness(auto.freeze(engine.peak_rate(), rate))
+    engine.time = 0.0
+
+
 @dataclass
 class RunResult:
     rows: list[dict]
@@ -218,13 +265,7 @@ def simulate(scene: Scene, strain: float | None = None, progress: Callable[[floa
     rows = [] if rows is None else rows
     wall0 = _time.perf_counter()
     step0 = engine.steps
-    protocol_flow = engine.flow
-    if rc.preshear > 0:
-        d = max(rc.sample_every, rc.preshear / 20)
-        engine.flow = SteadyShear(rate=rate)
-        run_windows(engine, rc.preshear / rate, d / rate, (lambda row: progress(d)) if progress else None)
-        engine.flow = protocol_flow
-        engine.time = 0.0
+    preshear(engine, scene, progress)
 
     def sample(row: dict) -> None:
         rows.append(row)
@@ -243,12 +284,15 @@ def summarize(scene: Scene, engine: Engine, rows: list[dict], strain: float, pre
               wall_s: float, steps: int) -> dict:
     """The run summary: mean eta_r over the second half of ``rows`` with its block SEM, cost per unit
     strain (preshear included, packing excluded), the largest overlap seen in the samples and, when
-    it is too large for the protocol, a warning (:mod:`sim_server.hardness`)."""
+    it is too large for the protocol, a warning (:mod:`sim_server.hardness`); the energy ledger of
+    the samples and, when it does not close or the contacts create energy, a warning
+    (:mod:`sim_server.ledger`); the step controller's and the stick/slip active set's counts."""
     eta = np.array([r["eta_r"] for r in rows], dtype=float)
     max_overlap = max((r["max_overlap"] for r in rows), default=0.0)
     half = eta[len(eta) // 2:]
     half = half[np.isfinite(half)]
     total_strain = strain + preshear
+    ledger = energy_ledger(rows)
     return {
         "scene": scene.name, "n": engine.n, "phi": scene.system.phi,
         "strain": strain, "preshear": preshear,
@@ -259,7 +303,15 @@ def summarize(scene: Scene, engine: Engine, rows: list[dict], strain: float, pre
         "steps_per_strain": steps / total_strain if total_strain > 0 else math.nan,
         "max_overlap": max_overlap,
         "stiffness_warning": stiffness_warning(max_overlap, engine.flow) if scene.contacts is not None else None,
+        "kn": engine.contacts.kn_scene if engine.contacts is not None else None,
+        "kn_auto": bool(scene.contacts is not None and scene.contacts.auto),
+        "energy": ledger,
+        "energy_warning": ledger_warning(ledger),
         "solver_fallbacks": engine.solver_failures,
+        "rejected_steps": engine.rejected_steps,
+        "solver_passes_per_step": (sum(r["solver_passes"] for r in rows) / max(sum(r["steps"] for r in rows), 1)
+                                   if rows else math.nan),
+        "friction_unsettled": engine.friction_unconverged,
         "effects": scene.effects(),
         "integrator": scene.run.integrator, "solver": scene.run.solver,
         "samples": len(rows),

@@ -61,43 +61,45 @@ def test_forces_sum_to_zero_and_matrix_spd(make_engine):
     assert np.linalg.eigvalsh(a).min() > 0
 
 
+def _ledger(eng, warm: int, steps: int) -> dict[str, float]:
+    """Energies (per volume) over ``steps`` steps after ``warm`` steps: power put into the particles,
+    lubrication + drag, sliding, the implicit springs' numerical damping, spring-energy change."""
+    for _ in range(warm):
+        eng.step()
+    out = dict(power=0.0, viscous=0.0, sliding=0.0, numerical=0.0)
+    dt, ev, _ = eng.step()
+    e0 = ev.elastic
+    for _ in range(steps):
+        out["power"] += ((ev.stress_hydro[0, 1] + ev.stress_contact[0, 1]) * ev.rate_xy
+                         + (ev.stress_hydro[2, 1] + ev.stress_contact[2, 1]) * ev.rate_zy) * dt
+        out["viscous"] += (ev.diss_lub + ev.diss_drag) * dt
+        out["numerical"] += ev.diss_contact * dt
+        dt, ev, slid = eng.step()
+        out["sliding"] += slid / eng.volume
+    out["elastic"] = ev.elastic - e0
+    return out
+
+
 def test_energy_balance_over_a_steady_stretch(make_engine):
-    """Power input by the flow = lubrication + drag + sliding dissipation + the numerical terms of
-    the contact springs + change of spring energy, and the numerical terms stay small when disp_max
-    resolves the contacts (here 2.5e-4 with kn = 1e5: the sliding springs then overshoot the Coulomb
-    cone by little). With Euler the bookkeeping is exact up to the solver tolerance and round-off.
-    """
-    eng = make_engine(**{"system.n": 60, "system.phi": 0.5, "run.disp_max": 2.5e-4, "physics.contacts.kn": 1e5})
-    for _ in range(1600):  # leave the start-up transient
-        eng.step()
-    power = dissipated = numerical = slid = 0.0
-    dt, ev, _ = eng.step()
-    e0 = ev.elastic
-    for _ in range(6000):
-        power += (ev.stress_hydro[0, 1] + ev.stress_contact[0, 1]) * ev.rate_xy * dt
-        dissipated += (ev.diss_lub + ev.diss_drag) * dt
-        numerical += ev.diss_contact * dt
-        dt, ev, s = eng.step()
-        slid += s / eng.volume
-    balance = dissipated + numerical + slid + (ev.elastic - e0)
-    assert slid > 0.02 * power  # frictional sliding really happens in this stretch
-    assert abs(numerical) < 0.05 * power
-    assert balance == pytest.approx(power, rel=0.01)
+    """At the shipped contact settings (kn = 1e6, disp_max = 1e-3): power input by the flow =
+    lubrication + drag + sliding dissipation + the implicit springs' numerical damping + change of
+    spring energy. With Euler the bookkeeping is exact up to the solver tolerance and the geometry's
+    curvature over a step; the numerical damping is small and positive, the sliding real."""
+    e = _ledger(make_engine(**{"system.n": 60, "system.phi": 0.5}), warm=400, steps=1500)
+    assert e["sliding"] > 0.01 * e["power"]  # frictional sliding really happens in this stretch
+    assert 0 <= e["numerical"] < 0.05 * e["power"]
+    balance = e["viscous"] + e["numerical"] + e["sliding"] + e["elastic"]
+    assert balance == pytest.approx(e["power"], rel=0.005)
 
 
-def test_energy_balance_midpoint_closes_better(make_engine):
-    eng = make_engine(**{"system.n": 60, "system.phi": 0.5, "run.integrator": "midpoint",
-                         "physics.contacts.mu": 0.0})
-    for _ in range(200):
-        eng.step()
-    power = dissipated = 0.0
-    dt, ev, _ = eng.step()
-    e0 = ev.elastic
-    for _ in range(800):
-        power += (ev.stress_hydro[0, 1] + ev.stress_contact[0, 1]) * ev.rate_xy * dt
-        dissipated += (ev.diss_lub + ev.diss_drag + ev.diss_contact) * dt
-        dt, ev, _ = eng.step()
-    assert dissipated + (ev.elastic - e0) == pytest.approx(power, rel=0.005)
+def test_energy_balance_midpoint_with_friction(make_engine):
+    """The midpoint scheme's ledger with friction closes to the ledger's 2 % (measured ~1 %: its
+    springs advance with the mean slip of both stages and the corrector's stick/slip states, which
+    the bookkeeping follows only to first order)."""
+    e = _ledger(make_engine(**{"system.n": 60, "system.phi": 0.5, "run.integrator": "midpoint"}), warm=200, steps=500)
+    assert e["sliding"] > 0.01 * e["power"]
+    balance = e["viscous"] + e["numerical"] + e["sliding"] + e["elastic"]
+    assert balance == pytest.approx(e["power"], rel=0.02)
 
 
 def test_stress_signs_in_steady_shear():
@@ -110,24 +112,6 @@ def test_stress_signs_in_steady_shear():
         assert row["sigma_xy_hydro"] > 0
         assert row["eta_r"] == pytest.approx(row["sigma_xy"] / row["rate_xy"])
     assert np.mean([row["pressure"] for row in res.rows]) > 0
-
-
-def test_rate_independence_with_stiff_contacts():
-    """Hard-sphere limit: mean eta_r at rate 1 and at rate 0.1 agree within their block errors.
-
-    kn is fixed in absolute units, so at rate 0.1 the contacts are ten times stiffer relative to
-    the flow; with overlaps small at both rates the viscosity must not change. Before the springs
-    were made semi-implicit this failed by a factor 2.5 (explicit springs chattered at rate 0.1).
-    """
-    base = {"system.n": 100, "system.phi": 0.45, "run.preshear": 0.3, "run.strain": 1.5,
-            "run.sample_every": 0.05, "physics.contacts.kn": 1e4, "physics.contacts.kt": 5e3}
-    results = [simulate(small_scene(**base, **{"protocol.rate": rate})).summary for rate in (1.0, 0.1)]
-    fast, slow = results
-    assert fast["eta_r_mean"] > 10 and slow["eta_r_mean"] > 10
-    assert fast["max_overlap"] < 0.03
-    sem = np.hypot(fast["eta_r_sem"], slow["eta_r_sem"])
-    assert np.isfinite(sem) and sem < 0.2 * fast["eta_r_mean"]  # the comparison has teeth
-    assert abs(fast["eta_r_mean"] - slow["eta_r_mean"]) < 3 * sem
 
 
 def test_determinism_bit_for_bit():

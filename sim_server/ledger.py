@@ -1,0 +1,62 @@
+"""The energy ledger of a run: where the power put into the particles goes.
+
+Over the sampled windows after the first (so that the spring-energy change is measured between two
+window ends), per unit volume and time (eta rate_ref^2):
+
+``P = power - diss_solvent`` (the power put into the particles) ``= diss_lub + diss_drag +
+diss_sliding + diss_numerical + dE/dt + remainder``.
+
+``diss_numerical`` is the backward-Euler damping of the implicit springs, ``k (v dt)^2 / 2`` per
+step: the dissipation of contact relaxation faster than a step, which vanishes as dt -> 0.
+``remainder`` is what no term explains (solver tolerance, the geometry's curvature over a step, a
+stick/slip active set stopped before it settled); it must stay small. Contacts are a net source of
+energy when ``P - diss_lub - diss_drag - dE/dt`` (their dissipation) is negative: a passive
+Cundall-Strack contact can only store or dissipate.
+"""
+from __future__ import annotations
+
+import math
+
+__all__ = ["REMAINDER_LIMIT", "energy_ledger", "ledger_warning"]
+
+#: largest acceptable |remainder| and contact source, as fractions of P
+REMAINDER_LIMIT = 0.02
+
+_TERMS = ("diss_lub", "diss_drag", "diss_sliding", "diss_numerical")
+_COLUMNS = {"diss_lub": "diss_lub", "diss_drag": "diss_drag", "diss_sliding": "diss_sliding",
+            "diss_numerical": "diss_contact"}
+
+
+def energy_ledger(rows: list[dict]) -> dict[str, float] | None:
+    """Time-mean ledger terms over ``rows[1:]`` (None with fewer than two rows)."""
+    if len(rows) < 2:
+        return None
+    used = rows[1:]
+    t = sum(r["duration"] for r in used)
+    if not t > 0:
+        return None
+
+    def mean(key: str) -> float:
+        return sum(r[key] * r["duration"] for r in used) / t
+
+    out = {"power": mean("power") - mean("diss_solvent")}
+    for term, column in _COLUMNS.items():
+        out[term] = mean(column)
+    out["elastic_rate"] = (rows[-1]["elastic_energy"] - rows[0]["elastic_energy"]) / t
+    out["remainder"] = out["power"] - sum(out[k] for k in _TERMS) - out["elastic_rate"]
+    out["contact_dissipation"] = out["power"] - out["diss_lub"] - out["diss_drag"] - out["elastic_rate"]
+    return out
+
+
+def ledger_warning(ledger: dict[str, float] | None) -> str | None:
+    """A one-line warning when the ledger does not close or the contacts create energy, else None."""
+    if not ledger or not math.isfinite(ledger["power"]) or ledger["power"] <= 0:
+        return None
+    p = ledger["power"]
+    if ledger["contact_dissipation"] < -REMAINDER_LIMIT * p:
+        return (f"friction not resolved: the contacts delivered {-ledger['contact_dissipation'] / p:.1%} of the "
+                f"power put in (a passive contact cannot); lower run.disp_max or raise run.friction_passes")
+    if abs(ledger["remainder"]) > REMAINDER_LIMIT * p:
+        return (f"energy ledger does not close: {ledger['remainder'] / p:+.1%} of the power put in is unexplained; "
+                f"lower run.disp_max or run.tol, or raise run.friction_passes")
+    return None

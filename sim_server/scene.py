@@ -39,12 +39,13 @@ import re
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal, Mapping, Optional, Sequence
+from typing import Annotated, Any, Literal, Mapping, Optional, Sequence, Union
 
 from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PlainValidator,
     StrictBool,
     StrictInt,
     StrictStr,
@@ -100,6 +101,19 @@ def _int(**constraints: Any) -> Any:
     return Annotated[StrictInt, Field(**constraints)]
 
 
+def _stiffness(value: Any) -> float | str:
+    """A contact stiffness: a finite number > 0, or "auto" (:mod:`sim_server.stiffness`)."""
+    if value == "auto":
+        return "auto"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"must be a number > 0 or 'auto', got {_fmt_got(value)}")
+    if not math.isfinite(value):
+        raise ValueError(f"must be a finite number, got {_fmt_value(value)}")
+    if value <= 0:
+        raise ValueError(f"must be > 0 (or 'auto'), got {_fmt_value(value)}")
+    return float(value)
+
+
 _STRICT = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
@@ -139,25 +153,37 @@ class ContactsConfig(_Model):
     """Linear spring contacts; stiffness in units of 6 pi eta a rate_ref.
 
     ``kt`` defaults to ``kn / 2``; ``mu = 0`` means frictionless (no
-    tangential springs).
+    tangential springs). ``kn = "auto"`` lets the preshear choose kn so that
+    the largest overlap is ``target_overlap`` (units of a), then freezes it
+    (:mod:`sim_server.stiffness`); kt then follows kn / 2 and must not be set.
     """
 
-    kn: _num(gt=0) = 1e6
-    kt: _num(ge=0) = 5e5
+    kn: Annotated[Union[float, str], PlainValidator(_stiffness)] = 1e6
+    kt: Optional[_num(ge=0)] = 5e5  # None (only with kn = "auto"): kn / 2
     mu: _num(ge=0) = 1.0
+    target_overlap: _num(gt=0, le=0.1) = 0.02
 
     @model_validator(mode="before")
     @classmethod
     def _default_kt(cls, data: Any) -> Any:
         if isinstance(data, Mapping) and "kt" not in data:
             kn = data.get("kn", 1e6)
-            if isinstance(kn, (int, float)) and not isinstance(kn, bool) and math.isfinite(kn):
+            if kn == "auto":
+                data = {**data, "kt": None}
+            elif isinstance(kn, (int, float)) and not isinstance(kn, bool) and math.isfinite(kn):
                 data = {**data, "kt": float(kn) / 2}
+        elif isinstance(data, Mapping) and data.get("kn") == "auto" and data.get("kt") is not None:
+            raise ValueError("kt follows kn / 2 when kn = 'auto'; remove kt")
         return data
 
     @property
+    def auto(self) -> bool:
+        return self.kn == "auto"
+
+    @property
     def frictional(self) -> bool:
-        return self.mu > 0
+        """Tangential springs exist: mu > 0 and kt > 0 (the engine's rule)."""
+        return self.mu > 0 and (self.kt is None or self.kt > 0)
 
 
 class RunConfig(_Model):
@@ -171,6 +197,7 @@ class RunConfig(_Model):
     solver: Literal["cg", "direct"] = "cg"
     tol: _num(gt=0) = 1e-6
     max_iter: _int(ge=1) = 2000
+    friction_passes: _int(ge=1) = 8
 
 
 class ControlConfig(_Model):
@@ -331,7 +358,7 @@ class Scene(_Model):
         physics: dict[str, Any] = {}
         for key in ("lubrication", "stokes_drag", "contacts"):
             cfg = getattr(self, key)
-            physics[key] = cfg.model_dump() if cfg is not None else False
+            physics[key] = cfg.model_dump(exclude_none=True) if cfg is not None else False
         physics["rotation"] = {"present": True} if self.rotation else False
         out = {
             "name": self.name,
@@ -670,6 +697,9 @@ def _validate(data: Any, label: str, default_name: str, source: str,
         _raise(label, [("control", f"needs protocol.name = 'controlled', got '{parsed.protocol.name}'")])
     if parsed.plant.model == "surrogate" and parsed.control is None:
         _raise(label, [("plant.model", "'surrogate' needs a [control] table")])
+    contacts = parsed.physics.contacts
+    if contacts is not None and contacts.present and contacts.auto and parsed.run.preshear <= 0:
+        _raise(label, [("physics.contacts.kn", "'auto' is chosen during the preshear: needs run.preshear > 0")])
     return _build(parsed, source)
 
 

@@ -1,0 +1,100 @@
+"""Frictional contacts at the settings the built-in scenes ship (kn = 1e6, kt = kn / 2, mu = 1,
+disp_max = 1e-3): passivity and the energy ledger, rate independence, time-step convergence.
+
+Systems are small (N = 60 at phi = 0.50, N = 100 at phi = 0.56: N = 60 sits at its finite-size
+jamming point there, where single short runs scatter by several times) and runs are short, so the
+bands are those of short runs; each test says what its band is made of.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_server.ledger import REMAINDER_LIMIT
+from sim_server.simulation import simulate
+
+from conftest import small_scene
+
+N_FOR_PHI = {0.50: 60, 0.56: 100}
+
+
+def _run(base: str, phi: float, strain: float, preshear: float, **sets):
+    scene = small_scene(base, **{"system.n": N_FOR_PHI[phi], "system.phi": phi, "run.preshear": preshear,
+                                 "run.strain": strain, "run.sample_every": 0.01, **sets})
+    assert scene.contacts.kn == 1e6 and scene.contacts.mu == 1.0 and scene.run.disp_max == 1e-3
+    return simulate(scene)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("base,phi", [("steady-shear", 0.50), ("steady-shear", 0.56), ("so", 0.50), ("so", 0.56)])
+def test_contacts_are_passive_and_the_ledger_closes(base, phi):
+    """Over a sheared stretch the contacts only store or dissipate (power in >= lubrication + drag +
+    spring-energy change, to 2 %), and the ledger P = D_lub + D_drag + D_sliding + D_numerical +
+    dE/dt closes to 2 % of P. Before the stick/slip active set, the contacts at these settings
+    created about five times the power put in, booked as negative numerical dissipation."""
+    res = _run(base, phi, strain=0.1, preshear=0.05)
+    e = res.summary["energy"]
+    p = e["power"]
+    assert p > 0
+    assert e["diss_sliding"] > 0.005 * p  # friction really slides in this stretch
+    assert e["contact_dissipation"] >= -REMAINDER_LIMIT * p
+    assert abs(e["remainder"]) <= REMAINDER_LIMIT * p
+    assert 0 <= e["diss_numerical"] <= 0.05 * p
+    assert res.summary["energy_warning"] is None
+
+
+@pytest.mark.slow
+def test_rate_independence_at_shipped_settings():
+    """Hard-sphere limit: steady shear at rate 1 and 0.1 from the same packing give the same eta_r
+    within 10 % plus the combined block error, and the same sliding fraction. kn is fixed in absolute
+    units, so at rate 0.1 the contacts are ten times stiffer relative to the flow. (SO's omega is a
+    reduced frequency omega gamma0 / rate, so scaling the rate scales SO's frequency with it: the
+    same comparison holds for SO by construction of the protocol, and the SO passivity test above
+    runs at the shipped frequency.)"""
+    runs = [_run("steady-shear", 0.50, strain=0.3, preshear=0.2, **{"protocol.rate": rate}) for rate in (1.0, 0.1)]
+    fast, slow = (r.summary for r in runs)
+    sem = math.hypot(fast["eta_r_sem"], slow["eta_r_sem"])
+    assert np.isfinite(sem) and sem < 0.2 * fast["eta_r_mean"]  # the comparison has teeth
+    assert abs(fast["eta_r_mean"] - slow["eta_r_mean"]) <= 0.1 * fast["eta_r_mean"] + 2 * sem
+    sliding = [np.mean([row["sliding_fraction"] for row in r.rows[len(r.rows) // 2:]]) for r in runs]
+    assert sliding[0] > 0.03 and abs(sliding[0] - sliding[1]) < 0.3 * sliding[0]
+
+
+@pytest.mark.slow
+def test_time_step_convergence_at_phi_056():
+    """disp_max = 1e-3 (shipped) and 2.5e-4 give the same eta_r and sliding fraction (from the same
+    packing, over the same strain): the contact dynamics do not depend on the step beyond the
+    integrator's own error. Band: 15 % plus twice the combined block error of two short runs."""
+    runs = [_run("steady-shear", 0.56, strain=0.1, preshear=0.05, **{"run.disp_max": d}) for d in (1e-3, 2.5e-4)]
+    coarse, fine = (r.summary for r in runs)
+    sem = math.hypot(coarse["eta_r_sem"], fine["eta_r_sem"])
+    assert abs(coarse["eta_r_mean"] - fine["eta_r_mean"]) <= 0.15 * fine["eta_r_mean"] + 2 * sem
+    sliding = [np.mean([row["sliding_fraction"] for row in r.rows]) for r in runs]
+    assert abs(sliding[0] - sliding[1]) < 0.3 * max(sliding)
+
+
+def test_automatic_stiffness_reaches_its_target_and_is_reported():
+    """kn = "auto": the preshear rescales kn until the largest overlap is about the target, freezes
+    it, and the summary reports the chosen value."""
+    scene = small_scene(**{"system.n": 60, "system.phi": 0.5, "physics.contacts.kn": "auto",
+                           "physics.contacts.target_overlap": 0.02, "run.preshear": 0.3, "run.strain": 0.1,
+                           "run.sample_every": 0.01})
+    res = simulate(scene)
+    s = res.summary
+    assert s["kn_auto"] and 1e3 < s["kn"] < 1e6
+    assert 0.005 < s["max_overlap"] < 0.05  # about the target (the largest of a noisy maximum)
+    assert s["kn"] != pytest.approx(1e5)  # it moved from where it started
+
+
+@pytest.mark.parametrize("sets,problem", [
+    ({"physics.contacts.kn": "auto", "physics.contacts.kt": 1e4}, "kt follows kn / 2"),
+    ({"physics.contacts.kn": "auto", "run.preshear": 0.0}, "needs run.preshear > 0"),
+    ({"physics.contacts.kn": "soft"}, "physics.contacts.kn"),
+])
+def test_automatic_stiffness_is_checked_at_the_scene_edge(sets, problem):
+    from sim_server.scene import SceneError
+
+    with pytest.raises(SceneError, match=problem):
+        small_scene(**sets)

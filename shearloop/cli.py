@@ -293,6 +293,10 @@ def print_summary(summary: dict, out: TextIO, target: str | None = None) -> None
     print(f"  wall time         {_fmt(s['wall_s'], '.2f')} s ({_fmt(s['wall_s_per_strain'], '.3g')} s per unit "
           f"strain, preshear included, packing excluded)", file=out)
     print(f"  max overlap       {_fmt(s['max_overlap'], '.3g')} a (sampled windows)", file=out)
+    if s.get("kn") is not None:
+        how = "chosen in the preshear (kn = auto)" if s.get("kn_auto") else "fixed"
+        print(f"  contacts          kn = {_fmt(s['kn'], '.3g')} ({how}); {_fmt(s.get('solver_passes_per_step'), '.2f')} "
+              f"solves per step (stick/slip active set), {s.get('rejected_steps', 0)} steps redone shorter", file=out)
     e = s.get("energy")
     if e and e["power"] > 0:
         p = e["power"]

@@ -23,13 +23,15 @@ def _assert_stable(rows, overlap_limit):
         assert row["max_overlap"] < overlap_limit, row["max_overlap"]
 
 
+@pytest.mark.slow
 def test_phi_062_steady_shear():
-    """The densest state asked for, sheared: stiff contacts keep overlaps below 3 % of a."""
-    res = simulate(small_scene(**{"system.n": 60, "system.phi": 0.62, "run.preshear": 0.0, "run.strain": 0.03,
-                                  "run.sample_every": 0.01, "physics.contacts.kn": 1e5,
-                                  "physics.contacts.kt": 5e4}))
-    _assert_stable(res.rows, 0.03)
-    assert res.rows[-1]["eta_r"] > 50  # a dense frictional paste, far above the solvent
+    """The densest state asked for, sheared from rest at the shipped contact settings (kn = 1e6,
+    disp_max = 1e-3): finite everywhere, overlaps below 5 % of a, a dense frictional paste."""
+    res = simulate(small_scene(**{"system.n": 150, "system.phi": 0.62, "run.preshear": 0.0, "run.strain": 0.1,
+                                  "run.sample_every": 0.01}))
+    _assert_stable(res.rows, 0.05)
+    assert res.rows[-1]["eta_r"] > 50  # far above the solvent
+    assert res.summary["energy_warning"] is None
 
 
 def test_initially_overlapping_state_relaxes():
@@ -50,7 +52,8 @@ def test_initially_overlapping_state_relaxes():
 
 @pytest.mark.parametrize("mu", [0.0, 1.0])
 def test_so_at_reduced_frequency_50(mu):
-    res = simulate(small_scene("so", **{"system.n": 40, "system.phi": 0.5, "protocol.omega": 50.0,
+    """SO at phi = 0.56 and reduced frequency 50, shipped contact settings: finite, overlaps < 5 % of a."""
+    res = simulate(small_scene("so", **{"system.n": 60, "system.phi": 0.56, "protocol.omega": 50.0,
                                         "run.preshear": 0.0, "run.strain": 0.01, "run.sample_every": 0.002,
                                         "physics.contacts.mu": mu}))
     _assert_stable(res.rows, 0.05)

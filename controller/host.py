@@ -29,6 +29,18 @@ latest command for each tick). ``--no-yield`` keeps a host running
 next to newcomers. Inside one process :meth:`ControllerHost.swap` exchanges the plugin at a tick
 boundary through ``state()`` / ``load_state()``.
 
+Trust (every byte from the network is hostile until validated): the host learns the current
+tick and the session's end only from the server. A sample more than :data:`SAMPLE_AHEAD` ticks
+after the last one it trusts is answered only if the server's ``sim/status`` reply confirms that
+tick (queried at most every :data:`STATUS_RECHECK_S`); a ``finished`` event ends the host only if
+the server's status says ``finished`` / ``error`` (or no server answers any more); the limits of
+a ``started`` event are adopted only if they are finite, ordered and positive. Commands and
+telemetry of other peers count for the hand-over only when their sender holds a controller
+liveliness token, and a command only for a tick at most :data:`FOREIGN_AHEAD` after the last
+trusted sample. Every callback only queues (bounded per kind: :data:`QUEUE_CAP`, the rest are
+dropped and counted), and any failure while handling a message is counted and logged, never
+raised.
+
 Peers can vanish: the status query and the hand-over wait have timeouts; if the server stops
 publishing, the host keeps waiting (it logs once after ``stall_warn_s``) and exits after
 ``idle_timeout_s`` if one is set, or when the server's ``finished`` event arrives. SIGTERM and
@@ -52,7 +64,19 @@ from protocols import wire
 from . import registry
 from .plugin import Actuation, ControllerPlugin, Measurement
 
-__all__ = ["HostConfig", "ControllerHost", "run_host", "measurement_from_sample"]
+__all__ = ["HostConfig", "ControllerHost", "run_host", "measurement_from_sample", "SAMPLE_AHEAD",
+           "FOREIGN_AHEAD", "QUEUE_CAP", "STATUS_RECHECK_S"]
+
+SAMPLE_AHEAD = 3
+"""Ticks a sample may lie after the last trusted one before the server's status must confirm it."""
+FOREIGN_AHEAD = 2
+"""Another controller's command counts for the hand-over only up to this many ticks after the last
+trusted sample (a stray far-future command cannot silence this host)."""
+QUEUE_CAP = {"stress": 256, "event": 256, "command": 256, "telemetry": 256, "alive": 1024, "gone": 1024,
+             "wake": 64}
+"""Messages of each kind waiting to be handled at most; more are dropped (``dropped`` counts them)."""
+STATUS_RECHECK_S = 0.5
+"""Least time between two status queries made to check a sample or an event."""
 
 
 @dataclass(frozen=True)
@@ -145,6 +169,15 @@ class ControllerHost:
         self._log = log or ((lambda s: None) if config.quiet else (lambda s: print(f"[{self.id}] {s}",
                                                                                    file=sys.stderr, flush=True)))
         self._q: queue.Queue[tuple[str, Any]] = queue.Queue()
+        self._qn = {k: 0 for k in QUEUE_CAP}
+        self._qlock = threading.Lock()
+        self.dropped = 0                    # messages dropped because their queue was full
+        self.handle_errors = 0              # messages whose handling failed (counted, logged)
+        self.untrusted = 0                  # samples / events / commands not believed (see Trust)
+        self._tick_ref: int | None = None   # highest sample tick trusted so far
+        self._status_t = -math.inf
+        self._last_status: wire.Status | None = None
+        self._zsession: Any = None
         self._stop = threading.Event()
         self.exit_reason = ""
         self._stop_status = 0
@@ -175,7 +208,7 @@ class ControllerHost:
         if not self._stop.is_set():
             self.exit_reason, self._stop_status = reason, status
         self._stop.set()
-        self._q.put(("wake", None))
+        self._enqueue("wake", None)
 
     def swap(self, plugin: ControllerPlugin | str, params: Mapping[str, Any] | None = None) -> None:
         """Replace the plugin at the next tick boundary, bumplessly (``state()`` -> ``load_state()``)."""
@@ -186,7 +219,22 @@ class ControllerHost:
             if params:
                 new.configure(dict(params))
         self._pending_swap = (new, getattr(new, "name", str(plugin)))
-        self._q.put(("wake", None))
+        self._enqueue("wake", None)
+
+    def _enqueue(self, kind: str, data: Any) -> None:
+        """From any thread (Zenoh callbacks): queue one item unless its kind's queue is full."""
+        with self._qlock:
+            if self._qn[kind] >= QUEUE_CAP[kind]:
+                self.dropped += 1
+                return
+            self._qn[kind] += 1
+        self._q.put((kind, data))
+
+    def _get(self, timeout: float) -> tuple[str, Any]:
+        kind, data = self._q.get(timeout=timeout)
+        with self._qlock:
+            self._qn[kind] -= 1
+        return kind, data
 
     # -- the loop --------------------------------------------------------------------------
     def run(self) -> int:
@@ -208,7 +256,15 @@ class ControllerHost:
         try:
             s = self.cfg.session
             enc = zenoh.Encoding(wire.ENCODING)
-            put = lambda kind: (lambda sample: self._q.put((kind, sample.payload.to_bytes())))  # noqa: E731
+            self._zsession = session
+
+            def put(kind: str) -> Callable[[Any], None]:
+                def on_sample(sample: Any) -> None:
+                    try:
+                        self._enqueue(kind, sample.payload.to_bytes())
+                    except Exception:  # noqa: BLE001 - never raise into a Zenoh thread
+                        self.dropped += 1
+                return on_sample
             decls.append(session.declare_subscriber(wire.stress_key(s), put("stress")))
             decls.append(session.declare_subscriber(wire.events_key(s), put("event")))
             decls.append(session.declare_subscriber(wire.actuator_key(s), put("command")))
@@ -216,9 +272,12 @@ class ControllerHost:
             prefix = wire.controller_alive_prefix(s) + "/"
 
             def on_alive(sample: Any) -> None:
-                k = str(sample.key_expr)
-                cid = k[len(prefix):] if k.startswith(prefix) else k
-                self._q.put(("alive" if sample.kind == zenoh.SampleKind.PUT else "gone", cid))
+                try:
+                    k = str(sample.key_expr)
+                    cid = k[len(prefix):] if k.startswith(prefix) else k
+                    self._enqueue("alive" if sample.kind == zenoh.SampleKind.PUT else "gone", cid)
+                except Exception:  # noqa: BLE001
+                    self.dropped += 1
 
             decls.append(session.liveliness().declare_subscriber(wire.controller_alive_glob(s), on_alive,
                                                                  history=True))
@@ -257,8 +316,16 @@ class ControllerHost:
         return self._stop_status
 
     def _query_status(self, session: Any) -> None:
-        if self.cfg.status_timeout_s <= 0:
-            return
+        st = self._status(session, log=True)
+        if st is not None:
+            self._status_omega = st.omega
+
+    def _status(self, session: Any, log: bool = False) -> wire.Status | None:
+        """The server's Status (the reply with the highest tick), or None (no reply in time)."""
+        if self.cfg.status_timeout_s <= 0 or session is None:
+            return None
+        self._status_t = time.monotonic()
+        best = None
         try:
             for reply in session.get(wire.status_key(self.cfg.session), timeout=self.cfg.status_timeout_s):
                 if reply.ok is None:
@@ -267,16 +334,44 @@ class ControllerHost:
                     st = wire.decode(reply.ok.payload.to_bytes(), wire.Status)
                 except wire.WireError:
                     continue
-                self._status_omega = st.omega
-                self._log(f"sim status: {st.state}, tick {st.tick}, omega {st.omega:g}")
+                if st.session == self.cfg.session and (best is None or st.tick > best.tick):
+                    best = st
         except Exception as exc:  # noqa: BLE001 - no server yet is fine
-            self._log(f"status query failed: {exc}")
+            if log:
+                self._log(f"status query failed: {exc}")
+            return None
+        self._last_status = best
+        if best is not None:
+            if best.tick > 0 and self._tick_ref is None:
+                self._tick_ref = best.tick - 1
+            if log:
+                self._log(f"sim status: {best.state}, tick {best.tick}, omega {best.omega:g}")
+        return best
+
+    def _sample_trusted(self, sample: wire.StressSample) -> bool:
+        """Whether ``sample``'s tick is believable (see *Trust* in the module docstring)."""
+        ref = -1 if self._tick_ref is None else self._tick_ref
+        if sample.tick <= ref + SAMPLE_AHEAD:
+            return True
+        st = self._last_status
+        if time.monotonic() - self._status_t >= STATUS_RECHECK_S:
+            st = self._status(self._zsession)
+        if st is None:
+            return self._tick_ref is None  # no server to check against: believe the first sample
+        return sample.tick <= st.tick - 1 + SAMPLE_AHEAD
+
+    def _finished_confirmed(self) -> bool:
+        """A ``finished`` event is believed if the server's status agrees or no server answers."""
+        if self.cfg.status_timeout_s <= 0:
+            return True
+        st = self._status(self._zsession)
+        return st is None or st.state in ("finished", "error")
 
     def _drain(self, seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end and not self._stop.is_set():
             try:
-                kind, data = self._q.get(timeout=max(0.0, end - time.monotonic()))
+                kind, data = self._get(max(0.0, end - time.monotonic()))
             except queue.Empty:
                 break
             self._handle(kind, data, serving=False)
@@ -286,7 +381,7 @@ class ControllerHost:
         while ((self._others & self._others_at_start) - self._yielded) and time.monotonic() < end \
                 and not self._stop.is_set():
             try:
-                kind, data = self._q.get(timeout=0.05)
+                kind, data = self._get(0.05)
             except queue.Empty:
                 continue
             self._handle(kind, data, serving=False)
@@ -302,7 +397,7 @@ class ControllerHost:
         warned = False
         while not self._stop.is_set():
             try:
-                kind, data = self._q.get(timeout=0.1)
+                kind, data = self._get(0.1)
             except queue.Empty:
                 idle = time.monotonic() - last_rx
                 if self.cfg.idle_timeout_s is not None and idle > self.cfg.idle_timeout_s:
@@ -320,6 +415,15 @@ class ControllerHost:
 
     # -- message handling ------------------------------------------------------------------
     def _handle(self, kind: str, data: Any, serving: bool) -> None:
+        """Handle one queued item; a failure is counted and logged (first ones), never raised."""
+        try:
+            self._dispatch(kind, data, serving)
+        except Exception as exc:  # noqa: BLE001 - hostile input must not end the host
+            self.handle_errors += 1
+            if self.handle_errors <= 5:
+                self._log(f"{kind} message dropped: {type(exc).__name__}: {wire.safe_text(str(exc), 200)}")
+
+    def _dispatch(self, kind: str, data: Any, serving: bool) -> None:
         if kind == "alive":
             if data != self.id:
                 new = data not in self._others
@@ -335,7 +439,11 @@ class ControllerHost:
             except wire.WireError:
                 return
             if ev.session == self.cfg.session and ev.kind == "finished" and self.cfg.exit_on_finished:
-                self.stop("the simulation finished", 0)
+                if self._finished_confirmed():
+                    self.stop("the simulation finished", 0)
+                else:
+                    self.untrusted += 1
+                    self._log("ignored a 'finished' event: the server's status says it still runs")
             elif ev.session == self.cfg.session and ev.kind == "started":
                 self._adopt_limits(ev.detail)
                 if self.last_sample is not None:
@@ -345,7 +453,13 @@ class ControllerHost:
                 cmd = wire.decode(data, wire.ActuatorCommand)
             except wire.WireError:
                 return
-            if cmd.source != self.id and cmd.tick > self._foreign_tick:
+            if cmd.session != self.cfg.session or cmd.source == self.id:
+                return
+            if cmd.source not in self._others or (self._tick_ref is not None
+                                                  and cmd.tick > self._tick_ref + FOREIGN_AHEAD):
+                self.untrusted += 1  # not a controller, or a tick no hand-over would name
+                return
+            if cmd.tick > self._foreign_tick:
                 self._foreign_tick, self._foreign_omega = cmd.tick, cmd.omega
             if self._yielding is not None and cmd.source == self._yielding:
                 # the newcomer commands: only now drop our token, so the server never sees none
@@ -355,9 +469,11 @@ class ControllerHost:
                 tel = wire.decode(data, wire.ControllerTelemetry)
             except wire.WireError:
                 return
-            if tel.controller != self.id and tel.filtered is not None:
+            if tel.session != self.cfg.session or tel.controller == self.id or tel.controller not in self._others:
+                return
+            if tel.filtered is not None:
                 self._foreign_filtered = tel.filtered
-            if tel.controller != self.id and tel.terms.get("handover") == "yielded":
+            if tel.terms.get("handover") == "yielded":
                 self._yielded.add(tel.controller)
         elif kind == "stress":
             try:
@@ -368,6 +484,14 @@ class ControllerHost:
                 return
             if sample.session != self.cfg.session:
                 return
+            if not self._sample_trusted(sample):
+                self.untrusted += 1
+                if self.untrusted <= 5:
+                    self._log(f"sample for tick {sample.tick} ignored: the server has not got that far "
+                              f"(last trusted tick {self._tick_ref})")
+                return
+            if self._tick_ref is None or sample.tick > self._tick_ref or self._new_run:
+                self._tick_ref = sample.tick
             if serving and self._yielding is None:
                 self._held = None
                 self._on_sample(sample)
@@ -393,9 +517,16 @@ class ControllerHost:
         """Take the actuator limits the server announces (``started`` event): tell the plugin, if it
         has such parameters (so its anti-windup sees them), and clamp every command to them."""
         try:
-            lo, hi, step = float(detail["omega_min"]), float(detail["omega_max"]), float(detail["max_step"])
-            interval = float(detail["interval"])
-        except (KeyError, TypeError, ValueError):
+            vals = [detail[k] for k in ("omega_min", "omega_max", "max_step", "interval")]
+            if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in vals):
+                raise ValueError("not numbers")
+            lo, hi, step, interval = (float(v) for v in vals)
+            if not (all(map(math.isfinite, (lo, hi, step, interval))) and 0 <= lo <= hi and step > 0
+                    and interval > 0):
+                raise ValueError(f"omega in [{lo}, {hi}], step {step}, interval {interval}")
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            self.untrusted += 1
+            self._log(f"ignored the limits of a 'started' event: {wire.safe_text(str(exc), 120)}")
             return
         self._limits = (lo, hi, step)
         try:  # a plugin without these parameters rejects them; the host clamp still applies

@@ -105,7 +105,10 @@ from .wire_messages import (
     StressSample,
 )
 from .wire_validate import (
+    MAX_ID,
     WireError,
+    clip,
+    safe_text,
     _coerce,
     _hints,
     _NonFinite,
@@ -117,7 +120,8 @@ from .wire_validate import (
 
 from . import wire_keys as _keys, wire_messages as _messages
 
-__all__ = ["SCHEMA_VERSION", "ENCODING", "WireError", "validate_session", "validate_id",
+__all__ = ["SCHEMA_VERSION", "ENCODING", "WireError", "validate_session", "validate_id", "safe_text",
+           "MAX_PAYLOAD", "MAX_SNAPSHOT_PAYLOAD", "MAX_ID",
            *_keys.__all__, *_messages.__all__, "encode", "decode", "to_dict", "from_dict"]
 
 SCHEMA_VERSION = 1
@@ -125,6 +129,12 @@ SCHEMA_VERSION = 1
 
 ENCODING = "application/json"
 """Zenoh encoding string set on every put and query reply."""
+
+MAX_PAYLOAD = 64 * 1024
+"""Largest payload (bytes) of every message but StateSnapshot; a longer one is rejected unread."""
+
+MAX_SNAPSHOT_PAYLOAD = 256 * 1024 * 1024
+"""Largest StateSnapshot payload (bytes)."""
 
 
 # ---------------------------------------------------------------------------
@@ -157,6 +167,18 @@ def _reject_constant(token: str) -> Any:
     return _NonFinite(token)
 
 
+def _unique_members(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``object_pairs_hook``: a JSON object may not name a member twice."""
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen: set[str] = set()
+        for k, _ in pairs:
+            if k in seen:
+                raise WireError(f"duplicate member {clip(k)} in a JSON object", k)
+            seen.add(k)
+    return out
+
+
 def from_dict(obj: Any, expected: type | None = None) -> Any:
     """Build a message from a decoded JSON object; see :func:`decode`."""
     if not isinstance(obj, dict):
@@ -168,13 +190,13 @@ def from_dict(obj: Any, expected: type | None = None) -> Any:
         raise WireError(f"field 'v': expected an integer, got {_tname(v)}", "v")
     if v != SCHEMA_VERSION:
         raise WireError(
-            f"field 'v': unsupported schema version {v} (this reader speaks {SCHEMA_VERSION})", "v"
+            f"field 'v': unsupported schema version {clip(v)} (this reader speaks {SCHEMA_VERSION})", "v"
         )
     if "type" not in obj:
         raise WireError("missing field 'type' (message name)", "type")
     t = obj["type"]
     if not isinstance(t, str) or t not in MESSAGES:
-        raise WireError(f"field 'type': unknown message type {t!r}", "type")
+        raise WireError(f"field 'type': unknown message type {clip(t)}", "type")
     cls = MESSAGES[t]
     if expected is not None and cls is not expected:
         raise WireError(
@@ -183,7 +205,7 @@ def from_dict(obj: Any, expected: type | None = None) -> Any:
     hints = _hints(cls)
     for k in obj:
         if k not in hints and k not in ("v", "type"):
-            raise WireError(f"unknown field {k!r} for {t}", k)
+            raise WireError(f"unknown field {clip(k)} for {t}", k)
     defaults = {
         f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory())  # type: ignore[misc]
         for f in dataclasses.fields(cls)
@@ -214,23 +236,37 @@ def decode(payload: bytes | bytearray | memoryview | str, expected: type | None 
     Raises
     ------
     WireError
-        Not UTF-8, not JSON, not an object, missing/wrong ``v``, unknown
-        ``type``, missing or unknown field, wrong type (a boolean is not a
-        number, an integer field must be an integer), NaN/Infinity, or an
-        out-of-range value (negative seq/tick, negative omega/gamma0 in a
-        command, bad session id, ...).  The message names the field.
+        For *every* failure, never another exception: larger than
+        :data:`MAX_PAYLOAD` (:data:`MAX_SNAPSHOT_PAYLOAD` for a snapshot),
+        not UTF-8, not JSON (an integer too long for Python's parser
+        included), a member named twice in one object, not an object,
+        missing/wrong ``v``, unknown ``type``, missing or unknown field,
+        wrong type (a boolean is not a number, an integer field must be an
+        integer), NaN/Infinity, an integer outside int64, a string with a lone
+        UTF-16 surrogate or longer than its cap, or an out-of-range value
+        (negative seq/tick, negative omega/gamma0 in a command, bad session
+        id, ...).  The message names the field and echoes at most a short,
+        always encodable part of the offending value.
     """
-    if isinstance(payload, str):
-        text = payload
-    else:
-        try:
-            text = bytes(payload).decode("utf-8")
-        except UnicodeDecodeError as e:
-            raise WireError(f"payload is not UTF-8: {e}", None) from None
+    cap = MAX_PAYLOAD if expected not in (None, StateSnapshot) else MAX_SNAPSHOT_PAYLOAD
+    if len(payload) > cap:
+        raise WireError(f"payload of {len(payload)} bytes is larger than the {cap} bytes allowed", None)
     try:
-        obj = json.loads(text, parse_constant=_reject_constant)
+        text = payload if isinstance(payload, str) else bytes(payload).decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise WireError(f"payload is not UTF-8: {e}", None) from None
+    try:
+        obj = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_members)
     except WireError:
         raise
-    except (json.JSONDecodeError, RecursionError) as e:
+    except (ValueError, RecursionError, MemoryError) as e:  # JSONDecodeError, int too long, ...
         raise WireError(f"payload is not JSON: {e}", None) from None
-    return from_dict(obj, expected)
+    try:
+        msg = from_dict(obj, expected)
+    except WireError:
+        raise
+    except Exception as e:  # noqa: BLE001 - whatever a hostile payload trips: still a WireError
+        raise WireError(f"payload rejected: {type(e).__name__}: {e}", None) from None
+    if cap > MAX_PAYLOAD and not isinstance(msg, StateSnapshot) and len(payload) > MAX_PAYLOAD:
+        raise WireError(f"payload of {len(payload)} bytes is larger than the {MAX_PAYLOAD} bytes allowed", None)
+    return msg

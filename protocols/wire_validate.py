@@ -20,19 +20,57 @@ from typing import Any, Union, get_args, get_origin, get_type_hints
 
 from .wire_messages import MODES, STATES, ActuatorCommand, Event, StateSnapshot, Status, StressSample
 
-__all__ = ["WireError", "validate_session", "validate_id"]
+__all__ = ["WireError", "validate_session", "validate_id", "clip", "safe_text",
+           "MAX_ID", "MAX_STR", "MAX_FREE_STR", "MAX_FREE_ITEMS", "INT_MAX"]
+
+MAX_ID = 128
+"""Longest session / controller id / ``source`` / ``controller`` string (characters)."""
+MAX_STR = 4096
+"""Longest other string field (``message``, ``scene``, ``kind``: see :data:`_STR_CAPS`)."""
+MAX_FREE_STR = 1024
+"""Longest string (value or key) inside a free-form object (``terms``, ``detail``)."""
+MAX_FREE_ITEMS = 256
+"""Most members of one free-form object or array."""
+INT_MAX = 2 ** 63 - 1
+"""Integers on the wire are int64: ``[-2**63, 2**63 - 1]``."""
+_STR_CAPS = {"session": MAX_ID, "source": MAX_ID, "controller": MAX_ID, "kind": 64, "scene": 256,
+             "state": 64, "mode": 64}
+_SURROGATE = re.compile("[\ud800-\udfff]")
+_ECHO = 64  # characters of a hostile value echoed in an error message
+
+
+def safe_text(s: str, cap: int = MAX_STR) -> str:
+    """``s`` made always encodable as UTF-8 (lone surrogates become ``\\udXXX`` text), cut to
+    ``cap`` characters (a cut string ends in ``...``)."""
+    if _SURROGATE.search(s):
+        s = s.encode("utf-8", "backslashreplace").decode("utf-8")
+    return s if len(s) <= cap else s[: max(cap - 3, 0)] + "..."
+
+
+def clip(x: Any, cap: int = _ECHO) -> str:
+    """Short, always encodable ``repr`` of a hostile value for an error message."""
+    if isinstance(x, str) and len(x) > cap:
+        x = x[:cap]
+        return safe_text(repr(x)[:-1] + "...'", cap + 8)
+    try:
+        r = repr(x)
+    except Exception:  # noqa: BLE001 - e.g. an int too long to print
+        r = f"<{type(x).__name__}>"
+    return safe_text(r, cap + 8)
 
 
 class WireError(ValueError):
     """A payload or value does not satisfy the wire contract.
 
     The message names the problem and, where there is one, the field
-    (``field`` attribute, ``None`` otherwise).
+    (``field`` attribute, ``None`` otherwise). Both are cut to a short,
+    always encodable length, so they can be echoed in an event.
     """
 
     def __init__(self, message: str, field: str | None = None) -> None:
+        message = safe_text(str(message), 400)
         super().__init__(message)
-        self.field = field
+        self.field = None if field is None else safe_text(str(field), _ECHO)
 
 
 # ---------------------------------------------------------------------------
@@ -60,12 +98,12 @@ def _validate_chunk(s: Any, what: str) -> str:
         raise WireError(f"{what} must be a string, got {type(s).__name__}", what)
     if not s:
         raise WireError(f"{what} must not be empty", what)
-    if len(s) > 128:
-        raise WireError(f"{what} is longer than 128 characters", what)
-    m = _BAD_CHUNK.search(s)
+    if len(s) > MAX_ID:
+        raise WireError(f"{what} is longer than {MAX_ID} characters", what)
+    m = _BAD_CHUNK.search(s) or _SURROGATE.search(s)
     if m:
         raise WireError(
-            f"{what} {s!r} contains the forbidden character {m.group(0)!r} "
+            f"{what} {clip(s)} contains the forbidden character {m.group(0)!r} "
             "(no '/', '*', '$', '#', '?' or whitespace)",
             what,
         )
@@ -91,32 +129,54 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def _check_json_value(x: Any, where: str, depth: int = 0) -> Any:
+def _check_str(s: str, name: str, cap: int, encoding: bool) -> str:
+    """Decoding: refuse a lone surrogate or a string over ``cap``; encoding: repair and cut."""
+    if encoding:
+        return safe_text(s, cap)
+    if len(s) > cap:
+        raise WireError(f"field {name!r}: string longer than {cap} characters ({len(s)})", name)
+    if _SURROGATE.search(s):
+        raise WireError(f"field {name!r}: string contains a lone UTF-16 surrogate (not Unicode text)", name)
+    return s
+
+
+def _check_int(v: int, name: str) -> int:
+    if not -INT_MAX - 1 <= v <= INT_MAX:
+        raise WireError(f"field {name!r}: integer outside the int64 range", name)
+    return int(v)
+
+
+def _check_json_value(x: Any, where: str, depth: int = 0, encoding: bool = False) -> Any:
     """Validate a free-form JSON value (for dict fields); returns a plain copy."""
     if depth > 16:
         raise WireError(f"field {where!r}: nested too deeply", where)
-    if x is None or isinstance(x, (bool, str)):
+    if x is None or isinstance(x, bool):
         return x
+    if isinstance(x, str):
+        return _check_str(x, where, MAX_FREE_STR, encoding)
     if isinstance(x, _NonFinite):
         raise WireError(f"field {where!r}: non-finite number {x.token} is not allowed", where)
     if isinstance(x, int):
-        return int(x)
+        return _check_int(x, where)
     if isinstance(x, float):
         if not math.isfinite(x):
             raise WireError(f"field {where!r}: non-finite number {x!r}", where)
         return float(x)
+    if isinstance(x, (list, tuple, dict)) and len(x) > MAX_FREE_ITEMS:
+        raise WireError(f"field {where!r}: more than {MAX_FREE_ITEMS} members", where)
     if isinstance(x, (list, tuple)):
-        return [_check_json_value(v, f"{where}[{i}]", depth + 1) for i, v in enumerate(x)]
+        return [_check_json_value(v, f"{where}[{i}]", depth + 1, encoding) for i, v in enumerate(x)]
     if isinstance(x, dict):
         out = {}
         for k, v in x.items():
             if not isinstance(k, str):
-                raise WireError(f"field {where!r}: keys must be strings, got {k!r}", where)
-            out[k] = _check_json_value(v, f"{where}.{k}", depth + 1)
+                raise WireError(f"field {where!r}: keys must be strings, got {clip(k)}", where)
+            k = _check_str(k, where, MAX_FREE_STR, encoding)
+            out[k] = _check_json_value(v, f"{where}.{safe_text(k, 32)}", depth + 1, encoding)
         return out
     # numpy scalars and similar
     if hasattr(x, "item") and callable(x.item):
-        return _check_json_value(x.item(), where, depth)
+        return _check_json_value(x.item(), where, depth, encoding)
     raise WireError(f"field {where!r}: {type(x).__name__} is not a JSON value", where)
 
 
@@ -137,16 +197,19 @@ def _coerce(value: Any, hint: Any, name: str, *, nan_null: bool, encoding: bool)
             value = value.item()  # numpy scalar
         if not _is_number(value):
             raise WireError(f"field {name!r}: expected a number, got {_tname(value)}", name)
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:
+            v = math.inf
         if not math.isfinite(v):
-            raise WireError(f"field {name!r}: non-finite number {value!r}", name)
+            raise WireError(f"field {name!r}: non-finite number {clip(value)}", name)
         return v
     if hint is int:
         if hasattr(value, "item") and not isinstance(value, (int, float, bool)):
             value = value.item()
         if isinstance(value, bool) or not isinstance(value, int):
             raise WireError(f"field {name!r}: expected an integer, got {_tname(value)}", name)
-        return int(value)
+        return _check_int(value, name)
     if hint is bool:
         if hasattr(value, "item") and not isinstance(value, (int, float, bool)):
             value = value.item()
@@ -156,11 +219,11 @@ def _coerce(value: Any, hint: Any, name: str, *, nan_null: bool, encoding: bool)
     if hint is str:
         if not isinstance(value, str):
             raise WireError(f"field {name!r}: expected a string, got {_tname(value)}", name)
-        return value
+        return _check_str(value, name, _STR_CAPS.get(name, MAX_STR), encoding)
     if hint is dict or origin is dict:
         if not isinstance(value, dict):
             raise WireError(f"field {name!r}: expected an object, got {_tname(value)}", name)
-        return _check_json_value(value, name)
+        return _check_json_value(value, name, 0, encoding)
     if origin is list:
         (item,) = get_args(hint)
         if hasattr(value, "tolist") and not isinstance(value, (list, tuple)):
@@ -189,7 +252,7 @@ def _tname(x: Any) -> str:
     if isinstance(x, bool):
         return "boolean"
     if isinstance(x, (int, float)):
-        return f"number {x!r}"
+        return f"number {clip(x)}"
     if isinstance(x, str):
         return "string"
     if isinstance(x, (list, tuple)):
@@ -232,9 +295,9 @@ def _semantic_checks(cls: type, d: dict[str, Any]) -> None:
             )
     elif cls is Status:
         if d["state"] not in STATES:
-            raise WireError(f"field 'state': {d['state']!r} is not one of {STATES}", "state")
+            raise WireError(f"field 'state': {clip(d['state'])} is not one of {STATES}", "state")
         if d["mode"] not in MODES:
-            raise WireError(f"field 'mode': {d['mode']!r} is not one of {MODES}", "mode")
+            raise WireError(f"field 'mode': {clip(d['mode'])} is not one of {MODES}", "mode")
     elif cls is Event:
         if not d["kind"]:
             raise WireError("field 'kind': must not be empty", "kind")

@@ -34,6 +34,7 @@ __all__ = [
     "zenoh_config_json5",
     "free_tcp_port",
     "loopback_endpoint",
+    "zenoh_open_problem",
 ]
 
 DEFAULT_MODE = "peer"
@@ -142,3 +143,22 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
 def loopback_endpoint(port: int | None = None) -> str:
     """``tcp/127.0.0.1:PORT`` (a fresh free port if ``port`` is None)."""
     return f"tcp/127.0.0.1:{free_tcp_port() if port is None else int(port)}"
+
+
+def zenoh_open_problem(exc: BaseException, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> str:
+    """One line saying why ``zenoh.open`` failed: a listen endpoint whose port is already in use
+    is named as such (zenoh's own error says only ``ZError``); else the error's first line."""
+    for ep in listen or ():
+        m = re.fullmatch(r"tcp/(.+):(\d+)", str(ep))
+        if not m or m.group(2) == "0":
+            continue
+        host = m.group(1).strip("[]")
+        fam = socket.AF_INET6 if ":" in host else socket.AF_INET
+        with socket.socket(fam, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, int(m.group(2))))
+            except OSError as e:
+                return f"listen endpoint {ep}: {e.strerror or e} (is another process using the port?)"
+    first = (str(exc).strip().splitlines() or [""])[0][:300]
+    eps = ", ".join([*(f"listen {e}" for e in listen or ()), *(f"connect {e}" for e in connect or ())])
+    return f"{type(exc).__name__}: {first}" + (f"; endpoints: {eps}" if eps else "")

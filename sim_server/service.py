@@ -49,10 +49,10 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 from protocols import wire
-from protocols.zenoh_config import validate_endpoint, zenoh_config_json5
+from protocols.zenoh_config import validate_endpoint, zenoh_config_json5, zenoh_open_problem
 
 from .failsafe import Limits, Supervisor
 from .plant import build_plant
@@ -93,12 +93,60 @@ class ServiceConfig:
             validate_endpoint(ep)
 
 
+INBOX_COMMANDS = 1024
+"""Command payloads waiting in the inbox at most; more are dropped (counted: ``inbox_dropped``)."""
+INBOX_TOKENS = 4096
+"""Liveliness changes waiting in the inbox at most (a token flood); more are dropped (counted)."""
+
+
+class _Inbox:
+    """Bounded FIFO of ``("cmd", bytes)`` and ``("alive", id, bool)`` items from Zenoh threads.
+
+    Commands and liveliness changes share one order (a controller's token is seen before its
+    first command) but have separate caps, so a command flood cannot push out a token change.
+    ``get`` / ``get_nowait`` raise :class:`queue.Empty` like :class:`queue.Queue`.
+    """
+
+    def __init__(self) -> None:
+        import collections
+
+        self._items: collections.deque = collections.deque()
+        self._cond = threading.Condition()
+        self._n = {"cmd": 0, "alive": 0}
+        self._cap = {"cmd": INBOX_COMMANDS, "alive": INBOX_TOKENS}
+        self.dropped = 0
+
+    def put(self, item: tuple) -> None:
+        with self._cond:
+            kind = item[0]
+            if self._n[kind] >= self._cap[kind]:
+                self.dropped += 1
+                return
+            self._n[kind] += 1
+            self._items.append(item)
+            self._cond.notify()
+
+    def get(self, timeout: float | None = None) -> tuple:
+        with self._cond:
+            if not self._items:
+                self._cond.wait(timeout)
+            if not self._items:
+                raise queue.Empty
+            item = self._items.popleft()
+            self._n[item[0]] -= 1
+            return item
+
+    def get_nowait(self) -> tuple:
+        return self.get(0.0)
+
+
 class Bus:
     """The service's Zenoh side: publishers, the command/liveliness inbox, status, token.
 
-    Callbacks run on Zenoh threads; they only put items into :attr:`inbox` (``("cmd", bytes)``
-    or ``("alive", id, bool)``); the main loop handles them. The status queryable replies the
-    latest :class:`~protocols.wire.Status` set with :meth:`set_status`.
+    Callbacks run on Zenoh threads; they only put items into the bounded :attr:`inbox`
+    (``("cmd", bytes)`` or ``("alive", id, bool)``) and never raise; the main loop handles them.
+    The status queryable replies the latest :class:`~protocols.wire.Status` set with
+    :meth:`set_status`.
     """
 
     def __init__(self, session_id: str, conf_json5: str):
@@ -106,10 +154,11 @@ class Bus:
 
         self._z = zenoh
         self.sid = session_id
-        self.inbox: queue.Queue = queue.Queue()
+        self.inbox = _Inbox()
         self._seq: dict[str, int] = {}
         self._status: wire.Status | None = None
         self._lock = threading.Lock()
+        self.callback_errors = 0
         self.session = zenoh.open(zenoh.Config.from_json5(conf_json5))
         block = zenoh.CongestionControl.BLOCK
         enc = zenoh.Encoding(wire.ENCODING)
@@ -120,22 +169,32 @@ class Bus:
         }
         prefix = wire.controller_alive_prefix(session_id) + "/"
         self._subs = [
-            self.session.declare_subscriber(wire.actuator_key(session_id),
-                                            lambda s: self.inbox.put(("cmd", s.payload.to_bytes()))),
+            self.session.declare_subscriber(wire.actuator_key(session_id), self._on_command),
             self.session.liveliness().declare_subscriber(
                 wire.controller_alive_glob(session_id),
-                lambda s: self.inbox.put(("alive", str(s.key_expr)[len(prefix):],
-                                          s.kind == zenoh.SampleKind.PUT)),
+                lambda s: self._guard(lambda: self.inbox.put(("alive", str(s.key_expr)[len(prefix):],
+                                                              s.kind == zenoh.SampleKind.PUT))),
                 history=True),
         ]
         self._queryable = self.session.declare_queryable(wire.status_key(session_id), self._on_query)
         self._token = self.session.liveliness().declare_token(wire.sim_alive_key(session_id))
 
+    def _guard(self, fn: Callable[[], None]) -> None:
+        """Run a callback's work; a failure is counted (``callback_errors``), never raised."""
+        try:
+            fn()
+        except Exception:  # noqa: BLE001 - a Zenoh thread must never see an exception
+            self.callback_errors += 1
+
+    def _on_command(self, sample: Any) -> None:
+        self._guard(lambda: self.inbox.put(("cmd", sample.payload.to_bytes())))
+
     def _on_query(self, query: Any) -> None:
         with self._lock:
             st = self._status
         if st is not None:
-            query.reply(wire.status_key(self.sid), wire.encode(st), encoding=self._z.Encoding(wire.ENCODING))
+            self._guard(lambda: query.reply(wire.status_key(self.sid), wire.encode(st),
+                                            encoding=self._z.Encoding(wire.ENCODING)))
 
     def set_status(self, status: wire.Status) -> None:
         with self._lock:
@@ -174,12 +233,20 @@ class _Run:
     wait_suspended: bool = False  # lockstep: a silent controller timed out; wait again on news
 
     def event(self, kind: str, message: str, **detail: Any) -> None:
+        """Publish one Event. Strings are made encodable and cut by the codec; should a detail
+        value still not encode (e.g. a non-finite number), the event goes out without the detail."""
         key = wire.events_key(self.cfg.session)
         t = self.plant.time if self.plant is not None else 0.0
         msg = wire.Event(self.cfg.session, self.bus.next_seq(key), t, kind, message, detail)
-        self.bus.put(key, wire.encode(msg))
+        try:
+            payload = wire.encode(msg)
+        except wire.WireError as e:
+            payload = wire.encode(wire.Event(self.cfg.session, msg.seq, t, kind, message,
+                                             {"detail_dropped": str(e)}))
+        self.bus.put(key, payload)
         if not self.cfg.quiet and kind not in ("controller_joined",):
-            print(f"sim-server[{self.cfg.session}]: {kind}: {message}", file=sys.stderr, flush=True)
+            text = wire.safe_text(message, 300).encode("ascii", "backslashreplace").decode("ascii")
+            print(f"sim-server[{self.cfg.session}]: {kind}: {text}", file=sys.stderr, flush=True)
 
     def flush_events(self) -> None:
         for kind, message, detail in self.sup.drain_events():
@@ -305,7 +372,12 @@ def main(config: ServiceConfig) -> int:
         return 2
     ctl = scene.control
     conf = zenoh_config_json5(listen=config.listen, connect=config.connect, config_file=config.zenoh_config)
-    bus = Bus(config.session, conf)
+    try:
+        bus = Bus(config.session, conf)
+    except Exception as e:  # noqa: BLE001 - zenoh raises ZError: port in use, bad endpoint, ...
+        print(f"shearloop: error: sim-server: cannot open the Zenoh session "
+              f"({zenoh_open_problem(e, config.listen, config.connect)})", file=sys.stderr)
+        return 2
     p = scene.protocol.params
     omega0 = ctl.initial_omega if ctl.initial_omega is not None else float(p["omega"])
     sup = Supervisor(config.session, Limits.from_control(ctl), omega0, float(p["gamma0"]),
@@ -366,7 +438,9 @@ def main(config: ServiceConfig) -> int:
                   + (" (interrupted)" if rc else ""), ticks=run.tick, strain=run.plant.strain_xy,
                   wall_s=wall, rtf=run.plant.strain_xy / ctl.physical_rate / max(wall, 1e-9),
                   commands_applied=sup.commands_applied, commands_rejected=sup.commands_rejected,
-                  failsafe_events=sup.failsafe_events, interrupted=bool(rc))
+                  failsafe_events=sup.failsafe_events, interrupted=bool(rc),
+                  rejections_suppressed=sup.rejections_suppressed, inbox_dropped=bus.inbox.dropped,
+                  tokens_ignored=sup.tokens_ignored, callback_errors=bus.callback_errors)
         time.sleep(config.linger_s)  # let the last messages and status queries through
     except KeyboardInterrupt:
         rc = 130

@@ -24,7 +24,10 @@ def _cmd(tick: int, omega: float, session: str = SID, **kw) -> bytes:
 def _sup(**kw) -> Supervisor:
     lim = Limits(omega_min=0.0, omega_max=10.0, max_step=1.0, failsafe=kw.pop("failsafe", "hold"),
                  safe_omega=kw.pop("safe_omega", 0.0), command_timeout_s=1.0)
-    return Supervisor(SID, lim, kw.pop("omega", 2.0), 0.01, lockstep=kw.pop("lockstep", True), now=0.0)
+    sup = Supervisor(SID, lim, kw.pop("omega", 2.0), 0.01, lockstep=kw.pop("lockstep", True), now=0.0)
+    sup.on_liveliness("t", True, 0.0)  # the source of _cmd is an announced controller
+    sup.drain_events()
+    return sup
 
 
 def _reasons(sup: Supervisor) -> list[str]:
@@ -57,22 +60,60 @@ def test_supervisor_rejects_bad_commands(payload, reason):
 
 def test_supervisor_below_min():
     sup = Supervisor(SID, Limits(omega_min=1.0, omega_max=5.0, max_step=5.0), 2.0, 0.01, lockstep=True)
+    sup.on_liveliness("t", True, 0.0)
     sup.on_payload(_cmd(1, 0.5), 1, 0.0)
     assert _reasons(sup) == ["below_min"]
 
 
 def test_supervisor_failsafe_ramp_and_recovery():
     sup = _sup(failsafe="ramp", safe_omega=0.0, omega=2.5)
-    sup.on_liveliness("a", True, 0.0)
-    sup.on_liveliness("a", False, 0.1)
+    sup.on_liveliness("t", False, 0.1)
     kinds = [k for k, _, _ in sup.drain_events()]
-    assert kinds == ["controller_joined", "controller_left", "failsafe_entered"]
+    assert kinds == ["controller_left", "failsafe_entered"]
     assert [sup.begin_tick(t)[0] for t in range(4)] == [1.5, 0.5, 0.0, 0.0]
     sup.on_liveliness("b", True, 0.2)
     sup.on_payload(_cmd(4, 1.0, source="b"), 4, 0.3)
     assert sup.begin_tick(4) == (1.0, None)
     assert "failsafe_cleared" in [k for k, _, _ in sup.drain_events()]
     assert sup.failsafe_events == 1 and not sup.failsafe
+
+
+def test_supervisor_control_authority_and_takeover():
+    sup = _sup()
+    assert sup.on_payload(_cmd(3, 2.5, source="intruder"), 3, 0.1) is None  # no token: never applied
+    assert _reasons(sup) == ["not_controller"] and sup.rejected_tick == -1  # no lockstep grace either
+    assert sup.on_payload(_cmd(3, 2.5), 3, 0.1) is not None
+    assert [(k, d["reason"]) for k, _, d in sup.drain_events()] == [("control_taken", "free")]
+    sup.on_liveliness("new", True, 0.2)  # a newcomer takes over (always an event) ...
+    assert sup.on_payload(_cmd(4, 2.0, source="new"), 4, 0.3) is not None
+    ev = [d for k, _, d in sup.drain_events() if k == "control_taken"]
+    assert ev == [{"controller": "new", "previous": "t", "reason": "newcomer", "tick": 4}]
+    assert sup.pending and all(c.source == "new" for c in sup.pending)  # the old holder's command dropped
+    sup.on_payload(_cmd(4, 3.0), 4, 0.4)  # ... and the older controller cannot take it back
+    assert _reasons(sup) == ["not_controller"]
+    assert sup.begin_tick(4) == (2.0, None)
+    sup.on_liveliness("new", False, 0.5)  # the holder goes: control is free again
+    assert sup.on_payload(_cmd(5, 2.5), 5, 0.6) is not None
+    assert [d["reason"] for k, _, d in sup.drain_events() if k == "control_taken"] == ["holder_gone"]
+    sup.on_liveliness("bad/id", True, 0.7)  # not one key chunk: ignored, counted
+    assert "bad/id" not in sup.controllers and sup.tokens_ignored == 1
+
+
+def test_supervisor_bounds_its_pending_commands_and_rejection_events():
+    sup = _sup()
+    assert sup.on_payload(_cmd(3 + 3, 2.0), 3, 0.1) is not None  # 3 ahead: kept
+    assert sup.on_payload(_cmd(3 + 4, 2.0), 3, 0.1) is None
+    assert _reasons(sup) == ["too_far_ahead"]
+    for k in range(10):
+        sup.on_payload(_cmd(3, 2.0, seq=k), 3, 0.1)
+    assert len(sup.pending) == 4 and _reasons(sup) == ["queue_full"] * 7
+    for k in range(200):  # a flood at one instant: 50 events, the rest counted
+        sup.on_payload(b"x", 3, 1.0)
+    evs = [d for k, _, d in sup.drain_events() if k == "command_rejected"]
+    assert len(evs) < 60 and sup.rejections_suppressed > 140 and sup.commands_rejected == 208
+    sup.on_payload(b"x", 3, 3.0)  # later: the next event says how many were suppressed
+    (last,) = [d for k, _, d in sup.drain_events() if k == "command_rejected"]
+    assert last["suppressed"] == sup.rejections_suppressed
 
 
 def test_supervisor_command_timeout_holds():
@@ -100,10 +141,11 @@ def test_bad_commands_are_rejected_and_the_run_goes_on(tmp_path):
         lst.wait_for(lambda l: "finished" in l.kinds(), 30, "finished event")
         assert srv.wait(10) == 0, log_of(srv)
         reasons = {e.detail["reason"] for e in lst.events if e.kind == "command_rejected"}
-        assert {"malformed", "above_max", "step_too_large", "stale", "wrong_session"} <= reasons
+        assert {"malformed", "above_max", "step_too_large", "stale", "wrong_session", "not_controller",
+                "too_far_ahead"} <= reasons
         messages = " ".join(e.message for e in lst.events if e.kind == "command_rejected")
         for fragment in ("not JSON", "NaN", "boolean", "must be >= 0", "unknown field", "version",
-                         "missing field 'tick'"):
+                         "missing field 'tick'", "duplicate member 'omega'"):
             assert fragment in messages
         assert [s.tick for s in lst.samples] == list(range(30))  # every tick, in order
         fin = next(e for e in lst.events if e.kind == "finished")

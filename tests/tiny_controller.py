@@ -9,7 +9,8 @@ with a command for tick k + 1:
 * ``--law fixed``: always ``--omega``;
 * ``--law echo``: repeats the sample's omega (latency measurements).
 
-``--bad`` sends, before each valid command, one bad command of each kind in turn. Run with
+``--bad`` sends, before each valid command, one bad command of each kind in turn (under its own
+id, as a buggy controller would; ``foreign`` under an id with no liveliness token). Run with
 ``python tests/tiny_controller.py --session S --connect tcp/127.0.0.1:PORT``; it exits when the
 server's ``finished`` event arrives or after ``--max-s`` seconds.
 """
@@ -29,12 +30,18 @@ from protocols import wire  # noqa: E402
 from protocols.zenoh_config import zenoh_config_json5  # noqa: E402
 
 BAD_KINDS = ("not_json", "nan", "bool", "negative", "above_max", "step", "stale", "unknown_field", "version",
-             "session", "missing")
+             "session", "missing", "foreign", "far", "duplicate")
 
 
-def bad_payload(kind: str, session: str, tick: int, omega: float) -> bytes:
+def bad_payload(kind: str, session: str, tick: int, omega: float, source: str = "bad") -> bytes:
     base = {"v": 1, "type": "ActuatorCommand", "session": session, "seq": 0, "tick": tick,
-            "omega": omega, "gamma0": None, "source": "bad"}
+            "omega": omega, "gamma0": None, "source": source}
+    if kind == "foreign":
+        return json.dumps({**base, "source": "not-a-controller"}).encode()
+    if kind == "far":
+        return json.dumps({**base, "tick": tick + 1000}).encode()
+    if kind == "duplicate":  # a member named twice ("last wins" would apply omega + 0.5)
+        return json.dumps(base).replace('"omega"', f'"omega": {omega + 0.5}, "omega"', 1).encode()
     if kind == "not_json":
         return b"{not json"
     if kind == "nan":
@@ -98,7 +105,7 @@ def main(argv=None) -> int:
         if a.bad:
             kind = BAD_KINDS[state["bad"] % len(BAD_KINDS)]
             state["bad"] += 1
-            cmd_pub.put(bad_payload(kind, a.session, msg.tick + 1, msg.omega))
+            cmd_pub.put(bad_payload(kind, a.session, msg.tick + 1, msg.omega, a.id))
         cmd = wire.ActuatorCommand(a.session, state["seq"], msg.tick + 1, om, None, a.id)
         state["seq"] += 1
         cmd_pub.put(wire.encode(cmd))

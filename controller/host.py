@@ -241,16 +241,15 @@ class ControllerHost:
         """Open Zenoh, serve until stopped; returns the exit status."""
         import zenoh
 
-        from protocols.zenoh_config import zenoh_config_json5
+        from protocols.zenoh_config import open_session, zenoh_config_json5
 
         # Without a listen endpoint a peer is reachable only by the peers it connects to: another
         # controller (hand-over), a recorder or a viewer bridge connected to the same sim server
         # would never see this host's token, commands or telemetry. So listen on an ephemeral
         # loopback port by default; gossip scouting tells the other peers about it.
         listen = self.cfg.listen or (() if self.cfg.zenoh_config else ("tcp/127.0.0.1:0",))
-        conf = zenoh.Config.from_json5(zenoh_config_json5(connect=self.cfg.connect, listen=listen,
-                                                          config_file=self.cfg.zenoh_config))
-        session = zenoh.open(conf)
+        session = open_session(zenoh_config_json5(connect=self.cfg.connect, listen=listen,
+                                                  config_file=self.cfg.zenoh_config), listen, self.cfg.connect)
         decls: list[Any] = []
         token = None
         try:

@@ -35,6 +35,8 @@ __all__ = [
     "free_tcp_port",
     "loopback_endpoint",
     "zenoh_open_problem",
+    "ZenohOpenError",
+    "open_session",
 ]
 
 DEFAULT_MODE = "peer"
@@ -162,3 +164,17 @@ def zenoh_open_problem(exc: BaseException, listen: Iterable[str] = (), connect: 
     first = (str(exc).strip().splitlines() or [""])[0][:300]
     eps = ", ".join([*(f"listen {e}" for e in listen or ()), *(f"connect {e}" for e in connect or ())])
     return f"{type(exc).__name__}: {first}" + (f"; endpoints: {eps}" if eps else "")
+
+
+class ZenohOpenError(ValueError):
+    """``zenoh.open`` failed; the message is :func:`zenoh_open_problem`'s line (exit status 2)."""
+
+
+def open_session(conf_json5: str, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> Any:
+    """``zenoh.open`` of a JSON5 config; a failure (port in use, ...) raises :class:`ZenohOpenError`."""
+    import zenoh
+
+    try:
+        return zenoh.open(zenoh.Config.from_json5(conf_json5))
+    except Exception as e:  # noqa: BLE001 - zenoh raises ZError
+        raise ZenohOpenError(f"cannot open the Zenoh session ({zenoh_open_problem(e, listen, connect)})") from None

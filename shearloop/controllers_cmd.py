@@ -105,7 +105,7 @@ def parse_params(items: Sequence[str] | None, json_file: str | None = None) -> d
 
 
 def run_command(name: str, body: Callable[[], int], stream: TextIO | None = None) -> int:
-    """Run ``body()``; expected problems become one line ``shearloop NAME: error: ...`` and status 2.
+    """Run ``body()``; expected problems become one line ``shearloop: error: NAME: ...`` and status 2.
 
     ``KeyboardInterrupt`` gives 130; anything else is re-raised when ``SHEARLOOP_TRACEBACK`` is set,
     else reported as an internal error with status 1.
@@ -120,12 +120,12 @@ def run_command(name: str, body: Callable[[], int], stream: TextIO | None = None
         if os.environ.get("SHEARLOOP_TRACEBACK"):
             raise
         msg = " ".join(str(exc).split()) or type(exc).__name__
-        print(f"shearloop {name}: error: {msg}", file=err)
+        print(f"shearloop: error: {name}: {msg}", file=err)
         return 2
     except Exception as exc:  # noqa: BLE001 - last resort: one line
         if os.environ.get("SHEARLOOP_TRACEBACK"):
             raise
-        print(f"shearloop {name}: internal error: {type(exc).__name__}: {exc} "
+        print(f"shearloop: error: {name}: internal error: {type(exc).__name__}: {exc} "
               "(set SHEARLOOP_TRACEBACK=1 for details)", file=err)
         return 1
 

@@ -116,12 +116,13 @@ def _peek(payload: bytes) -> tuple[str | None, float | None]:
     """(message type, simulation time) of a payload, (None, None) if it is not a wire object."""
     try:
         obj = json.loads(payload)
-    except (ValueError, UnicodeDecodeError):
+        if not isinstance(obj, dict) or obj.get("v") != wire.SCHEMA_VERSION \
+                or not isinstance(obj.get("type"), str) or obj["type"] not in wire.MESSAGES:
+            return None, None
+        t = obj.get("time")
+        return obj["type"], (float(t) if isinstance(t, (int, float)) and not isinstance(t, bool) else None)
+    except Exception:  # noqa: BLE001 - hostile bytes (deep nesting, long integers, ...): not a wire object
         return None, None
-    if not isinstance(obj, dict) or obj.get("v") != wire.SCHEMA_VERSION or obj.get("type") not in wire.MESSAGES:
-        return None, None
-    t = obj.get("time")
-    return obj["type"], (float(t) if isinstance(t, (int, float)) and not isinstance(t, bool) else None)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -149,6 +150,12 @@ class _FlushingStream:
         self._f.close()
 
 
+MAX_CHANNELS = 1024
+"""Distinct (key, encoding, type) channels one recording holds; samples on further ones are dropped
+and counted (``Recorder.dropped``): a peer flooding random keys cannot grow the file's index
+without bound."""
+
+
 class Recorder:
     """Thread-safe MCAP writer of Zenoh samples (see the module docstring).
 
@@ -170,6 +177,7 @@ class Recorder:
         self._lock = threading.Lock()
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple, int] = {}
+        self.dropped = 0  # samples on keys beyond MAX_CHANNELS (a key flood), not recorded
         self._seq = 0
         self._dirty = False
         self._closed = False
@@ -213,7 +221,11 @@ class Recorder:
         with self._lock:
             if self._closed:
                 return
-            cid = self._channel(str(key), str(encoding), mtype)
+            ck = (str(key), str(encoding), mtype)
+            if ck not in self._channels and len(self._channels) >= MAX_CHANNELS:
+                self.dropped += 1
+                return
+            cid = self._channel(*ck)
             self._w.add_message(cid, log_time=log_time, data=bytes(payload), publish_time=publish,
                                 sequence=self._seq & 0xFFFFFFFF)
             self._seq += 1
@@ -323,6 +335,10 @@ def iter_recording(path: str | Path, state: Recording | None = None) -> Iterator
             # the closing magic after the footer is missing or wrong: the data is all there
             st.truncated_reason = "bad closing magic"
         except (EndOfFile, struct.error):
+            if _ends_with_magic(f, size):
+                raise RecordingError(f"{p}: corrupt MCAP: a record near byte {f.tell()} runs past the end "
+                                     "although the file ends with the closing magic (damaged, not truncated)"
+                                     ) from None
             st.complete = False
             st.truncated_reason = "file ends inside a record (recorder killed?)"
         except RecordingError:
@@ -331,9 +347,27 @@ def iter_recording(path: str | Path, state: Recording | None = None) -> Iterator
             raise RecordingError(f"{p}: corrupt MCAP ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
                                  ) from None
         if not st.complete and not st.truncated_reason:
+            if _ends_with_magic(f, size):
+                raise RecordingError(f"{p}: corrupt MCAP: no footer record although the file ends with the "
+                                     "closing magic (damaged, not truncated)")
             st.truncated_reason = "no footer (recorder killed?)"
     finally:
         f.close()
+
+
+_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _ends_with_magic(f: Any, size: int) -> bool:
+    """Whether the file's last bytes are the MCAP closing magic (its writer finished it)."""
+    if size < 2 * len(_MAGIC):
+        return False
+    pos = f.tell()
+    try:
+        f.seek(size - len(_MAGIC))
+        return f.read(len(_MAGIC)) == _MAGIC
+    finally:
+        f.seek(pos)
 
 
 def read_recording(path: str | Path) -> Recording:
@@ -362,32 +396,47 @@ def record(session: str, out: str | Path, *, connect: Sequence[str] = (), listen
     stop = stop or threading.Event()
     finished_at: list[float] = []
     events_key = wire.events_key(session)
+    from protocols.zenoh_config import open_session
+
     rec = Recorder(out, session, chunk_size=chunk_size, flush_s=flush_s)
-    z = zenoh.open(zenoh.Config.from_json5(zenoh_config_json5(connect=connect, listen=listen,
-                                                              config_file=zenoh_config)))
+    try:
+        z = open_session(zenoh_config_json5(connect=connect, listen=listen, config_file=zenoh_config),
+                         listen, connect)
+    except Exception:
+        rec.close()
+        Path(out).unlink(missing_ok=True)  # nothing recorded: leave no empty file behind
+        raise
     try:
         def on_sample(s) -> None:
-            if s.kind != zenoh.SampleKind.PUT:
-                return
-            k = str(s.key_expr)
-            payload = s.payload.to_bytes()
-            rec.write(k, payload, str(s.encoding))
-            if until_finished and k == events_key and b'"finished"' in payload:
-                try:
-                    if wire.decode(payload, wire.Event).kind == "finished":
-                        finished_at.append(time.monotonic())
-                except wire.WireError:
-                    pass
+            try:
+                if s.kind != zenoh.SampleKind.PUT:
+                    return
+                k = str(s.key_expr)
+                payload = s.payload.to_bytes()
+                rec.write(k, payload, str(s.encoding))
+                if until_finished and not finished_at and k == events_key and b'"finished"' in payload:
+                    try:
+                        if wire.decode(payload, wire.Event).kind == "finished":
+                            finished_at.append(time.monotonic())
+                    except wire.WireError:
+                        pass
+            except Exception:  # noqa: BLE001 - never raise into a Zenoh thread; counted
+                rec.dropped += 1
 
         sub = z.declare_subscriber(wire.session_glob(session), on_sample)
         if ready is not None:
             ready()
         t0 = time.monotonic()
+        confirmed = False
         while not stop.is_set():
             now = time.monotonic()
             if duration_s is not None and now - t0 >= duration_s:
                 break
-            if finished_at and now - finished_at[0] >= linger_s:
+            if finished_at and not confirmed:
+                confirmed = _finished_confirmed(z, session)
+                if not confirmed:
+                    finished_at.clear()  # a forged 'finished': the server's status says it still runs
+            elif finished_at and now - finished_at[0] >= linger_s:
                 break
             stop.wait(0.05)
         sub.undeclare()
@@ -397,6 +446,23 @@ def record(session: str, out: str | Path, *, connect: Sequence[str] = (), listen
         finally:
             rec.close()
     return rec.count
+
+
+def _finished_confirmed(z: Any, session: str, timeout_s: float = 1.0) -> bool:
+    """A ``finished`` event is believed unless a server's status reply says the run goes on."""
+    try:
+        for reply in z.get(wire.status_key(session), timeout=timeout_s):
+            if reply.ok is None:
+                continue
+            try:
+                st = wire.decode(reply.ok.payload.to_bytes(), wire.Status)
+            except wire.WireError:
+                continue
+            if st.state not in ("finished", "error"):
+                return False
+    except Exception:  # noqa: BLE001 - no server to ask
+        pass
+    return True
 
 
 def start_recorder_process(session: str, out_path: str | Path, connect_endpoints: Sequence[str], *,

@@ -115,7 +115,7 @@ def rewrite_session(m: RecordedMessage, old: str, new: str) -> tuple[str, bytes]
             if isinstance(obj, dict) and obj.get("session") == old:
                 obj["session"] = new
                 payload = json.dumps(obj, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode()
-        except ValueError:
+        except Exception:  # noqa: BLE001 - hostile bytes (deep nesting, long integers, surrogates): as recorded
             pass
     return key, payload
 
@@ -130,8 +130,9 @@ def publish(msgs: list[RecordedMessage], *, rate: float | None = 1.0, loop: bool
     from protocols.zenoh_config import zenoh_config_json5
 
     stop = stop or threading.Event()
-    z = zenoh.open(zenoh.Config.from_json5(zenoh_config_json5(connect=connect, listen=listen,
-                                                              config_file=zenoh_config)))
+    from protocols.zenoh_config import open_session
+
+    z = open_session(zenoh_config_json5(connect=connect, listen=listen, config_file=zenoh_config), listen, connect)
     sent = 0
     try:
         items = []
@@ -140,10 +141,17 @@ def publish(msgs: list[RecordedMessage], *, rate: float | None = 1.0, loop: bool
                 else (m.key, m.payload)
             items.append((key, payload, m.encoding, m.log_time))
         pubs: dict[tuple[str, str], Any] = {}
+        bad: set[tuple[str, str]] = set()
         for key, _, enc, _ in items:
-            if (key, enc) not in pubs:
-                pubs[(key, enc)] = z.declare_publisher(key, encoding=zenoh.Encoding(enc),
-                                                       congestion_control=zenoh.CongestionControl.BLOCK)
+            if (key, enc) not in pubs and (key, enc) not in bad:
+                try:
+                    pubs[(key, enc)] = z.declare_publisher(key, encoding=zenoh.Encoding(enc),
+                                                           congestion_control=zenoh.CongestionControl.BLOCK)
+                except Exception:  # noqa: BLE001 - a crafted file's key zenoh refuses: skipped, said once
+                    bad.add((key, enc))
+                    print(f"shearloop: warning: replay: skipping messages on key {wire.safe_text(key, 80)!r} "
+                          "(not a valid Zenoh key expression)", file=sys.stderr)
+        items = [it for it in items if (it[0], it[2]) in pubs]
         deadline = time.monotonic() + wait_s
         while pubs and time.monotonic() < deadline and not stop.is_set():
             if any(p.matching_status.matching for p in pubs.values()):
@@ -187,9 +195,11 @@ def to_rrd(msgs: Iterable[RecordedMessage], out: str | Path, recording_id: str |
             continue
         try:
             msg = wire.decode(m.payload)
-        except wire.WireError:
+            logged = log_message(rec, msg)
+        except Exception:  # noqa: BLE001 - a payload that does not decode or log is skipped, counted
+            counts["skipped"] = counts.get("skipped", 0) + 1
             continue
-        if log_message(rec, msg):
+        if logged:
             counts[msg.TYPE] = counts.get(msg.TYPE, 0) + 1
     rec.flush()
     rec.disconnect()

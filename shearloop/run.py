@@ -229,7 +229,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     sets = list(args.overrides)
     if args.setpoint is not None:
         if not (math.isfinite(args.setpoint) and args.setpoint > 0):
-            print("shearloop run: error: --setpoint must be > 0", file=sys.stderr)
+            print("shearloop: error: run: --setpoint must be > 0", file=sys.stderr)
             return 2
         sets.append(f"control.setpoint_schedule=[[0.0, {args.setpoint!r}]]")
     try:
@@ -237,7 +237,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if scene.control is None:
             raise SceneError(f"scene '{scene.name}' has no [control] table")
     except SceneError as e:
-        print(f"shearloop run: error: {e}", file=sys.stderr)
+        print(f"shearloop: error: run: {e}", file=sys.stderr)
         return 2
     duration = args.duration if args.duration is not None else scene.run.strain
     total = max(1, int(round(duration / scene.control.interval)))
@@ -315,8 +315,8 @@ def _wait(cond, timeout: float, stop: threading.Event, procs, what: str) -> int:
             return 130
         dead = [p for p in procs if p.poll() is not None]
         if dead or time.monotonic() > deadline:
-            print(f"shearloop run: error: timed out waiting for {what}" if not dead else
-                  f"shearloop run: error: a child exited ({dead[0].returncode}) while waiting for {what}",
+            print(f"shearloop: error: run: timed out waiting for {what}" if not dead else
+                  f"shearloop: error: run: a child exited ({dead[0].returncode}) while waiting for {what}",
                   file=sys.stderr)
             return 1
         time.sleep(0.2)
@@ -347,7 +347,7 @@ def _follow(watch: _Watch, procs, total: int, args, stop: threading.Event) -> in
         if n != last_n:
             last_n, last_t = n, now
         elif now - last_t > args.stall_timeout:
-            print(f"\nshearloop run: error: no sample for {args.stall_timeout} s", file=sys.stderr)
+            print(f"\nshearloop: error: run: no sample for {args.stall_timeout} s", file=sys.stderr)
             return 1
 
 

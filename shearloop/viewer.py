@@ -218,6 +218,10 @@ class LatestSlot:
             return item
 
 
+QUEUE_CAP = 4096
+"""Messages waiting for the viewer's worker at most; more are dropped (counted in ``bad``)."""
+
+
 class ViewerBridge:
     """Subscribe to a session and log into ``rec`` from a worker thread (see module docstring)."""
 
@@ -243,21 +247,27 @@ class ViewerBridge:
         self._worker.start()
         self._sub = self.z.declare_subscriber(wire.session_glob(session), self._on_sample)
 
-    def _on_sample(self, s) -> None:  # Zenoh thread: never block
-        k = str(s.key_expr)
-        b = s.payload.to_bytes()
-        if k == self._snap_key:
-            self.snap.put(b)
-        else:
-            self.q.put(b)
+    def _on_sample(self, s) -> None:  # Zenoh thread: never block, never raise
+        try:
+            k = str(s.key_expr)
+            b = s.payload.to_bytes()
+            if k == self._snap_key:
+                self.snap.put(b)
+            elif self.q.qsize() < QUEUE_CAP:
+                self.q.put(b)
+            else:
+                self.bad += 1  # a flood: dropped, counted
+        except Exception:  # noqa: BLE001
+            self.bad += 1
 
     def _log_payload(self, b: bytes) -> None:
         try:
             msg = wire.decode(b)
-        except wire.WireError:
+            logged = log_message(self.rec, msg)
+        except Exception:  # noqa: BLE001 - undecodable or unloggable: counted, the bridge goes on
             self.bad += 1
             return
-        if log_message(self.rec, msg):
+        if logged:
             self.logged[msg.TYPE] += 1
         if isinstance(msg, wire.Event) and msg.kind == "finished":
             self.finished.set()

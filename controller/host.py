@@ -20,7 +20,8 @@ newcomer declares its token, then waits (``takeover_timeout_s``) until each incu
 yielded. An incumbent that sees a *new* token appear after its own stops commanding, announces
 it with a telemetry message whose ``terms`` carry ``handover = "yielded"`` (and its last
 ``filtered`` measurement), keeps its token until the newcomer's first command appears (so the
-server always sees a live controller: no fail-safe), then undeclares it and exits with status 0.
+server always sees a live controller: no fail-safe), then undeclares it and exits with status 0;
+if the newcomer never commands within ``2 * takeover_timeout_s + 1`` s, it resumes control.
 The newcomer answers only samples newer than the last command any other controller sent,
 starting from that command's omega (and the incumbent's filtered measurement), so the actuator
 sees no jump and the server never gets two commands for one tick in the normal case (if the
@@ -30,15 +31,16 @@ next to newcomers. Inside one process :meth:`ControllerHost.swap` exchanges the 
 boundary through ``state()`` / ``load_state()``.
 
 Trust (every byte from the network is hostile until validated): the host learns the current
-tick and the session's end only from the server. A sample more than :data:`SAMPLE_AHEAD` ticks
+tick and the session's end only from the server. A sample more than :data:`SAMPLE_AHEAD` tick
 after the last one it trusts is answered only if the server's ``sim/status`` reply confirms that
-tick (queried at most every :data:`STATUS_RECHECK_S`); a ``finished`` event ends the host only if
+tick (queried at most every :data:`STATUS_RECHECK_S`; without any reply, up to
+:data:`UNCHECKED_AHEAD` ticks ahead); a ``finished`` event ends the host only if
 the server's status says ``finished`` / ``error`` (or no server answers any more); the limits of
 a ``started`` event are adopted only if they are finite, ordered and positive. Commands and
 telemetry of other peers count for the hand-over only when their sender holds a controller
 liveliness token, and a command only for a tick at most :data:`FOREIGN_AHEAD` after the last
-trusted sample. Every callback only queues (bounded per kind: :data:`QUEUE_CAP`, the rest are
-dropped and counted), and any failure while handling a message is counted and logged, never
+trusted sample. Every callback only queues (bounded per kind: :data:`QUEUE_CAP`, and in bytes:
+:data:`QUEUE_BYTES`; the rest are dropped and counted), and any failure while handling a message is counted and logged, never
 raised.
 
 Peers can vanish: the status query and the hand-over wait have timeouts; if the server stops
@@ -65,17 +67,21 @@ from . import registry
 from .plugin import Actuation, ControllerPlugin, Measurement
 
 __all__ = ["HostConfig", "ControllerHost", "run_host", "measurement_from_sample", "SAMPLE_AHEAD",
-           "FOREIGN_AHEAD", "QUEUE_CAP", "STATUS_RECHECK_S"]
+           "UNCHECKED_AHEAD", "FOREIGN_AHEAD", "QUEUE_CAP", "QUEUE_BYTES", "STATUS_RECHECK_S"]
 
-SAMPLE_AHEAD = 3
+SAMPLE_AHEAD = 1
 """Ticks a sample may lie after the last trusted one before the server's status must confirm it."""
+UNCHECKED_AHEAD = 10
+"""When no status reply can be had, a sample may still lie this many ticks ahead."""
 FOREIGN_AHEAD = 2
 """Another controller's command counts for the hand-over only up to this many ticks after the last
 trusted sample (a stray far-future command cannot silence this host)."""
 QUEUE_CAP = {"stress": 256, "event": 256, "command": 256, "telemetry": 256, "alive": 1024, "gone": 1024,
              "wake": 64}
 """Messages of each kind waiting to be handled at most; more are dropped (``dropped`` counts them)."""
-STATUS_RECHECK_S = 0.5
+QUEUE_BYTES = 8 * 1024 * 1024
+"""Payload bytes waiting to be handled at most (all kinds together)."""
+STATUS_RECHECK_S = 0.1
 """Least time between two status queries made to check a sample or an event."""
 
 
@@ -171,6 +177,7 @@ class ControllerHost:
         self._q: queue.Queue[tuple[str, Any]] = queue.Queue()
         self._qn = {k: 0 for k in QUEUE_CAP}
         self._qlock = threading.Lock()
+        self._qbytes = 0
         self.dropped = 0                    # messages dropped because their queue was full
         self.handle_errors = 0              # messages whose handling failed (counted, logged)
         self.untrusted = 0                  # samples / events / commands not believed (see Trust)
@@ -223,17 +230,20 @@ class ControllerHost:
 
     def _enqueue(self, kind: str, data: Any) -> None:
         """From any thread (Zenoh callbacks): queue one item unless its kind's queue is full."""
+        size = len(data) if isinstance(data, (bytes, str)) else 0
         with self._qlock:
-            if self._qn[kind] >= QUEUE_CAP[kind]:
+            if self._qn[kind] >= QUEUE_CAP[kind] or self._qbytes + size > QUEUE_BYTES:
                 self.dropped += 1
                 return
             self._qn[kind] += 1
+            self._qbytes += size
         self._q.put((kind, data))
 
     def _get(self, timeout: float) -> tuple[str, Any]:
         kind, data = self._q.get(timeout=timeout)
         with self._qlock:
             self._qn[kind] -= 1
+            self._qbytes -= len(data) if isinstance(data, (bytes, str)) else 0
         return kind, data
 
     # -- the loop --------------------------------------------------------------------------
@@ -355,8 +365,8 @@ class ControllerHost:
         st = self._last_status
         if time.monotonic() - self._status_t >= STATUS_RECHECK_S:
             st = self._status(self._zsession)
-        if st is None:
-            return self._tick_ref is None  # no server to check against: believe the first sample
+        if st is None:  # no server to check against: believe the first sample, and small jumps
+            return self._tick_ref is None or sample.tick <= ref + UNCHECKED_AHEAD
         return sample.tick <= st.tick - 1 + SAMPLE_AHEAD
 
     def _finished_confirmed(self) -> bool:
@@ -410,7 +420,9 @@ class ControllerHost:
                 warned = False
             self._handle(kind, data, serving=True)
             if self._yielding is not None and time.monotonic() - self._yield_t0 > 2 * self.cfg.takeover_timeout_s + 1:
-                self.stop(f"yielded to newcomer {self._yielding!r} (it never commanded)", 0)
+                # a token that never commands (a stale or hostile peer) must not end the session's control
+                self._log(f"newcomer {self._yielding!r} never commanded; resuming control")
+                self._yielding = None
 
     # -- message handling ------------------------------------------------------------------
     def _handle(self, kind: str, data: Any, serving: bool) -> None:
@@ -423,9 +435,18 @@ class ControllerHost:
                 self._log(f"{kind} message dropped: {type(exc).__name__}: {wire.safe_text(str(exc), 200)}")
 
     def _dispatch(self, kind: str, data: Any, serving: bool) -> None:
+        if kind in ("alive", "gone"):
+            try:
+                wire.validate_id(data)
+            except wire.WireError:
+                self.untrusted += 1  # not one key chunk: not a controller id
+                return
         if kind == "alive":
             if data != self.id:
                 new = data not in self._others
+                if new and len(self._others) >= 256:
+                    self.untrusted += 1  # a token flood: further ids are not tracked
+                    return
                 self._others.add(data)
                 if new and serving and self.cfg.yield_to_newcomer and data not in self._others_at_start \
                         and self._yielding is None:
@@ -479,7 +500,8 @@ class ControllerHost:
                 sample = wire.decode(data, wire.StressSample)
             except wire.WireError as exc:
                 self.bad_samples += 1
-                self._log(f"bad stress sample ignored: {exc}")
+                if self.bad_samples <= 5 or self.bad_samples % 1000 == 0:
+                    self._log(f"bad stress sample ignored ({self.bad_samples} so far): {exc}")
                 return
             if sample.session != self.cfg.session:
                 return

@@ -97,6 +97,8 @@ INBOX_COMMANDS = 1024
 """Command payloads waiting in the inbox at most; more are dropped (counted: ``inbox_dropped``)."""
 INBOX_TOKENS = 4096
 """Liveliness changes waiting in the inbox at most (a token flood); more are dropped (counted)."""
+INBOX_BYTES = 8 * 1024 * 1024
+"""Command payload bytes waiting in the inbox at most; more are dropped (counted)."""
 
 
 class _Inbox:
@@ -114,15 +116,18 @@ class _Inbox:
         self._cond = threading.Condition()
         self._n = {"cmd": 0, "alive": 0}
         self._cap = {"cmd": INBOX_COMMANDS, "alive": INBOX_TOKENS}
+        self._bytes = 0
         self.dropped = 0
 
     def put(self, item: tuple) -> None:
         with self._cond:
             kind = item[0]
-            if self._n[kind] >= self._cap[kind]:
+            size = len(item[1]) if kind == "cmd" else 0
+            if self._n[kind] >= self._cap[kind] or self._bytes + size > INBOX_BYTES:
                 self.dropped += 1
                 return
             self._n[kind] += 1
+            self._bytes += size
             self._items.append(item)
             self._cond.notify()
 
@@ -134,6 +139,7 @@ class _Inbox:
                 raise queue.Empty
             item = self._items.popleft()
             self._n[item[0]] -= 1
+            self._bytes -= len(item[1]) if item[0] == "cmd" else 0
             return item
 
     def get_nowait(self) -> tuple:

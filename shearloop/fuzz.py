@@ -287,7 +287,16 @@ class _Observer:
             time.sleep(0.05)
         return False
 
-    def flood(self, key: str, items: Iterable[bytes] | None, n: int, rng: random.Random) -> int:
+    def flood(self, key: str, items: Iterable[bytes] | None, n: int, rng: random.Random,
+              min_s: float = 0.0) -> int:
+        """Send ``n`` hostile messages on ``key`` (repeating until ``min_s`` seconds have passed)."""
+        t0, sent = time.monotonic(), 0
+        while True:
+            sent += self._flood(key, items, n, rng)
+            if items is not None or time.monotonic() - t0 >= min_s:
+                return sent
+
+    def _flood(self, key: str, items: Iterable[bytes] | None, n: int, rng: random.Random) -> int:
         sent = 0
         if key == "controller/alive":
             tokens = []
@@ -330,13 +339,13 @@ def _spawn(argv: list[str], log: Path) -> subprocess.Popen:
         f.close()
 
 
-def run(n_per_key: int, *, keys: Iterable[str] = KEYS, seed: int = 0, workdir: Path,
+def run(n_per_key: int, *, keys: Iterable[str] = KEYS, seed: int = 0, workdir: Path, min_s: float = 0.0,
         payloads: Callable[[str], Iterable[bytes]] | None = None, settle_s: float = 1.5,
         log: Callable[[str], None] = lambda s: None) -> list[KeyResult]:
     """Flood each key with ``n_per_key`` hostile payloads against a real server and controller host.
 
     ``payloads(key)``, if given, supplies the payloads instead of :func:`payload` (the hypothesis
-    suite passes its examples). Processes log to ``workdir``. Returns one :class:`KeyResult` per key.
+    suite passes its examples); else the flood repeats until it has lasted ``min_s`` seconds. Processes log to ``workdir``. Returns one :class:`KeyResult` per key.
     """
     from protocols.zenoh_config import loopback_endpoint
 
@@ -363,7 +372,7 @@ def run(n_per_key: int, *, keys: Iterable[str] = KEYS, seed: int = 0, workdir: P
             r.server_rss, r.host_rss = (rss_mb(srv.pid), 0.0), (rss_mb(host.pid), 0.0)
             fs0 = obs.failsafe
             t0 = time.monotonic()
-            r.sent = obs.flood(key, payloads(key) if payloads else None, n_per_key, rng)
+            r.sent = obs.flood(key, payloads(key) if payloads else None, n_per_key, rng, min_s)
             r.seconds = time.monotonic() - t0
             n0 = obs.n_samples()
             obs.wait_samples(n0 + int(settle_s * 20), settle_s + 5)

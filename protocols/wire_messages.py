@@ -43,6 +43,7 @@ EVENT_KINDS = (
     "started",
     "finished",
     "command_rejected",
+    "control_taken",
     "failsafe_entered",
     "failsafe_cleared",
     "behind_realtime",

@@ -274,7 +274,8 @@ def _fmt(x: Any, spec: str) -> str:
 def print_summary(summary: dict, out: TextIO, target: str | None = None) -> None:
     s = summary
     head = "interrupted run" if s.get("interrupted") else "run"
-    print(f"{head}: scene {s['scene']}, N = {s['n']}, phi = {s['phi']}, "
+    phi = f"{s['phi']:.6g} (from {s['phi_source']})" if s.get("phi_source") else s["phi"]
+    print(f"{head}: scene {s['scene']}, N = {s['n']}, phi = {phi}, "
           f"effects: {', '.join(s['effects']) or 'none'}; integrator {s['integrator']}, solver {s['solver']}",
           file=out)
     strain_txt = f"{_fmt(s['strain'], '.4g')}"
@@ -349,6 +350,13 @@ def cmd_simulate(args: argparse.Namespace, out: TextIO) -> int:
             bar.close()
         if writer is not None:
             writer.close()
+    if args.init and state.engine is not None:  # the file's N and phi, not the scene's
+        import numpy as np
+
+        eng = state.engine
+        summary["n"] = int(eng.n)
+        summary["phi"] = float(4.0 / 3.0 * math.pi * np.sum(np.asarray(eng.radii) ** 3) / np.prod(eng.box))
+        summary["phi_source"] = f"--init {args.init}"
     if interrupted:
         print(f"{PROG}: interrupted; keeping the {len(state.rows)} samples computed so far", file=sys.stderr)
     print_summary(summary, out, target=f"{args.out} ({writer.rows_written} rows)" if writer else None)

@@ -59,6 +59,9 @@ __all__ = [
     "engine_from_file",
     "lfdem_to_shearloop",
     "shearloop_to_lfdem",
+    "check_configuration",
+    "MAX_OVERLAP",
+    "PHI_MAX_FILE",
 ]
 
 FORMATS = ("shearloop", "lfdem")
@@ -267,13 +270,54 @@ def read_configuration(path: str | os.PathLike[str], format: str | None = None) 
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"configuration '{p}': {'is not a file' if p.exists() else 'not found'}")
-    fmt = format or detect_format(p)
-    if fmt not in FORMATS:
-        raise ConfigError(f"unknown configuration format {fmt!r}; use one of {', '.join(FORMATS)}")
     try:
-        return _read_shearloop(p) if fmt == "shearloop" else _read_lfdem(p)
+        fmt = format or detect_format(p)
+        if fmt not in FORMATS:
+            raise ConfigError(f"unknown configuration format {fmt!r}; use one of {', '.join(FORMATS)}")
+        cfg = _read_shearloop(p) if fmt == "shearloop" else _read_lfdem(p)
     except UnicodeDecodeError:
         raise ConfigError(f"configuration '{p}': not a text file") from None
+    except (ConfigError, ValueError, OverflowError, MemoryError) as e:  # every error names the file
+        text = str(e)
+        raise ConfigError(text if f"'{p}'" in text else f"configuration '{p}': {text[:300]}") from None
+    return cfg
+
+
+MAX_OVERLAP = 0.2
+"""Largest overlap of two particles in a configuration file, as a fraction of the smaller radius
+(presheared states with soft contacts reach a few %; coincident particles would make the
+lubrication kernel divide by zero)."""
+
+PHI_MAX_FILE = 0.74
+"""Largest volume fraction a file may imply (spheres cannot fill more space: 0.7405)."""
+
+
+def check_configuration(cfg: Configuration, path: str | os.PathLike[str] = "") -> None:
+    """Raise :class:`ConfigError` naming the file if ``cfg`` cannot start a run: fewer than 2
+    particles, a volume fraction above :data:`PHI_MAX_FILE`, a particle not smaller than half the
+    box, or two particles overlapping by more than :data:`MAX_OVERLAP` of the smaller radius."""
+    from .geometry import minimum_image_np
+    from .neighbours import find_pairs
+
+    where = f"configuration '{path}'"
+    if cfg.n < 2:
+        raise ConfigError(f"{where}: {cfg.n} particle(s); a run needs n >= 2")
+    if cfg.phi > PHI_MAX_FILE:
+        raise ConfigError(f"{where}: the particles fill a volume fraction of {cfg.phi:.4g} of the box "
+                          f"{cfg.box.tolist()}, above {PHI_MAX_FILE} (impossible without large overlaps)")
+    if 2.0 * cfg.radii.max() > cfg.box.min():
+        raise ConfigError(f"{where}: the largest radius {cfg.radii.max():.4g} is more than half the smallest box "
+                          f"edge {cfg.box.min():.4g}")
+    pi, pj = find_pairs(cfg.positions, cfg.radii, cfg.box, cfg.shift, 1.0, 0.0)
+    if pi.size:
+        d = minimum_image_np(cfg.positions[pj] - cfg.positions[pi], cfg.box, cfg.shift)
+        r = np.sqrt(np.einsum("ij,ij->i", d, d))
+        rel = (cfg.radii[pi] + cfg.radii[pj] - r) / np.minimum(cfg.radii[pi], cfg.radii[pj])
+        k = int(np.argmax(rel))
+        if rel[k] > MAX_OVERLAP:
+            what = "coincide" if r[k] < 1e-9 else f"overlap by {rel[k]:.3g} of the smaller radius"
+            raise ConfigError(f"{where}: particles {int(pi[k])} and {int(pj[k])} {what} (at most {MAX_OVERLAP} "
+                              f"allowed; {int(np.sum(rel > MAX_OVERLAP))} pair(s) over it)")
 
 
 def load_initial_configuration(path: str | os.PathLike[str]) -> InitialConfiguration:
@@ -283,7 +327,9 @@ def load_initial_configuration(path: str | os.PathLike[str]) -> InitialConfigura
     pass it on with :func:`apply_configuration_shift` (or use :func:`engine_from_file`), or the
     particles next to the y boundary meet the wrong images.
     """
-    return InitialConfiguration(read_configuration(path))
+    cfg = read_configuration(path)
+    check_configuration(cfg, path)
+    return InitialConfiguration(cfg)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -364,11 +410,13 @@ def engine_from_file(scene, path: str | os.PathLike[str]):
     """An engine for ``scene`` started from the configuration in ``path`` (shift included).
 
     The file's particle number and volume fraction replace the scene's ``system.n`` and
-    ``system.phi`` (the packing step is skipped); everything else comes from the scene.
+    ``system.phi`` (the packing step is skipped); everything else comes from the scene. The file
+    must pass :func:`check_configuration` (n >= 2, plausible volume fraction, no large overlaps).
     """
     from .simulation import build_engine
 
     cfg = read_configuration(path)
+    check_configuration(cfg, path)
     engine = build_engine(scene, cfg.positions, cfg.radii, cfg.box)
     apply_configuration_shift(engine, cfg.shift)
     return engine

@@ -94,6 +94,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .interrupt import stop_flag
 from .packing_fire import (
     _FIRE_ALPHA_START,
     _FIRE_DT_MAX,
@@ -447,13 +448,16 @@ def random_packing(
             delta = math.inf
             shakes = 0
             while budget > 0:
-                steps, _energy, delta, status = _fire_relax(
-                    pos, scaled, box_length, ncell, cell_start, order, forces, vel,
-                    stage_tol, budget, _FIRE_MAX_MOVE * a_small * scale,
-                    _JAM_FORCE * stage_tol,
-                    _FIRE_DT_START, _FIRE_DT_MAX, _FIRE_DT_MIN, _FIRE_N_DELAY,
-                    _FIRE_F_INC, _FIRE_F_DEC, _FIRE_ALPHA_START, _FIRE_F_ALPHA,
-                )  # fmt: skip
+                with stop_flag() as stop:
+                    steps, _energy, delta, status = _fire_relax(
+                        pos, scaled, box_length, ncell, cell_start, order, forces, vel,
+                        stage_tol, budget, _FIRE_MAX_MOVE * a_small * scale,
+                        _JAM_FORCE * stage_tol,
+                        _FIRE_DT_START, _FIRE_DT_MAX, _FIRE_DT_MIN, _FIRE_N_DELAY,
+                        _FIRE_F_INC, _FIRE_F_DEC, _FIRE_ALPHA_START, _FIRE_F_ALPHA, stop,
+                    )  # fmt: skip
+                if status == 3:
+                    raise KeyboardInterrupt("packing interrupted (SIGINT / SIGTERM)")
                 budget -= steps
                 total_steps += steps
                 if _trace is not None:

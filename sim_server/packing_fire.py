@@ -40,7 +40,7 @@ _FIRE_F_ALPHA = 0.99
 _FIRE_MAX_MOVE = 0.1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)  # nogil: the stop-flag watcher thread can run
 def _fire_relax(
     pos,
     radii,
@@ -62,6 +62,7 @@ def _fire_relax(
     f_dec,
     alpha_start,
     f_alpha,
+    stop,
 ):
     """Minimise the overlap energy with FIRE 2.0 until the largest overlap < ``tol``.
 
@@ -72,7 +73,8 @@ def _fire_relax(
     particle in one step.  The minimisation stops early, unconverged, when
     every particle's force is below ``jam_force`` while the largest overlap
     is still ``>= tol``: a jammed (or locally stuck) energy minimum that FIRE
-    cannot leave.
+    cannot leave. ``stop`` (``uint8[1]``, :func:`sim_server.interrupt.stop_flag`) is polled
+    every step: once non-zero the minimisation returns (status 3).
 
     Returns
     -------
@@ -84,7 +86,7 @@ def _fire_relax(
         Largest overlap at ``pos``.
     status : int
         ``0`` converged (``max_delta < tol``), ``1`` jammed, ``2`` ran out
-        of steps.
+        of steps, ``3`` interrupted (``stop[0]`` set).
     """
     n = pos.shape[0]
     for i in range(n):
@@ -111,6 +113,9 @@ def _fire_relax(
             status = 1
             break
         if steps >= max_steps:
+            break
+        if stop[0] != 0:
+            status = 3
             break
         steps += 1
         power = 0.0

@@ -49,6 +49,7 @@ from pydantic import (
     StrictInt,
     StrictStr,
     ValidationError,
+    field_validator,
     model_validator,
 )
 
@@ -111,10 +112,46 @@ class _Model(BaseModel):
 # validated value types
 # ---------------------------------------------------------------------------
 
+BYTES_PER_PARTICLE = 16 * 1024
+"""Generous estimate of the engine's memory per particle (bytes): positions, velocities, springs,
+neighbour lists, the block-sparse resistance matrix (6x6 blocks for ~20 pairs) and solver vectors."""
+
+
+def total_memory_bytes() -> int:
+    """Physical memory of this machine, or the cgroup limit if that is lower (bytes)."""
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        total = 8 << 30
+    for f in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(f).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit() and 0 < int(text) < total:
+            total = int(text)
+    return int(total)
+
+
+def max_particles() -> int:
+    """Largest ``system.n`` accepted: half this machine's memory at :data:`BYTES_PER_PARTICLE` each."""
+    return max(2, total_memory_bytes() // 2 // BYTES_PER_PARTICLE)
+
+
 class SystemConfig(_Model):
-    """Particles: n spheres, bidisperse with radii 1 and size_ratio."""
+    """Particles: n spheres, bidisperse with radii 1 and size_ratio; n at most :func:`max_particles`."""
 
     n: _int(ge=2) = 500
+
+    @field_validator("n")
+    @classmethod
+    def _fits_in_memory(cls, v: int) -> int:
+        limit = max_particles()
+        if v > limit:
+            raise ValueError(f"must be <= {limit} on this machine ({total_memory_bytes() / 2**30:.1f} GiB of "
+                             f"memory, about {BYTES_PER_PARTICLE // 1024} KiB per particle), got {v}")
+        return v
+
     phi: _num(gt=0, le=0.64) = 0.55
     size_ratio: _num(ge=1) = 1.4
     mixture: Literal["equal-volume", "equal-number"] = "equal-volume"
@@ -572,7 +609,7 @@ def parse_override(text: str) -> tuple[list[str], object]:
         raise SceneError(f"override {text!r}: {bad[0]!r} is not a valid key (letters, digits, '_' and '-' only)")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, ValueError, RecursionError):  # ValueError: an integer too long
         value = raw
     return parts, value
 
@@ -779,8 +816,8 @@ def list_scenes() -> list[tuple[str, str]]:
 def _parse_toml(text: str, label: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        _raise(label, [("", f"invalid TOML: {exc}")])
+    except (tomllib.TOMLDecodeError, ValueError, RecursionError) as exc:  # ValueError: an integer too long
+        _raise(label, [("", f"invalid TOML: {str(exc)[:200]}")])
     raise AssertionError  # unreachable
 
 
@@ -827,6 +864,9 @@ def load_scene(name_or_path: str | os.PathLike[str], overrides: Sequence[str] = 
             scene=label,
         )
     raw = _parse_toml(text, label)
+    if not raw and not text.strip():
+        raise SceneError(f"{label}: the file is empty (a scene needs at least a [physics.stokes_drag] table)",
+                         scene=label)
     raw, paths = _with_overrides(raw, overrides, label)
     return _validate(raw, label, default_name, source, paths)
 

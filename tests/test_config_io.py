@@ -120,8 +120,16 @@ def test_bad_files_are_reported(tmp_path):
         cio.read_configuration(tmp_path / "missing.txt")
 
 
+def _lattice_config(box=(7.0, 8.0, 9.0), shift=(2.5, 1.25)):
+    """30 particles on a 5 x 3 x 2 lattice, radii 0.5 and 0.6: no overlaps (an --init file must have none)."""
+    g = np.stack(np.meshgrid(np.arange(5), np.arange(3), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
+    pos = (g + 0.5) * np.array(box) / np.array([5, 3, 2])
+    radii = np.where(np.arange(30) < 15, 0.5, 0.6)
+    return cio.Configuration(pos, radii, box, shift, strain=(0.3, 0.1))
+
+
 def test_load_initial_configuration_is_a_triple_with_shift(tmp_path):
-    cfg = _random_config()
+    cfg = _lattice_config()
     path = tmp_path / "c.txt"
     cio.write_configuration(path, cfg)
     positions, radii, box = cio.load_initial_configuration(path)
@@ -178,3 +186,36 @@ def test_export_config_command(tmp_path):
     assert eng.n == 20 and eng.shift[0] == pytest.approx(cfg.shift[0])
     bad = parser.parse_args(["export-config", "no-such-scene", "--out", str(tmp_path / "x.txt")])
     assert bad.func(bad) == 2
+
+
+@pytest.mark.parametrize("edit, fragment", [
+    (lambda c: (c.positions[:1], c.radii[:1], c.box), "a run needs n >= 2"),
+    (lambda c: (np.vstack([c.positions[:29], c.positions[:1]]), c.radii, c.box), "particles 0 and 29 coincide"),
+    (lambda c: (c.positions, c.radii * 1.8, c.box), "overlap by"),
+    (lambda c: (c.positions, c.radii, c.box / 3), "volume fraction of"),
+])
+def test_init_files_that_cannot_start_a_run_are_refused_naming_the_file(tmp_path, edit, fragment):
+    pos, radii, box = edit(_lattice_config())
+    path = tmp_path / "bad.txt"
+    cio.write_configuration(path, cio.Configuration(pos, radii, box))
+    with pytest.raises(cio.ConfigError, match=fragment) as info:
+        cio.load_initial_configuration(path)
+    assert str(path) in str(info.value)
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("# shearloop-configuration 1\n# n 2\n# box 10 10 10\n# shift 0 0\n1 1 1 1\nnan 2 2 1\n", "non-finite"),
+    ("# shearloop-configuration 1\n# n 2\n# box 10 10 10\n# shift 0 0\n1 1 1 1\n5 5 5 -1\n", "radii must be > 0"),
+    ("# shearloop-configuration 1\n# n 2\n# box 10 0 10\n# shift 0 0\n1 1 1 1\n5 5 5 1\n", "box lengths"),
+])
+def test_bad_values_in_a_file_name_the_file(tmp_path, text, fragment):
+    path = tmp_path / "v.txt"
+    path.write_text(text)
+    with pytest.raises(cio.ConfigError, match=fragment) as info:
+        cio.read_configuration(path)
+    assert str(path) in str(info.value)
+    binary = tmp_path / "b.dat"
+    binary.write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(cio.ConfigError, match="not a text file|unknown format") as info:
+        cio.read_configuration(binary)
+    assert str(binary) in str(info.value)

@@ -864,9 +864,6 @@ def load_scene(name_or_path: str | os.PathLike[str], overrides: Sequence[str] = 
             scene=label,
         )
     raw = _parse_toml(text, label)
-    if not raw and not text.strip():
-        raise SceneError(f"{label}: the file is empty (a scene needs at least a [physics.stokes_drag] table)",
-                         scene=label)
     raw, paths = _with_overrides(raw, overrides, label)
     return _validate(raw, label, default_name, source, paths)
 

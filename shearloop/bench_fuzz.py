@@ -11,7 +11,8 @@ flood until it has lasted S seconds) and then watches the loop for 1.5 s. The ta
 messages sent and their rate, crashes (a process died), hijacks (samples whose omega no command of
 the real controller asked for, fail-safe entries, the controller answering under half the ticks
 after the flood), the share of the ticks after the flood the controller answered, and the resident
-memory of both processes before and after the flood. Exit status 1 if there was a crash or a hijack.
+memory of both processes before, half-way through (by messages, or by time with ``--seconds``) and
+after the flood: growth between the last two shows whether memory stays flat. Exit status 1 if there was a crash or a hijack.
 """
 from __future__ import annotations
 

@@ -208,8 +208,8 @@ class KeyResult:
     foreign_omegas: int = 0        # samples whose omega no real command asked for
     failsafe: int = 0              # failsafe_entered events during / after the flood
     answered: float = 1.0          # share of the ticks after the flood the real controller answered
-    server_rss: tuple[float, float] = (0.0, 0.0)
-    host_rss: tuple[float, float] = (0.0, 0.0)
+    server_rss: tuple[float, ...] = (0.0, 0.0, 0.0)  # MB: before, half-way, after the flood
+    host_rss: tuple[float, ...] = (0.0, 0.0, 0.0)
 
     @property
     def hijacks(self) -> int:
@@ -288,12 +288,21 @@ class _Observer:
         return False
 
     def flood(self, key: str, items: Iterable[bytes] | None, n: int, rng: random.Random,
-              min_s: float = 0.0) -> int:
-        """Send ``n`` hostile messages on ``key`` (repeating until ``min_s`` seconds have passed)."""
-        t0, sent = time.monotonic(), 0
+              min_s: float = 0.0, at_half: Callable[[], None] = lambda: None) -> int:
+        """Send ``n`` hostile messages on ``key`` (repeating until ``min_s`` seconds have passed);
+        ``at_half()`` is called once half-way (by messages, or by time when ``min_s`` rules)."""
+        t0, sent, half = time.monotonic(), 0, False
+        items = list(items) if items is not None else None
         while True:
-            sent += self._flood(key, items, n, rng)
-            if items is not None or time.monotonic() - t0 >= min_s:
+            if items is None and min_s > 0:
+                sent += self._flood(key, None, max(1, n // 20), rng)
+            else:
+                sent += self._flood(key, items, n, rng)
+            done = items is not None or (time.monotonic() - t0 >= min_s and sent >= n)
+            if not half and (done or (min_s > 0 and time.monotonic() - t0 >= min_s / 2)):
+                half = True
+                at_half()
+            if done:
                 return sent
 
     def _flood(self, key: str, items: Iterable[bytes] | None, n: int, rng: random.Random) -> int:
@@ -369,10 +378,15 @@ def run(n_per_key: int, *, keys: Iterable[str] = KEYS, seed: int = 0, workdir: P
         obs.wait_samples(obs.n_samples() + 10, 10)
         for key in keys:
             r = KeyResult(key)
-            r.server_rss, r.host_rss = (rss_mb(srv.pid), 0.0), (rss_mb(host.pid), 0.0)
+            rss = {"s": [rss_mb(srv.pid)], "h": [rss_mb(host.pid)]}
+
+            def half() -> None:
+                rss["s"].append(rss_mb(srv.pid))
+                rss["h"].append(rss_mb(host.pid))
+
             fs0 = obs.failsafe
             t0 = time.monotonic()
-            r.sent = obs.flood(key, payloads(key) if payloads else None, n_per_key, rng, min_s)
+            r.sent = obs.flood(key, payloads(key) if payloads else None, n_per_key, rng, min_s, half)
             r.seconds = time.monotonic() - t0
             n0 = obs.n_samples()
             obs.wait_samples(n0 + int(settle_s * 20), settle_s + 5)
@@ -386,8 +400,8 @@ def run(n_per_key: int, *, keys: Iterable[str] = KEYS, seed: int = 0, workdir: P
             for name, p in (("sim-server", srv), ("controller", host)):
                 if p.poll() is not None:
                     r.crashes.append(f"{name} exited {p.returncode}")
-            r.server_rss = (r.server_rss[0], rss_mb(srv.pid))
-            r.host_rss = (r.host_rss[0], rss_mb(host.pid))
+            r.server_rss = (*rss["s"], rss_mb(srv.pid))
+            r.host_rss = (*rss["h"], rss_mb(host.pid))
             log(f"{key}: {r.sent} messages in {r.seconds:.1f} s, crashes {len(r.crashes)}, hijacks {r.hijacks}")
             results.append(r)
             if r.crashes:
@@ -410,12 +424,13 @@ def run(n_per_key: int, *, keys: Iterable[str] = KEYS, seed: int = 0, workdir: P
 
 def table(results: list[KeyResult]) -> str:
     """The bench's text table."""
-    head = ("key", "messages", "msg/s", "crashes", "hijacks", "answered", "server RSS MB", "host RSS MB")
+    head = ("key", "messages", "msg/s", "crashes", "hijacks", "answered", "server RSS MB (0, 1/2, end)",
+            "host RSS MB (0, 1/2, end)")
     rows = [head]
     for r in results:
         rows.append((r.key, str(r.sent), f"{r.sent / max(r.seconds, 1e-9):.0f}", str(len(r.crashes)),
                      str(r.hijacks), f"{100 * r.answered:.0f} %",
-                     f"{r.server_rss[0]:.1f} -> {r.server_rss[1]:.1f}", f"{r.host_rss[0]:.1f} -> {r.host_rss[1]:.1f}"))
+                     " -> ".join(f"{x:.1f}" for x in r.server_rss), " -> ".join(f"{x:.1f}" for x in r.host_rss)))
     w = [max(len(row[i]) for row in rows) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w[i]) for i, c in enumerate(row)) for row in rows]
     lines.insert(1, "  ".join("-" * x for x in w))

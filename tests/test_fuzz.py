@@ -119,5 +119,5 @@ def test_live_processes_survive_hypothesis_payloads_on_every_key(tmp_path):
         assert not r.crashes, (r.key, r.crashes, (tmp_path / "fuzz-server.log").read_text()[-2000:])
         assert r.hijacks == 0, (r.key, r.foreign_omegas, r.failsafe, r.answered)
         assert r.answered >= 0.8, (r.key, r.answered)
-        assert r.server_rss[1] - r.server_rss[0] < 40 and r.host_rss[1] - r.host_rss[0] < 40, r
+        assert r.server_rss[-1] - r.server_rss[0] < 40 and r.host_rss[-1] - r.host_rss[0] < 40, r
     assert sum(r.sent for r in results[:4]) >= 4 * 250

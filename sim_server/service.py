@@ -35,7 +35,11 @@ In every mode the server first waits up to ``--wait-controller`` seconds (defaul
 once) for a controller liveliness token, so that the controller sees tick 0. A controller must
 declare its ``sim/stress`` subscriber *before* its liveliness token.
 
-Fail-safe and command checks: :mod:`sim_server.failsafe`. Exit codes: 0 done, 2 bad input (scene,
+Fail-safe, command checks and control authority (only a controller with a liveliness token that
+holds control is obeyed; ``control_taken`` events): :mod:`sim_server.failsafe`. Hostile input:
+the Zenoh callbacks only queue into a bounded inbox (:data:`INBOX_COMMANDS`, :data:`INBOX_BYTES`;
+the excess is dropped and counted in the ``finished`` event) and never raise; every event is
+encodable (the codec repairs and cuts strings). A ``--listen`` port in use is exit 2. Exit codes: 0 done, 2 bad input (scene,
 session, endpoint), 1 internal error, 130 interrupted (SIGINT / SIGTERM; a ``finished`` event
 is still published).
 """

@@ -290,12 +290,15 @@ def iter_recording(path: str | Path, state: Recording | None = None) -> Iterator
 
     A file that ends early (no footer: the recorder was killed) yields every complete chunk and
     then stops, setting ``state.complete = False`` and ``state.truncated_reason``; a file that is
-    not MCAP or is corrupt raises :class:`RecordingError` with a one-line message.
+    not MCAP or is corrupt raises :class:`RecordingError` with a one-line message. Damage is told
+    apart from truncation: a record that runs past the end of a file that still ends with the
+    closing magic, or a complete file whose summary counts other messages than were read, is
+    corrupt.
     """
     import struct
 
     from mcap.exceptions import EndOfFile, InvalidMagic, McapError
-    from mcap.records import Channel, Footer, Message, Metadata, Schema
+    from mcap.records import Channel, Footer, Message, Metadata, Schema, Statistics
     from mcap.stream_reader import StreamReader
 
     p = Path(path)
@@ -306,6 +309,7 @@ def iter_recording(path: str | Path, state: Recording | None = None) -> Iterator
     st = state if state is not None else Recording(p)
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
+    read, counted = 0, None
     try:
         size = os.fstat(f.fileno()).st_size
         if size == 0:
@@ -325,8 +329,11 @@ def iter_recording(path: str | Path, state: Recording | None = None) -> Iterator
                         raise RecordingError(f"{p}: corrupt MCAP: message on unknown channel {rec.channel_id}")
                     sch = schemas.get(ch.schema_id)
                     mtype = ch.metadata.get("type") or (sch.name if sch is not None else None)
+                    read += 1
                     yield RecordedMessage(ch.topic, bytes(rec.data), ch.metadata.get("zenoh_encoding", wire.ENCODING),
                                           mtype, rec.log_time, rec.publish_time, rec.sequence)
+                elif isinstance(rec, Statistics):
+                    counted = rec.message_count
                 elif isinstance(rec, Footer):
                     st.complete = True
         except InvalidMagic:
@@ -346,6 +353,9 @@ def iter_recording(path: str | Path, state: Recording | None = None) -> Iterator
         except (McapError, ValueError, OSError, MemoryError, Exception) as e:  # noqa: BLE001 zstd/lz4 errors too
             raise RecordingError(f"{p}: corrupt MCAP ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
                                  ) from None
+        if st.complete and counted is not None and counted != read:
+            raise RecordingError(f"{p}: corrupt MCAP: {read} messages read but its summary counts {counted} "
+                                 "(a damaged record was skipped)")
         if not st.complete and not st.truncated_reason:
             if _ends_with_magic(f, size):
                 raise RecordingError(f"{p}: corrupt MCAP: no footer record although the file ends with the "

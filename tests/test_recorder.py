@@ -181,3 +181,28 @@ def test_truncated_and_bit_flipped_files(tmp_path):
         read_recording(bad)
     r = _replay(tmp_path, str(bad), "--max")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "corrupt" in r.stderr
+
+
+def test_damage_in_the_middle_is_corruption_never_truncation_or_silent_loss(tmp_path):
+    """Flip one byte at many places of a finished file: each read either gets every message or says
+    'corrupt' (a byte flip used to be reported as truncation, keeping a prefix, with exit 0)."""
+    good = tmp_path / "g.mcap"
+    with Recorder(good, SID, chunk_size=512) as r:
+        for i in range(120):
+            r.write(wire.stress_key(SID), wire.encode(_sample(i)))
+    data = good.read_bytes()
+    outcomes = {"intact": 0, "corrupt": 0}
+    for off in range(len(data) // 3, 2 * len(data) // 3, 29):
+        b = bytearray(data)
+        b[off] ^= 0x5A
+        f = tmp_path / "f.mcap"
+        f.write_bytes(bytes(b))
+        try:
+            rec = read_recording(f)
+        except RecordingError as e:
+            assert "corrupt" in str(e) and "\n" not in str(e)
+            outcomes["corrupt"] += 1
+            continue
+        assert rec.complete and len(rec.messages) == 120, (off, rec.truncated_reason, len(rec.messages))
+        outcomes["intact"] += 1
+    assert outcomes["corrupt"] > 50 and outcomes["intact"] > 0

@@ -227,7 +227,7 @@ def cmd_latency(args: argparse.Namespace) -> int:
                   f"not counted) -> real-time factor {d['rtf']:.3g} at physical rate "
                   f"{sc.control.physical_rate} 1/s", flush=True)
     except (RuntimeError, ValueError) as e:
-        print(f"shearloop bench latency: error: {e}", file=sys.stderr)
+        print(f"shearloop: error: bench latency: {e}", file=sys.stderr)
         return 1
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")

@@ -15,7 +15,7 @@ finished, yielded, --max-ticks reached), 2 (bad arguments, unknown plugin or par
 timeout), 130 (SIGINT), 1 (internal error).
 
 Also the small helpers the other controller-side commands (``tune``, ``fit-surrogate``) share:
-one-line error reporting (``shearloop <cmd>: error: ...``, exit status 2), comma-separated number
+one-line error reporting (``shearloop: error: <cmd>: ...``, exit status 2), comma-separated number
 lists and ``KEY=VALUE`` parameters.
 
 Each command module exposes ``register(subparsers)``; the parser it adds calls

@@ -34,6 +34,9 @@ __all__ = [
     "zenoh_config_json5",
     "free_tcp_port",
     "loopback_endpoint",
+    "zenoh_open_problem",
+    "ZenohOpenError",
+    "open_session",
 ]
 
 DEFAULT_MODE = "peer"
@@ -142,3 +145,36 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
 def loopback_endpoint(port: int | None = None) -> str:
     """``tcp/127.0.0.1:PORT`` (a fresh free port if ``port`` is None)."""
     return f"tcp/127.0.0.1:{free_tcp_port() if port is None else int(port)}"
+
+
+def zenoh_open_problem(exc: BaseException, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> str:
+    """One line saying why ``zenoh.open`` failed: a listen endpoint whose port is already in use
+    is named as such (zenoh's own error says only ``ZError``); else the error's first line."""
+    for ep in listen or ():
+        m = re.fullmatch(r"tcp/(.+):(\d+)", str(ep))
+        if not m or m.group(2) == "0":
+            continue
+        host = m.group(1).strip("[]")
+        fam = socket.AF_INET6 if ":" in host else socket.AF_INET
+        with socket.socket(fam, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, int(m.group(2))))
+            except OSError as e:
+                return f"listen endpoint {ep}: {e.strerror or e} (is another process using the port?)"
+    first = (str(exc).strip().splitlines() or [""])[0][:300]
+    eps = ", ".join([*(f"listen {e}" for e in listen or ()), *(f"connect {e}" for e in connect or ())])
+    return f"{type(exc).__name__}: {first}" + (f"; endpoints: {eps}" if eps else "")
+
+
+class ZenohOpenError(ValueError):
+    """``zenoh.open`` failed; the message is :func:`zenoh_open_problem`'s line (exit status 2)."""
+
+
+def open_session(conf_json5: str, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> Any:
+    """``zenoh.open`` of a JSON5 config; a failure (port in use, ...) raises :class:`ZenohOpenError`."""
+    import zenoh
+
+    try:
+        return zenoh.open(zenoh.Config.from_json5(conf_json5))
+    except Exception as e:  # noqa: BLE001 - zenoh raises ZError
+        raise ZenohOpenError(f"cannot open the Zenoh session ({zenoh_open_problem(e, listen, connect)})") from None

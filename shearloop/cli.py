@@ -116,7 +116,7 @@ COMMAND_MODULES: list[str] = ["sim_server.service", "shearloop.run", "shearloop.
                               "shearloop.validate", "shearloop.configs", "shearloop.recorder",
                               "shearloop.replay", "shearloop.viewer", "shearloop.sessions_cmd"]
 BENCH_MODULES: list[str] = ["shearloop.bench_solver", "shearloop.bench_viscosity", "shearloop.bench_latency",
-                            "shearloop.bench_accuracy"]
+                            "shearloop.bench_accuracy", "shearloop.bench_fuzz"]
 
 
 def _register(modules: list[str], subparsers) -> None:
@@ -274,7 +274,8 @@ def _fmt(x: Any, spec: str) -> str:
 def print_summary(summary: dict, out: TextIO, target: str | None = None) -> None:
     s = summary
     head = "interrupted run" if s.get("interrupted") else "run"
-    print(f"{head}: scene {s['scene']}, N = {s['n']}, phi = {s['phi']}, "
+    phi = f"{s['phi']:.6g} (from {s['phi_source']})" if s.get("phi_source") else s["phi"]
+    print(f"{head}: scene {s['scene']}, N = {s['n']}, phi = {phi}, "
           f"effects: {', '.join(s['effects']) or 'none'}; integrator {s['integrator']}, solver {s['solver']}",
           file=out)
     strain_txt = f"{_fmt(s['strain'], '.4g')}"
@@ -323,6 +324,9 @@ def cmd_simulate(args: argparse.Namespace, out: TextIO) -> int:
     if args.strain is not None:
         overrides.append(f"run.strain={args.strain!r}")
     scene = load_scene(args.scene, overrides)
+    src = os.fspath(getattr(scene, "source", "") or "")
+    if scene.stokes_drag is None and os.path.isfile(src) and not open(src, "rb").read(4096).strip():
+        raise UsageError(f"scene file '{src}' is empty: the engine needs at least a [physics.stokes_drag] table")
     if scene.stokes_drag is None:
         raise UsageError(f"scene '{scene.name}': physics.stokes_drag: the engine requires Stokes drag "
                          "(the only resistance of an isolated particle); it cannot be switched off")
@@ -361,6 +365,13 @@ def cmd_simulate(args: argparse.Namespace, out: TextIO) -> int:
             bar.close()
         if writer is not None:
             writer.close()
+    if args.init and state.engine is not None:  # the file's N and phi, not the scene's
+        import numpy as np
+
+        eng = state.engine
+        summary["n"] = int(eng.n)
+        summary["phi"] = float(4.0 / 3.0 * math.pi * np.sum(np.asarray(eng.radii) ** 3) / np.prod(eng.box))
+        summary["phi_source"] = f"--init {args.init}"
     if interrupted:
         print(f"{PROG}: interrupted; keeping the {len(state.rows)} samples computed so far", file=sys.stderr)
     print_summary(summary, out, target=f"{args.out} ({writer.rows_written} rows)" if writer else None)

@@ -52,7 +52,8 @@ def test_rate_independence_at_shipped_settings():
     units, so at rate 0.1 the contacts are ten times stiffer relative to the flow. (SO's omega is a
     reduced frequency omega gamma0 / rate, so scaling the rate scales SO's frequency with it: the
     same comparison holds for SO by construction of the protocol, and the SO passivity test above
-    runs at the shipped frequency.)"""
+    runs at the shipped frequency.) At phi = 0.50 only: at 0.56 the rate-0.1 run costs minutes per
+    0.1 strain; `shearloop bench ledger --phi 0.56 --n 100` measures it there (README)."""
     runs = [_run("steady-shear", 0.50, strain=0.3, preshear=0.2, **{"protocol.rate": rate}) for rate in (1.0, 0.1)]
     fast, slow = (r.summary for r in runs)
     sem = math.hypot(fast["eta_r_sem"], slow["eta_r_sem"])
@@ -63,16 +64,19 @@ def test_rate_independence_at_shipped_settings():
 
 
 @pytest.mark.slow
-def test_time_step_convergence_at_phi_056():
-    """disp_max = 1e-3 (shipped) and 2.5e-4 give the same eta_r and sliding fraction (from the same
-    packing, over the same strain): the contact dynamics do not depend on the step beyond the
-    integrator's own error. Band: 15 % plus twice the combined block error of two short runs."""
-    runs = [_run("steady-shear", 0.56, strain=0.1, preshear=0.05, **{"run.disp_max": d}) for d in (1e-3, 2.5e-4)]
+def test_time_step_convergence():
+    """disp_max = 1e-3 (shipped) and 2.5e-4 give the same eta_r and sliding fraction from the same
+    packing over the same strain: the contact dynamics do not depend on the step beyond the
+    integrator's own error. Band: 10 % plus twice the combined block error. At phi = 0.50: at 0.56
+    (N = 100, where N = 60 jams) the fine run needs ~1.7e5 steps per unit strain, too long for CI;
+    `shearloop bench ledger --phi 0.56 --n 100` measures it there (README)."""
+    runs = [_run("steady-shear", 0.50, strain=0.3, preshear=0.2, **{"run.disp_max": d}) for d in (1e-3, 2.5e-4)]
     coarse, fine = (r.summary for r in runs)
     sem = math.hypot(coarse["eta_r_sem"], fine["eta_r_sem"])
-    assert abs(coarse["eta_r_mean"] - fine["eta_r_mean"]) <= 0.15 * fine["eta_r_mean"] + 2 * sem
-    sliding = [np.mean([row["sliding_fraction"] for row in r.rows]) for r in runs]
-    assert abs(sliding[0] - sliding[1]) < 0.3 * max(sliding)
+    assert np.isfinite(sem) and sem < 0.2 * fine["eta_r_mean"]
+    assert abs(coarse["eta_r_mean"] - fine["eta_r_mean"]) <= 0.1 * fine["eta_r_mean"] + 2 * sem
+    sliding = [np.mean([row["sliding_fraction"] for row in r.rows[len(r.rows) // 2:]]) for r in runs]
+    assert sliding[0] > 0.03 and abs(sliding[0] - sliding[1]) < 0.3 * max(sliding)
 
 
 def test_automatic_stiffness_reaches_its_target_and_is_reported():
@@ -98,3 +102,18 @@ def test_automatic_stiffness_is_checked_at_the_scene_edge(sets, problem):
 
     with pytest.raises(SceneError, match=problem):
         small_scene(**sets)
+
+
+def test_server_plant_and_simulate_take_the_same_preshear_steps():
+    """One run driver: the server's engine plant and ``simulate`` preshear the same packing through
+    :func:`sim_server.simulation.preshear`, step for step (bit-identical state afterwards)."""
+    from sim_server.plant import EnginePlant
+    from sim_server.simulation import build_engine, preshear
+
+    scene = small_scene("extruder", **{"system.n": 24, "run.preshear": 0.05})
+    plant = EnginePlant(scene)
+    ref = build_engine(scene)
+    preshear(ref, scene)
+    assert plant.engine.steps == ref.steps > 0
+    np.testing.assert_array_equal(plant.engine.pos, ref.pos)
+    assert plant.engine.strain_xy == ref.strain_xy and plant.engine.time == ref.time == 0.0

@@ -1,0 +1,81 @@
+"""``shearloop bench ledger``: the energy ledger and friction state of short runs, one per setting.
+
+Each setting is one run from the same packing (steady shear by default, N = 60, phi = 0.50, the
+shipped contact settings), preshear then a measured stretch; the table gives eta_r (time mean of
+the stretch), the sliding fraction, and where the power P put into the particles goes
+(:mod:`sim_server.ledger`), with the cost: steps, velocity solves and CG iterations per unit strain.
+A passive contact model has ``(P - D_lub - D_drag - dE/dt) / P >= 0`` and a remainder near zero.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+from tqdm import tqdm
+
+from sim_server.scene import load_scene
+from sim_server.simulation import simulate
+
+#: the default settings compared: (label, overrides)
+CASES = [("shipped, rate 1", []), ("shipped, rate 0.1", ["protocol.rate=0.1"]),
+         ("disp_max / 4", ["run.disp_max=2.5e-4"]), ("kn = auto", ["physics.contacts.kn=auto"])]
+
+
+def measure(scene: str, base: list[str], cases, progress=None) -> list[dict]:
+    out = []
+    for label, sets in cases:
+        sc = load_scene(scene, [*base, *sets])
+        t0 = time.perf_counter()
+        res = simulate(sc)
+        wall = time.perf_counter() - t0
+        rows = res.rows[1:]
+        strain = sum(abs(r["rate_xy"]) * r["duration"] for r in rows)
+        t = sum(r["duration"] for r in rows)
+        e = res.summary["energy"] or {}
+        p = e.get("power", float("nan"))
+        out.append({
+            "case": label, "eta_r": sum(r["sigma_xy"] * r["duration"] for r in rows) / max(strain, 1e-300),
+            "sliding": sum(r["sliding_fraction"] * r["duration"] for r in rows) / max(t, 1e-300),
+            "kn": res.summary["kn"],
+            "contacts_net": (p - e.get("diss_lub", 0) - e.get("diss_drag", 0) - e.get("elastic_rate", 0)) / p,
+            "sliding_p": e.get("diss_sliding", 0) / p, "numerical_p": e.get("diss_numerical", 0) / p,
+            "remainder_p": e.get("remainder", 0) / p, "max_overlap": res.summary["max_overlap"],
+            "steps": sum(r["steps"] for r in rows) / strain, "solves": sum(r["solver_passes"] for r in rows) / strain,
+            "cg": sum(r["cg_iterations"] for r in rows) / strain, "wall_s": wall,
+        })
+        if progress:
+            progress()
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    base = [f"system.n={args.n}", f"system.phi={args.phi}", f"run.preshear={args.preshear}",
+            f"run.strain={args.strain}", "run.sample_every=0.02", *args.overrides]
+    cases = CASES if not args.case else [(c, c.split()) for c in args.case]
+    print(f"energy ledger, scene {args.scene}: {' '.join(base)}")
+    with tqdm(total=len(cases), desc="runs", unit="run") as bar:
+        rows = measure(args.scene, base, cases, bar.update)
+    head = (f"{'case':<20} {'kn':>8} {'eta_r':>8} {'sliding':>8} {'contacts/P':>10} {'D_slide/P':>9} "
+            f"{'D_num/P':>8} {'remain/P':>9} {'overlap':>8} {'steps/γ':>8} {'solves/γ':>9} {'CG it/γ':>9} {'wall s':>7}")
+    print(head)
+    for r in rows:
+        print(f"{r['case']:<20} {r['kn']:>8.3g} {r['eta_r']:>8.1f} {r['sliding']:>8.3f} {r['contacts_net']:>+10.4f} "
+              f"{r['sliding_p']:>9.4f} {r['numerical_p']:>8.4f} {r['remainder_p']:>+9.5f} {r['max_overlap']:>8.4f} "
+              f"{r['steps']:>8.0f} {r['solves']:>9.0f} {r['cg']:>9.3g} {r['wall_s']:>7.1f}")
+    print("contacts/P: (P - D_lub - D_drag - dE/dt) / P, the contacts' own dissipation; < 0 would mean they "
+          "create energy. γ: unit strain of the measured stretch.")
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("ledger", help="energy ledger and friction state of short runs (passivity, rate, dt, kn)")
+    p.add_argument("--scene", default="steady-shear")
+    p.add_argument("--n", type=int, default=60)
+    p.add_argument("--phi", type=float, default=0.5)
+    p.add_argument("--preshear", type=float, default=0.3)
+    p.add_argument("--strain", type=float, default=0.4)
+    p.add_argument("--case", action="append", default=[], metavar="'KEY=VALUE ...'",
+                   help="a setting to run (overrides separated by spaces); repeatable; default: the four built in")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra scene override for every run")
+    p.set_defaults(func=run)

@@ -286,7 +286,7 @@ class Engine:
         if s.integrator == "midpoint":
             pos1 = self.pos + disp0
             sxy1, szy1 = self.strain_xy + ev0.rate_xy * dt, self.strain_zy + ev0.rate_zy * dt
-            state0 = self.contacts.state() if frictional else None
+            spring0 = self.contacts.spring.copy() if frictional else None
             if frictional:
                 self.contacts.advance(self.frame, dt, ev0.slip, self.implicit)
             # rates at the end of the step, but from inside the same protocol phase
@@ -300,9 +300,7 @@ class Engine:
             if frictional:
                 # springs from the step's start with the mean slip and the corrector's states;
                 # the geometry of the final state is applied by the next prepare()
-                sliding1, direction1 = self.contacts.sliding.copy(), self.contacts.direction.copy()
-                self.contacts.restore(state0)
-                self.contacts.sliding[:], self.contacts.direction[:] = sliding1, direction1
+                self.contacts.spring[:] = spring0
                 d_slide, unpaid = self.contacts.advance(self.frame, dt, 0.5 * (ev0.slip + ev1.slip), self.implicit)
                 slid += d_slide
             vel = 0.5 * (ev0.vel + ev1.vel)

@@ -51,6 +51,7 @@ from protocols import wire
 
 from . import registry
 from .plugin import Actuation, ControllerPlugin, Measurement
+from .status_log import StatusLog
 
 __all__ = ["HostConfig", "ControllerHost", "run_host", "measurement_from_sample"]
 
@@ -168,6 +169,7 @@ class ControllerHost:
         self._yielded: set[str] = set()     # incumbents that announced their yield
         self._new_run = False               # a "started" event came after samples: ticks restart
         self.bad_samples = 0
+        self.status_log = StatusLog(self._log)  # one regulation line every few seconds
 
     # -- control ---------------------------------------------------------------------------
     def stop(self, reason: str = "stopped", status: int = 0) -> None:
@@ -473,6 +475,7 @@ class ControllerHost:
             terms={"plugin": self.plugin_name, **_json_terms(terms)})
         self._tel_pub.put(wire.encode(tel))
         self._tel_seq += 1
+        self.status_log.report(sample.tick, m.eta_r, m.setpoint, omega)
         self.answered += 1
         if self.cfg.max_ticks is not None and self.answered >= self.cfg.max_ticks:
             self.stop(f"answered {self.answered} samples (max ticks)", 0)

@@ -157,6 +157,11 @@ class StateSnapshot:
         Particle radii in ``a`` (same order as ``positions``).
     contacts : list of int
         Number of contacts of each particle.
+    bonds : list of [i, j], optional
+        Touching pairs (indices into ``positions``), the contact network; default empty.
+    bond_forces : list of float, optional
+        Normal spring force of each bond, ``kn * overlap`` in ``eta_0 a^2 rate_ref`` (the engine's force unit)
+        (same order as ``bonds``; default empty).
     """
 
     TYPE: ClassVar[str] = "StateSnapshot"
@@ -170,6 +175,8 @@ class StateSnapshot:
     positions: list[list[float]]
     radii: list[float]
     contacts: list[int]
+    bonds: list[list[int]] = field(default_factory=list)
+    bond_forces: list[float] = field(default_factory=list)
 
 
 @dataclass(frozen=True)

@@ -230,6 +230,14 @@ def _semantic_checks(cls: type, d: dict[str, Any]) -> None:
             raise WireError(
                 "fields 'radii'/'contacts': lengths must equal len(positions)", "radii"
             )
+        if len(d["bond_forces"]) != len(d["bonds"]):
+            raise WireError("field 'bond_forces': length must equal len(bonds)", "bond_forces")
+        for k, b in enumerate(d["bonds"]):
+            if len(b) != 2 or not all(0 <= i < n for i in b) or b[0] == b[1]:
+                raise WireError(f"field 'bonds[{k}]': expected [i, j], two different particle indices "
+                                f"in [0, {n})", "bonds")
+        if any(f < 0.0 for f in d["bond_forces"]):
+            raise WireError("field 'bond_forces': must be >= 0", "bond_forces")
     elif cls is Status:
         if d["state"] not in STATES:
             raise WireError(f"field 'state': {d['state']!r} is not one of {STATES}", "state")

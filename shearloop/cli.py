@@ -114,9 +114,9 @@ def _positive_float(text: str) -> float:
 COMMAND_MODULES: list[str] = ["sim_server.service", "shearloop.run", "shearloop.controllers_cmd",
                               "shearloop.tune", "shearloop.fit_surrogate", "shearloop.sweep",
                               "shearloop.validate", "shearloop.configs", "shearloop.recorder",
-                              "shearloop.replay", "shearloop.viewer", "shearloop.sessions_cmd"]
+                              "shearloop.replay", "shearloop.viewer", "shearloop.sessions_cmd", "shearloop.browser"]
 BENCH_MODULES: list[str] = ["shearloop.bench_solver", "shearloop.bench_viscosity", "shearloop.bench_latency",
-                            "shearloop.bench_accuracy"]
+                            "shearloop.bench_accuracy", "shearloop.bench_viewer"]
 
 
 def _register(modules: list[str], subparsers) -> None:

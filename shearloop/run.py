@@ -2,9 +2,19 @@
 
 ::
 
-    shearloop run [--scene extruder|extruder-surrogate|FILE] [--controller NAME] [--setpoint X]
-                  [--duration STRAIN] [--mode lockstep|realtime|max] [--rtf R] [--param KEY=VALUE ...]
-                  [--set KEY=VALUE ...] [--summary-json FILE] [--controller-cmd TEMPLATE] [--quiet]
+    shearloop run [--scene extruder-live|extruder|extruder-surrogate|FILE] [--controller NAME]
+                  [--setpoint X] [--duration STRAIN] [--mode lockstep|realtime|max] [--rtf R]
+                  [--param KEY=VALUE ...] [--set KEY=VALUE ...] [--summary-json FILE]
+                  [--controller-cmd TEMPLATE] [--view web|spawn] [--quiet]
+
+The default scene ``extruder-live`` runs the particle engine (N = 50, about a minute on 2 cores,
+the numba compile of a first run included); ``--scene extruder-surrogate`` runs the same loop on
+the surrogate plant in about a second.
+
+``--view web`` starts ``shearloop viewer --serve-web`` with the session (before the controller, so
+it shows tick 0) and prints the page's full address; after the run it keeps serving for
+``--view-linger`` seconds (default: until Ctrl-C on a terminal, 0 otherwise). ``--view spawn``
+opens the native Rerun viewer (needs a display).
 
 Starts the sim server (``python -m sim_server.service``) and the controller host
 (``shearloop controller --plugin NAME --session ID --connect EP [--param ...]``) as subprocesses on
@@ -51,6 +61,7 @@ from protocols import wire
 from protocols.zenoh_config import loopback_endpoint, zenoh_config_json5
 
 from .recorder import start_recorder_process
+from .viewer import GRPC_PORT, WEB_PORT, grpc_url, web_url
 
 __all__ = ["register", "cmd_run", "summarize", "SETTLE_WINDOW"]
 
@@ -232,6 +243,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             print("shearloop run: error: --setpoint must be > 0", file=sys.stderr)
             return 2
         sets.append(f"control.setpoint_schedule=[[0.0, {args.setpoint!r}]]")
+    if args.view_linger is not None and not (math.isfinite(args.view_linger) and args.view_linger >= 0):
+        print("shearloop run: error: --view-linger must be a finite number of seconds >= 0", file=sys.stderr)
+        return 2
     try:
         scene = load_scene(args.scene, sets)
         if scene.control is None:
@@ -257,6 +271,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if threading.current_thread() is threading.main_thread() else {}
     watch = None
     recorder = None
+    viewer = None
     record_path = None
     rc = 0
     try:
@@ -271,6 +286,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             # recorder sees every message of the session
             record_path = Path(args.record_dir) / f"{session}.mcap"
             recorder = start_recorder_process(session, record_path, [ep], log_path=logdir / "recorder.log")
+        if rc == 0 and args.view:
+            viewer, rc = _start_viewer(args, session, ep, logdir, stop)
         if rc == 0:
             procs.append(_spawn(ctl_argv, logdir / "controller.log"))
             rc = _follow(watch, procs, total, args, stop)
@@ -282,6 +299,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             except subprocess.TimeoutExpired:
                 recorder.send_signal(signal.SIGTERM)  # still writes the file's footer
                 recorder.wait(10)
+        if viewer is not None and rc != 0:
+            _stop([viewer])
         for s, h in old.items():
             signal.signal(s, h)
     summary: dict[str, Any] = {}
@@ -296,6 +315,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"  session recorded  {record_path} (replay: shearloop replay {record_path})")
         if args.summary_json:
             Path(args.summary_json).write_text(json.dumps(summary, indent=2) + "\n")
+    if viewer is not None and viewer.poll() is None:
+        _linger(viewer, args)
     troubled = watch is not None and bool(summary.get("failsafe_events") or summary.get("commands_rejected"))
     if rc == 0 and not args.keep_logs and not troubled:
         shutil.rmtree(logdir, ignore_errors=True)
@@ -306,6 +327,53 @@ def cmd_run(args: argparse.Namespace) -> int:
             tail = (logdir / f"{name}.log").read_text(errors="replace")[-1500:] if (logdir / f"{name}.log").exists() else ""
             print(f"--- {name} (exit {p.returncode}) ---\n{tail}", file=sys.stderr)
     return rc
+
+
+def _start_viewer(args, session: str, ep: str, logdir: Path, stop: threading.Event):
+    """Start ``shearloop viewer`` on the session; (process, 0) once it is subscribed, else (None, rc)."""
+    argv = [sys.executable, "-m", "shearloop.viewer", "--session", session, "--connect", ep, "--ready-line"]
+    if args.view == "web":
+        argv += ["--serve-web", "--web-port", str(args.web_port), "--grpc-port", str(args.grpc_port)]
+    else:
+        argv += ["--spawn"]
+    log = logdir / "viewer.log"
+    proc = _spawn(argv, log)
+    ready = lambda: b"viewer ready" in log.read_bytes()  # noqa: E731
+    rc = _wait(ready, args.start_timeout, stop, [proc], "the viewer to come up")
+    if rc != 0:
+        tail = log.read_text(errors="replace").strip().splitlines()[-3:]
+        print("shearloop run: viewer: " + " / ".join(tail), file=sys.stderr)
+        _stop([proc])
+        return None, rc
+    if args.view == "web":
+        print(f"shearloop run: web viewer: {web_url(args.web_port, grpc_url(args.grpc_port))}",
+              file=sys.stderr, flush=True)
+    else:
+        print("shearloop run: native Rerun viewer spawned", file=sys.stderr, flush=True)
+    return proc, 0
+
+
+def _linger(viewer: subprocess.Popen, args) -> None:
+    """Keep the web viewer serving after the run (``--view-linger``), then stop it."""
+    linger = args.view_linger
+    if linger is None:
+        linger = math.inf if args.view == "web" and sys.stdin.isatty() else 0.0
+    if args.view == "web" and linger > 0:
+        print(f"shearloop run: web viewer serving at {web_url(args.web_port, grpc_url(args.grpc_port))} "
+              + ("until Ctrl-C" if math.isinf(linger) else f"for {linger:g} s"), file=sys.stderr, flush=True)
+        stop = threading.Event()
+        old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
+            if threading.current_thread() is threading.main_thread() else {}
+        try:
+            stop.wait(None if math.isinf(linger) else linger)
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+    if args.view == "web":
+        _stop([viewer])
+    # a spawned native viewer is its own process (detached): it stays open; our bridge stops here
+    elif viewer.poll() is None:
+        _stop([viewer])
 
 
 def _wait(cond, timeout: float, stop: threading.Event, procs, what: str) -> int:
@@ -351,13 +419,19 @@ def _follow(watch: _Watch, procs, total: int, args, stop: threading.Event) -> in
             return 1
 
 
+def _viewer_port(text: str) -> int:
+    from .viewer import _port
+
+    return _port(text)
+
+
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``run`` to an argparse subparsers object."""
     p = subparsers.add_parser("run", help="run a closed loop (sim server + controller) on this machine",
                               description="Start a sim server and a controller on loopback Zenoh, follow the "
                                           "loop, print a summary.")
-    p.add_argument("--scene", default="extruder-surrogate", help="scene with a [control] table "
-                   "(default extruder-surrogate; extruder runs the particle engine)")
+    p.add_argument("--scene", default="extruder-live", help="scene with a [control] table (default "
+                   "extruder-live: the particle engine, N = 50; extruder-surrogate: the surrogate plant)")
     p.add_argument("--controller", default="pid", metavar="NAME", help="controller plugin (default pid)")
     p.add_argument("--setpoint", type=float, help="constant eta_r set point (replaces the scene's schedule)")
     p.add_argument("--duration", type=float, metavar="STRAIN", help="primary strain (default: scene run.strain)")
@@ -376,6 +450,13 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--stall-timeout", type=float, default=120.0, help="seconds without a sample before giving up")
     p.add_argument("--keep-logs", action="store_true", help="keep the children's logs (always kept on trouble)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--view", choices=("web", "spawn"), help="start a live viewer with the session: "
+                   "web (prints the page's address) or spawn (native Rerun viewer)")
+    p.add_argument("--web-port", type=_viewer_port, default=WEB_PORT, help=f"--view web: page port (default {WEB_PORT})")
+    p.add_argument("--grpc-port", type=_viewer_port, default=GRPC_PORT,
+                   help=f"--view web: Rerun stream port (default {GRPC_PORT})")
+    p.add_argument("--view-linger", type=float, metavar="S", help="--view web: keep serving S seconds after the "
+                   "run (default: until Ctrl-C on a terminal, else 0)")
     p.add_argument("--record-dir", default="sessions", metavar="DIR",
                    help="record the session to DIR/<session>.mcap (default sessions/; '' to not record)")
     p.set_defaults(func=cmd_run)

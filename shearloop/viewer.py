@@ -9,8 +9,10 @@ It subscribes to ``shearloop/<ID>/**`` and logs (one function per message type, 
 ``shearloop replay --to-rrd``; :func:`log_message` dispatches):
 
 * ``StateSnapshot`` -> ``scene/particles`` (Points3D, true radii, coloured by contact count:
-  0 grey-blue ... >= 6 red), ``scene/box`` (the periodic box), ``scene/le_image`` (the upper
-  periodic image shifted by the Lees-Edwards shift) and ``scene/le_shift`` (an arrow, the shift);
+  0 grey-blue ... >= 6 red), ``scene/contacts`` (the contact network: one dark line per touching
+  pair, drawn as two halves from its ends to the nearest image, thicker for a larger normal force), ``scene/box`` (the periodic box),
+  ``scene/le_image`` (the upper periodic image shifted by the Lees-Edwards shift) and
+  ``scene/le_shift`` (an arrow, the shift);
 * ``StressSample`` -> ``series/viscosity/eta_r`` and ``.../setpoint``, ``series/omega``,
   ``series/stress/{total,hydro,contact}``, ``series/dissipation``, ``series/contacts``;
 * ``ControllerTelemetry`` -> ``controller/{output,measurement,filtered,setpoint}`` and
@@ -28,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import queue
+import re
 import signal
 import sys
 import threading
@@ -52,6 +55,9 @@ __all__ = [
     "log_event",
     "log_message",
     "LatestSlot",
+    "web_url",
+    "grpc_url",
+    "bond_segments",
     "ViewerBridge",
     "register",
 ]
@@ -118,6 +124,40 @@ def log_snapshot(rec, m: wire.StateSnapshot) -> None:
                                          half_sizes=[L / 2], colors=[[120, 120, 120]]))
     rec.log("scene/le_shift", rr.Arrows3D(origins=[[0.0, float(L[1]), 0.0]], vectors=[[sx, 0.0, sz]],
                                           colors=[[255, 200, 0]]))
+    if m.bonds:
+        starts, ends = bond_segments(pos, m.bonds, L, (sx, sz))
+        f = np.asarray(m.bond_forces, dtype=np.float32) if len(m.bond_forces) == len(m.bonds) else None
+        radii = np.tile(bond_radii(f, len(m.bonds)), 2)
+        rec.log("scene/contacts", rr.LineStrips3D(np.stack([starts, ends], axis=1), radii=radii,
+                                                  colors=[[30, 30, 30]]))
+    else:
+        rec.log("scene/contacts", rr.Clear(recursive=False))
+
+
+def bond_segments(pos: np.ndarray, bonds: Sequence[Sequence[int]], box: np.ndarray,
+                  shift: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Segments of the contact network: for each bond (i, j), half of the vector to the nearest
+    Lees-Edwards image of j drawn from i, and the other half from j (2 * len(bonds) segments)."""
+    b = np.asarray(bonds, dtype=np.int64).reshape(-1, 2)
+    d = pos[b[:, 1]] - pos[b[:, 0]]
+    L = np.asarray(box, dtype=np.float32)
+    k = np.round(d[:, 1] / L[1])  # images across y carry the Lees-Edwards shift
+    d[:, 0] -= k * shift[0]
+    d[:, 2] -= k * shift[1]
+    d[:, 1] -= k * L[1]
+    d[:, 0] -= np.round(d[:, 0] / L[0]) * L[0]
+    d[:, 2] -= np.round(d[:, 2] / L[2]) * L[2]
+    # two half bonds, one from each end: bonds across a periodic boundary stay by their particles
+    half = 0.5 * d
+    return (np.concatenate([pos[b[:, 0]], pos[b[:, 1]]]),
+            np.concatenate([pos[b[:, 0]] + half, pos[b[:, 1]] - half]))
+
+
+def bond_radii(forces: np.ndarray | None, n: int) -> np.ndarray:
+    """Line radius per bond (a): 0.03 .. 0.15 growing with the force relative to the largest one."""
+    if forces is None or not len(forces) or not np.isfinite(forces).all() or forces.max() <= 0:
+        return np.full(n, 0.05, dtype=np.float32)
+    return (0.03 + 0.12 * np.sqrt(forces / forces.max())).astype(np.float32)
 
 
 def log_telemetry(rec, m: wire.ControllerTelemetry) -> None:
@@ -163,6 +203,18 @@ def log_message(rec, msg: Any) -> bool:
     return True
 
 
+LIVE_WINDOW = 20.0
+"""Time series show the last this many units of ``sim_time`` before the time cursor."""
+
+
+def _series(name: str, **kw):
+    import rerun.blueprint as rrb
+
+    window = rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW),
+                                  end=rrb.TimeRangeBoundary.cursor_relative())
+    return rrb.TimeSeriesView(name=name, time_ranges=[window], **kw)
+
+
 def blueprint():
     """Layout: 3D scene left; viscosity + set point, frequency, stress split, dissipation, controller right."""
     import rerun.blueprint as rrb
@@ -175,16 +227,17 @@ def blueprint():
                 row_shares=[4, 1],
             ),
             rrb.Vertical(
-                rrb.TimeSeriesView(name="eta_r and set point", origin="/series/viscosity"),
-                rrb.TimeSeriesView(name="OCS frequency omega", contents=["/series/omega", "/series/command/**"]),
-                rrb.TimeSeriesView(name="shear stress: hydro / contact", origin="/series/stress"),
-                rrb.TimeSeriesView(name="dissipation per strain", contents=["/series/dissipation"]),
-                rrb.TimeSeriesView(name="controller terms", origin="/controller"),
+                _series("eta_r and set point", origin="/series/viscosity"),
+                _series("OCS frequency omega", contents=["/series/omega", "/series/command/**"]),
+                _series("shear stress: hydro / contact", origin="/series/stress"),
+                _series("dissipation per strain", contents=["/series/dissipation"]),
+                _series("controller terms", origin="/controller"),
             ),
             column_shares=[3, 2],
         ),
-        rrb.TimePanel(timeline="sim_time"),
-        collapse_panels=False,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline="sim_time", state="collapsed"),
     )
 
 
@@ -295,6 +348,38 @@ class ViewerBridge:
 # command line
 # ---------------------------------------------------------------------------------------------
 
+WEB_PORT = 9090
+GRPC_PORT = 9876
+MEMORY_LIMIT = "256MiB"
+_MEMORY_RE = re.compile(r"^\d+(\.\d+)?\s*(B|KB|MB|GB|KiB|MiB|GiB)$")
+
+
+def web_url(web_port: int, grpc_url: str) -> str:
+    """The web page's full address: it must name the stream (``?url=rerun+http://...``)."""
+    return f"http://localhost:{web_port}/?url={grpc_url}"
+
+
+def grpc_url(grpc_port: int, host: str = "127.0.0.1") -> str:
+    """The Rerun stream address that :meth:`rerun.RecordingStream.serve_grpc` serves on ``grpc_port``."""
+    return f"rerun+http://{host}:{grpc_port}/proxy"
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"port must be an integer, got {text!r}") from None
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be in 1..65535, got {v}")
+    return v
+
+
+def _memory_limit(text: str) -> str:
+    if not _MEMORY_RE.match(text.strip()):
+        raise argparse.ArgumentTypeError(f"memory limit must look like 256MiB or 1GiB, got {text!r}")
+    return text.strip()
+
+
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``viewer`` to an argparse subparsers object."""
     p = subparsers.add_parser("viewer", help="show a live session in Rerun",
@@ -305,7 +390,11 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     out.add_argument("--spawn", action="store_true", help="spawn a native Rerun viewer (default)")
     out.add_argument("--serve-web", action="store_true", help="serve the web viewer (prints its URL)")
     out.add_argument("--save", metavar="FILE.rrd", help="write an .rrd file instead of showing")
-    p.add_argument("--web-port", type=int, default=None, help="port of the web viewer (--serve-web)")
+    p.add_argument("--web-port", type=_port, default=WEB_PORT, help=f"port of the web page (--serve-web, default {WEB_PORT})")
+    p.add_argument("--grpc-port", type=_port, default=GRPC_PORT,
+                   help=f"port of the Rerun stream the page connects to (--serve-web, default {GRPC_PORT})")
+    p.add_argument("--memory-limit", type=_memory_limit, default=MEMORY_LIMIT,
+                   help=f"backlog the stream keeps for pages opened later, e.g. 200MiB (--serve-web, default {MEMORY_LIMIT})")
     add_zenoh_arguments(p)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (wall clock)")
     p.add_argument("--until-finished", action="store_true", help="stop 1 s after the session's 'finished' event")
@@ -328,9 +417,12 @@ def _cli(args: argparse.Namespace) -> int:
         elif args.serve_web:
             import rerun as rr
 
-            url = rec.serve_grpc(default_blueprint=blueprint())
+            # newest_first: a page opened late gets the latest state first, not the whole backlog
+            # in order; the memory limit bounds that backlog (the oldest data is dropped first)
+            url = rec.serve_grpc(grpc_port=args.grpc_port, default_blueprint=blueprint(),
+                                 server_memory_limit=args.memory_limit, newest_first=True)
             rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=url)
-            print(f"web viewer: http://localhost:{args.web_port or 9090}/?url={url}", file=sys.stderr, flush=True)
+            print(f"web viewer: {web_url(args.web_port, url)}", file=sys.stderr, flush=True)
         else:
             rec.spawn(default_blueprint=blueprint())
     except Exception as e:  # noqa: BLE001 - no viewer binary, port in use, ...

@@ -115,17 +115,23 @@ class EnginePlant:
         e = self.engine
         f = e.frame
         counts = np.zeros(e.n, dtype=np.int64)
+        bonds, forces = [], []
         pi = getattr(f, "pi", None)
         if e.contacts is not None and pi is not None and len(pi):
             pj, dist = f.pj, f.dist
-            touching = dist < e.radii[pi] + e.radii[pj]
+            overlap = e.radii[pi] + e.radii[pj] - dist
+            touching = overlap > 0
             counts += np.bincount(pi[touching], minlength=e.n)
             counts += np.bincount(pj[touching], minlength=e.n)
+            # the contact network (as of the last force evaluation): touching pairs, kn * overlap
+            bonds = np.stack([pi[touching], pj[touching]], axis=1).tolist()
+            forces = (e.contacts.kn * overlap[touching]).tolist()
         shift = e.shift
         return {
             "time": e.time, "strain_xy": self.strain_xy, "strain_zy": e.strain_zy - self._szy0,
             "box": [float(x) for x in e.box], "shift": [float(shift[0]), float(shift[-1])],
             "positions": e.pos.tolist(), "radii": e.radii.tolist(), "contacts": counts.tolist(),
+            "bonds": bonds, "bond_forces": forces,
         }
 
 

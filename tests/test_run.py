@@ -17,6 +17,14 @@ ROOT = Path(__file__).resolve().parent.parent
 TINY = f"{{python}} {ROOT / 'tests' / 'tiny_controller.py'} --session {{session}} --connect {{connect}} --gain 1"
 
 
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def _children_of_session(session: str) -> list[int]:
     out = []
     for d in Path("/proc").iterdir():
@@ -32,7 +40,8 @@ def _children_of_session(session: str) -> list[int]:
 def test_run_surrogate_loop_writes_summary(tmp_path):
     out = tmp_path / "summary.json"
     rec = tmp_path / "sessions"
-    r = subprocess.run([sys.executable, "-m", "shearloop.run", "--controller-cmd", TINY, "--duration", "20",
+    r = subprocess.run([sys.executable, "-m", "shearloop.run", "--scene", "extruder-surrogate",
+                        "--controller-cmd", TINY, "--duration", "20",
                         "--summary-json", str(out), "--record-dir", str(rec)],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 0, r.stderr
@@ -58,7 +67,8 @@ def test_run_surrogate_loop_writes_summary(tmp_path):
 
 def test_run_constant_setpoint_and_bad_input(tmp_path):
     out = tmp_path / "s.json"
-    r = subprocess.run([sys.executable, "-m", "shearloop.run", "--controller-cmd", TINY, "--duration", "5",
+    r = subprocess.run([sys.executable, "-m", "shearloop.run", "--scene", "extruder-surrogate",
+                        "--controller-cmd", TINY, "--duration", "5",
                         "--setpoint", "150", "--summary-json", str(out), "--quiet", "--record-dir", ""],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 0, r.stderr
@@ -67,10 +77,52 @@ def test_run_constant_setpoint_and_bad_input(tmp_path):
     r = subprocess.run([sys.executable, "-m", "shearloop.run", "--scene", "so"], capture_output=True,
                        text=True, timeout=60, cwd=ROOT)
     assert r.returncode == 2 and "no [control] table" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "shearloop.run", "--view-linger", "-1"], capture_output=True,
+                       text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 2 and "--view-linger" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "shearloop.run", "--view", "web", "--web-port", "70000"],
+                       capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 2 and "port must be in 1..65535" in r.stderr
+
+
+def test_default_scene_is_the_particle_engine():
+    """`shearloop run` with no --scene regulates the particle engine (scene extruder-live), with a
+    set-point step inside the run and particles in every tick's snapshot."""
+    import argparse
+
+    from shearloop import run as run_mod
+    from sim_server.scene import load_scene
+
+    ap = argparse.ArgumentParser()
+    run_mod.register(ap.add_subparsers())
+    args = ap.parse_args(["run"])
+    assert args.scene == "extruder-live"
+    scene = load_scene(args.scene)
+    assert scene.plant.model == "engine"
+    ctl = scene.control
+    steps = [x for x, _ in ctl.setpoint_schedule]
+    assert len(steps) >= 2 and 0 < steps[1] < scene.run.strain  # the step happens during the run
+    assert ctl.snapshot_every >= 1
+
+
+def test_run_view_web_prints_the_full_address_and_stops_the_viewer(tmp_path):
+    web, grpc = _free_port(), _free_port()
+    r = subprocess.run([sys.executable, "-m", "shearloop.run", "--scene", "extruder-surrogate", "--duration", "2",
+                        "--controller-cmd", TINY, "--record-dir", "", "--view", "web", "--web-port", str(web),
+                        "--grpc-port", str(grpc), "--view-linger", "0"],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    url = f"http://localhost:{web}/?url=rerun+http://127.0.0.1:{grpc}/proxy"
+    assert f"web viewer: {url}" in r.stderr
+    assert "scene extruder-surrogate" in r.stdout  # the summary
+    session = r.stderr.split("session ")[1].split()[0]
+    time.sleep(0.5)
+    assert not _children_of_session(session)  # the viewer was stopped with the run
 
 
 def test_run_interrupted_kills_children(tmp_path):
-    p = subprocess.Popen([sys.executable, "-m", "shearloop.run", "--controller-cmd", TINY, "--duration", "50",
+    p = subprocess.Popen([sys.executable, "-m", "shearloop.run", "--scene", "extruder-surrogate",
+                          "--controller-cmd", TINY, "--duration", "50",
                           "--mode", "realtime", "--rtf", "0.5", "--record-dir", str(tmp_path)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, cwd=ROOT, start_new_session=True)

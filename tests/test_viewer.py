@@ -69,3 +69,23 @@ def test_viewer_saves_particles_and_series_of_a_live_session(tmp_path):
     assert rows["/series/stress/contact"] == 20
     assert rows["/series/command/omega"] >= 19
     assert rows["/events"] >= 2  # started, finished (and controller_joined)
+
+
+def test_bond_segments_reach_the_nearest_lees_edwards_image():
+    import numpy as np
+
+    from shearloop.viewer import bond_segments, bond_radii
+
+    L = np.array([10.0, 10.0, 10.0], dtype=np.float32)
+    # 0-1 touch directly; 2 sits at the top, 3 at the bottom, touching across y where the upper
+    # image is shifted by 3 in x
+    pos = np.array([[1, 5, 5], [2.9, 5, 5], [4, 9.5, 5], [1.2, 0.4, 5]], dtype=np.float32)
+    starts, ends = bond_segments(pos, [[0, 1], [2, 3]], L, (3.0, 0.0))
+    assert starts.shape == ends.shape == (4, 3)
+    np.testing.assert_allclose(ends[0], [1.95, 5, 5], atol=1e-6)  # half way from 0 toward 1
+    np.testing.assert_allclose(ends[2], [1.95, 5, 5], atol=1e-6)  # the other half, from 1
+    np.testing.assert_allclose(ends[1] - starts[1], [0.1, 0.45, 0.0], atol=1e-5)  # 3's image: (4.2, 10.4)
+    np.testing.assert_allclose(ends[3] - starts[3], [-0.1, -0.45, 0.0], atol=1e-5)
+    r = bond_radii(np.array([0.0, 1.0, 4.0]), 3)
+    assert r[0] < r[1] < r[2] and abs(r[2] - 0.15) < 1e-6
+    assert (bond_radii(None, 2) == 0.05).all()

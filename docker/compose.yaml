@@ -63,10 +63,14 @@ services:
     <<: *common
     command:
       - sim-server
-      - --scene=${SCENE:-extruder-surrogate}
+      # default: the particle engine (N = 50), paced at 0.04 x real time (physical_rate 1: one
+      # unit of strain in 25 s; the engine does one in 12-18 s on a free core), achieved factor
+      # logged every 30 s; SCENE=extruder-surrogate RTF=0.1 runs the surrogate (20 ticks/s), MODE=max
+      # runs as fast as the engine can
+      - --scene=${SCENE:-extruder-live}
       - --session=${SESSION:-demo}
-      - --mode=realtime
-      - --rtf=${RTF:-0.1}
+      - --mode=${MODE:-realtime}
+      - --rtf=${RTF:-0.04}
       - --duration=${DURATION:-100000}
       - --wait-controller=${WAIT_CONTROLLER:-60}
       - --zenoh-config=/run/secrets/zenoh_sim
@@ -136,6 +140,9 @@ services:
       - --session=${SESSION:-demo}
       - --serve-web
       - --web-port=9090
+      - --grpc-port=9876
+      - --memory-limit=${VIEWER_MEMORY_LIMIT:-256MiB}
+      - --public-ports=${VIEWER_PORT:-9090}:${VIEWER_GRPC_PORT:-9876}   # the address it logs on start
       - --zenoh-config=/run/secrets/zenoh_viewer
     secrets: [zenoh_viewer]
     ports:

@@ -3,7 +3,7 @@
     probe.py tcp HOST PORT                            # exit 0 if a TCP connection succeeds
     probe.py alive KEY --config FILE                  # exit 0 if liveliness token KEY exists
     probe.py watch --session S --seconds T --config FILE
-        # JSON on stdout: counts of stress samples / actuator commands, omegas, event kinds
+        # JSON on stdout: counts of stress samples / actuator commands / snapshots, omegas, event kinds
     probe.py intrude --session S --observer-config FILE (--config FILE | --no-auth --connect EP)
         # try to put ActuatorCommands (source "intruder") on shearloop/S/actuator/ocs and report
         # whether the session could be opened and whether any command was seen by an observer
@@ -57,6 +57,7 @@ def cmd_watch(a: argparse.Namespace) -> int:
     stress: list[dict] = []
     cmds: list[dict] = []
     events: list[dict] = []
+    snaps: list[dict] = []
 
     def grab(dst: list[dict]):
         def cb(sample: zenoh.Sample) -> None:
@@ -71,7 +72,8 @@ def cmd_watch(a: argparse.Namespace) -> int:
     with _open(a.config) as z:
         subs = [z.declare_subscriber(wire.stress_key(a.session), grab(stress)),
                 z.declare_subscriber(wire.actuator_key(a.session), grab(cmds)),
-                z.declare_subscriber(wire.events_key(a.session), grab(events))]
+                z.declare_subscriber(wire.events_key(a.session), grab(events)),
+                z.declare_subscriber(wire.snapshot_key(a.session), grab(snaps))]
         time.sleep(a.seconds)
         for s in subs:
             s.undeclare()
@@ -85,6 +87,7 @@ def cmd_watch(a: argparse.Namespace) -> int:
         "omega_min": min(omegas) if omegas else None,
         "omega_max": max(omegas) if omegas else None,
         "events": [e.get("kind") for e in events],
+        "snapshots": len(snaps),
     }
     print(json.dumps(out))
     return 0

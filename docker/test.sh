@@ -2,8 +2,10 @@
 # End-to-end test of the compose deployment (needs docker + compose, root for debootstrap the
 # first time). Steps: base image + wheels (cached), secrets (kept), image build, compose up,
 # stress samples / controller commands flow and the OCS frequency changes, security (no auth,
-# wrong identity, positive control), controller crash -> fail-safe -> restart -> recovery,
-# live swap (profile "swap"), compose stop/down, the recorded MCAP opens and holds the run.
+# wrong identity, positive control), controller crash -> fail-safe -> restart -> recovery, the
+# logs (viewer address, controller status), the engine scene with a Chromium screenshot of the
+# web viewer (particles and plots drawn), live swap (profile "swap"), compose stop/down, the
+# recorded MCAP opens and holds the run, the README's copy-out command works.
 #   docker/test.sh            full run
 #   docker/test.sh --short    skip the swap step (CI)
 # Runs under its own compose project (shearloop-test) on free host ports; cleans up on exit.
@@ -19,6 +21,9 @@ fail() { echo "FAIL: $*" >&2; dump_logs; exit 1; }
 if docker compose version >/dev/null 2>&1; then DC=(docker compose); else DC=(docker-compose); fi
 export COMPOSE_PROJECT_NAME="${COMPOSE_PROJECT_NAME:-shearloop-test}"
 export SESSION="${SESSION:-citest}"
+# the flow, security and crash checks count ticks within seconds: they run on the surrogate
+# (20 ticks/s); the compose default, the particle engine, is checked after them (step "engine")
+export SCENE="${SCENE:-extruder-surrogate}" RTF="${RTF:-0.1}" MODE="${MODE:-realtime}"
 freeport() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 export ROUTER_PORT="$(freeport)" VIEWER_PORT="$(freeport)" VIEWER_GRPC_PORT="$(freeport)"
 dc() { "${DC[@]}" -f "$here/compose.yaml" "$@"; }
@@ -102,6 +107,34 @@ echo "  controller restarts: $restarts0 -> $restarts1"
 (( restarts1 > restarts0 )) || fail "controller was not restarted"
 wait_healthy controller 60
 
+step "logs: the viewer's full address, the controller's status lines"
+want="web viewer: http://localhost:$VIEWER_PORT/?url=rerun+http://127.0.0.1:$VIEWER_GRPC_PORT/proxy"
+dc logs viewer 2>&1 | grep -qF "$want" || fail "viewer log lacks '$want'"
+echo "  $want"
+line="$(dc logs controller 2>&1 | grep -E 'tick [0-9]+  eta_r .*set point .*omega .*error' | tail -1)"
+[[ -n "$line" ]] || fail "no status line in the controller's log"
+echo "  controller: ${line##*| }"
+
+step "engine: the compose default scene (extruder-live, particle engine) on the same session"
+SCENE=extruder-live MODE=max dc up -d --no-deps sim >/dev/null 2>&1 || fail "sim (engine) up"
+end=$((SECONDS + 180))
+until dc logs sim 2>&1 | grep -q "started: scene 'extruder-live'"; do
+  (( SECONDS < end )) || fail "the engine scene did not start within 180 s"
+  sleep 2
+done
+w="$(probe recorder watch --session "$SESSION" --seconds 8 --config /run/secrets/zenoh_recorder)"
+echo "  $w"
+[[ "$(jget "$w" 'stress >= 2 and commands >= 2 and snapshots >= 1')" == True ]] \
+  || fail "engine samples / commands / snapshots do not flow"
+shot="${SHEARLOOP_ARTIFACTS:-$here/../test-artifacts}/compose-web-viewer.png"
+if [[ -x "$here/../.venv/bin/shearloop" ]] && command -v chromium >/dev/null 2>&1; then
+  mkdir -p "$(dirname "$shot")"
+  "$here/../.venv/bin/shearloop" screenshot "http://localhost:$VIEWER_PORT/?url=rerun+http://127.0.0.1:$VIEWER_GRPC_PORT/proxy" \
+    --out "$shot" --wait 150 --check-viewer || fail "compose web viewer: no particles or plots in Chromium ($shot)"
+else
+  echo "  skip: Chromium screenshot of the compose viewer (needs chromium and the project's .venv)"
+fi
+
 if [[ $short == 0 ]]; then
   step "live swap: profile swap, controller-swap takes over, main exits 0"
   dc --profile swap up -d controller-swap >/dev/null 2>&1
@@ -142,6 +175,17 @@ echo "  $m"
 [[ "$(jget "$m" 'files >= 1 and topics.get("shearloop/'"$SESSION"'/sim/stress", 0) > 50 and topics.get("shearloop/'"$SESSION"'/actuator/ocs", 0) > 50')" == True ]] \
   || fail "recording incomplete"
 [[ "$(jget "$m" 'finished')" == True ]] || echo "  note: no 'finished' event in the recording"
+step "copy a recording out (docker/README.md's command, as a host user that is not the container's)"
+out="$(mktemp -d)"
+trap 'cleanup; rm -rf "$out"' EXIT
+uid="$(id -u)" gid="$(id -g)"
+if [[ $uid == 0 ]]; then uid=12345 gid=12345; chown "$uid:$gid" "$out"; fi  # root could write anywhere
+f="$(docker run --rm -v "$vol:/rec:ro" --entrypoint ls "$img" /rec | head -1)"
+docker run --rm --user "$uid:$gid" -v "$vol:/rec:ro" -v "$out:/out" --entrypoint cp "$img" "/rec/$f" /out/ \
+  || fail "copy-out command failed"
+[[ -s "$out/$f" ]] || fail "copied recording $f is empty"
+echo "  copied $f ($(stat -c %s "$out/$f") bytes) as uid $uid"
+rm -rf "$out"
 cleanup
 trap - EXIT
 step "PASS in $((SECONDS - T0)) s"

@@ -374,6 +374,13 @@ def _port(text: str) -> int:
     return v
 
 
+def _port_pair(text: str) -> tuple[int, int]:
+    parts = text.split(":")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected WEB:GRPC ports, e.g. 9090:9876, got {text!r}")
+    return _port(parts[0]), _port(parts[1])
+
+
 def _memory_limit(text: str) -> str:
     if not _MEMORY_RE.match(text.strip()):
         raise argparse.ArgumentTypeError(f"memory limit must look like 256MiB or 1GiB, got {text!r}")
@@ -393,6 +400,9 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--web-port", type=_port, default=WEB_PORT, help=f"port of the web page (--serve-web, default {WEB_PORT})")
     p.add_argument("--grpc-port", type=_port, default=GRPC_PORT,
                    help=f"port of the Rerun stream the page connects to (--serve-web, default {GRPC_PORT})")
+    p.add_argument("--public-ports", type=_port_pair, metavar="WEB:GRPC",
+                   help="--serve-web: the ports a browser reaches the page and the stream on, when they are "
+                        "published under others (docker); only the printed address uses them")
     p.add_argument("--memory-limit", type=_memory_limit, default=MEMORY_LIMIT,
                    help=f"backlog the stream keeps for pages opened later, e.g. 200MiB (--serve-web, default {MEMORY_LIMIT})")
     add_zenoh_arguments(p)
@@ -422,7 +432,10 @@ def _cli(args: argparse.Namespace) -> int:
             url = rec.serve_grpc(grpc_port=args.grpc_port, default_blueprint=blueprint(),
                                  server_memory_limit=args.memory_limit, newest_first=True)
             rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=url)
-            print(f"web viewer: {web_url(args.web_port, url)}", file=sys.stderr, flush=True)
+            if args.public_ports:  # published under other ports (docker): the address a browser needs
+                url = grpc_url(args.public_ports[1])
+            print(f"web viewer: {web_url(args.public_ports[0] if args.public_ports else args.web_port, url)}",
+                  file=sys.stderr, flush=True)
         else:
             rec.spawn(default_blueprint=blueprint())
     except Exception as e:  # noqa: BLE001 - no viewer binary, port in use, ...

@@ -276,6 +276,22 @@ def _pace(run: _Run, next_tick: int, wall0: float, period: float) -> None:
                   lag_s=lag, rtf=achieved, target_rtf=run.cfg.rtf, tick=next_tick)
 
 
+PACE_LOG_S = 30.0
+"""Realtime and max: log the achieved real-time factor every this many wall seconds."""
+
+
+def _log_pace(run: _Run, wall0: float, state: dict) -> None:
+    """Print ``tick, strain, achieved rtf`` (and the target in realtime) at most every PACE_LOG_S."""
+    now = time.monotonic()
+    if run.cfg.mode == "lockstep" or run.cfg.quiet or now - state.setdefault("last", wall0) < PACE_LOG_S:
+        return
+    state["last"] = now
+    achieved = run.plant.strain_xy / run.scene.control.physical_rate / max(now - wall0, 1e-9)
+    target = f" (target {run.cfg.rtf:g})" if run.cfg.mode == "realtime" else " (max)"
+    print(f"sim-server[{run.cfg.session}]: tick {run.tick}, strain {run.plant.strain_xy:.4g}, "
+          f"achieved rtf {achieved:.3g}{target}", file=sys.stderr, flush=True)
+
+
 def _sample(run: _Run, tick: int, row: dict) -> wire.StressSample:
     key = wire.stress_key(run.cfg.session)
     sp = run.scene.control.setpoint_at(row["strain_xy"])
@@ -334,6 +350,7 @@ def main(config: ServiceConfig) -> int:
                   failsafe=ctl.failsafe, safe_omega=ctl.safe_omega, command_timeout_s=ctl.command_timeout_s,
                   physical_rate=ctl.physical_rate)
         sup.last_accepted_wall = wall0 = time.monotonic()
+        pace: dict = {}
         for tick in range(n_ticks):
             if run.stop.is_set():
                 rc = 130
@@ -349,6 +366,7 @@ def main(config: ServiceConfig) -> int:
             if ctl.snapshot_every and run.tick % ctl.snapshot_every == 0:
                 _snapshot(run)
             run.publish_status()
+            _log_pace(run, wall0, pace)
             if run.tick == n_ticks:
                 break
             if config.mode == "lockstep":

@@ -280,10 +280,10 @@ PACE_LOG_S = 30.0
 """Realtime and max: log the achieved real-time factor every this many wall seconds."""
 
 
-def _log_pace(run: _Run, wall0: float, state: dict) -> None:
-    """Print ``tick, strain, achieved rtf`` (and the target in realtime) at most every PACE_LOG_S."""
+def _log_pace(run: _Run, wall0: float, state: dict, every: float = PACE_LOG_S) -> None:
+    """Print ``tick, strain, achieved rtf`` (and the target in realtime) at most every ``every`` s."""
     now = time.monotonic()
-    if run.cfg.mode == "lockstep" or run.cfg.quiet or now - state.setdefault("last", wall0) < PACE_LOG_S:
+    if run.cfg.mode == "lockstep" or run.cfg.quiet or now - state.setdefault("last", wall0) < every:
         return
     state["last"] = now
     achieved = run.plant.strain_xy / run.scene.control.physical_rate / max(now - wall0, 1e-9)

@@ -341,8 +341,9 @@ def _start_viewer(args, session: str, ep: str, logdir: Path, stop: threading.Eve
     ready = lambda: b"viewer ready" in log.read_bytes()  # noqa: E731
     rc = _wait(ready, args.start_timeout, stop, [proc], "the viewer to come up")
     if rc != 0:
-        tail = log.read_text(errors="replace").strip().splitlines()[-3:]
-        print("shearloop run: viewer: " + " / ".join(tail), file=sys.stderr)
+        lines = log.read_text(errors="replace").strip().splitlines()
+        errs = [ln for ln in lines if "error" in ln.lower()] or lines[-1:]
+        print(f"shearloop run: viewer: {errs[-1].strip() if errs else 'no output'} (log {log})", file=sys.stderr)
         _stop([proc])
         return None, rc
     if args.view == "web":

@@ -10,8 +10,8 @@ It subscribes to ``shearloop/<ID>/**`` and logs (one function per message type, 
 
 * ``StateSnapshot`` -> ``scene/particles`` (Points3D, true radii, coloured by contact count:
   0 grey-blue ... >= 6 red), ``scene/contacts`` (the contact network: one dark line per touching
-  pair, drawn as two halves from its ends to the nearest image, thicker for a larger normal force), ``scene/box`` (the periodic box),
-  ``scene/le_image`` (the upper periodic image shifted by the Lees-Edwards shift) and
+  pair, drawn as two halves from its ends to the nearest image, thicker for a larger normal
+  force), ``scene/box`` (the periodic box), ``scene/le_image`` (the upper periodic image shifted by the Lees-Edwards shift) and
   ``scene/le_shift`` (an arrow, the shift);
 * ``StressSample`` -> ``series/viscosity/eta_r`` and ``.../setpoint``, ``series/omega``,
   ``series/stress/{total,hydro,contact}``, ``series/dissipation``, ``series/contacts``;
@@ -29,6 +29,7 @@ size-1 latest-only slot (a slow viewer drops snapshots, never samples).
 from __future__ import annotations
 
 import argparse
+import os
 import queue
 import re
 import signal
@@ -437,6 +438,11 @@ def _cli(args: argparse.Namespace) -> int:
             print(f"web viewer: {web_url(args.public_ports[0] if args.public_ports else args.web_port, url)}",
                   file=sys.stderr, flush=True)
         else:
+            # the rerun-sdk wheel puts the `rerun` viewer binary beside this Python: find it even
+            # when that folder is not on PATH (.venv/bin/shearloop called directly)
+            bindir = str(Path(sys.executable).parent)
+            if bindir not in os.environ.get("PATH", "").split(os.pathsep):
+                os.environ["PATH"] = bindir + os.pathsep + os.environ.get("PATH", "")
             rec.spawn(default_blueprint=blueprint())
     except Exception as e:  # noqa: BLE001 - no viewer binary, port in use, ...
         return error(f"viewer: cannot open the Rerun sink: {type(e).__name__}: {e}")

@@ -109,16 +109,19 @@ wait_healthy controller 60
 
 step "logs: the viewer's full address, the controller's status lines"
 want="web viewer: http://localhost:$VIEWER_PORT/?url=rerun+http://127.0.0.1:$VIEWER_GRPC_PORT/proxy"
-dc logs viewer 2>&1 | grep -qF "$want" || fail "viewer log lacks '$want'"
+dc logs --no-color viewer 2>&1 | grep -qF "$want" || fail "viewer log lacks '$want'"
 echo "  $want"
-line="$(dc logs controller 2>&1 | grep -E 'tick [0-9]+  eta_r .*set point .*omega .*error' | tail -1)"
+line="$(dc logs --no-color controller 2>&1 | grep -E 'tick [0-9]+  eta_r .*set point .*omega .*error' | tail -1)"
 [[ -n "$line" ]] || fail "no status line in the controller's log"
 echo "  controller: ${line##*| }"
 
 step "engine: the compose default scene (extruder-live, particle engine) on the same session"
 SCENE=extruder-live MODE=max dc up -d --no-deps sim >/dev/null 2>&1 || fail "sim (engine) up"
+# the old server's 'finished' event ends the controller (exit 0: compose does not restart it)
+sleep 2
+dc up -d --no-deps controller >/dev/null 2>&1 || fail "controller up again"
 end=$((SECONDS + 180))
-until dc logs sim 2>&1 | grep -q "started: scene 'extruder-live'"; do
+until dc logs --no-color sim 2>&1 | grep -q "started: scene 'extruder-live'"; do
   (( SECONDS < end )) || fail "the engine scene did not start within 180 s"
   sleep 2
 done

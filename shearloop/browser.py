@@ -2,7 +2,8 @@
 
 ::
 
-    shearloop screenshot URL --out view.png [--wait S] [--size 1280x800] [--chromium PATH] [--check-viewer]
+    shearloop screenshot URL --out view.png [--wait S] [--size 1280x800] [--chromium PATH] [--colors N]
+                         [--check-viewer]
 
 Chromium's one-shot ``--screenshot`` flag captures the Rerun page before its wasm viewer has
 drawn anything (only the loading logo). What works: start Chromium with ``--headless=new
@@ -206,6 +207,19 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _palette(png: bytes, colors: int) -> bytes:
+    """The PNG re-encoded with an adaptive palette of ``colors`` colours (no dithering)."""
+    import io
+
+    from PIL import Image
+
+    im = Image.open(io.BytesIO(png)).convert("RGB")
+    buf = io.BytesIO()
+    im.quantize(colors=colors, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(
+        buf, format="PNG", optimize=True)
+    return buf.getvalue()
+
+
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``screenshot`` to an argparse subparsers object."""
     p = subparsers.add_parser("screenshot", help="screenshot a page (the web viewer) in headless Chromium",
@@ -216,6 +230,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--wait", type=float, default=30.0, metavar="S", help="seconds to wait before the capture")
     p.add_argument("--size", type=_size, default=(1280, 800), help="viewport WxH (default 1280x800)")
     p.add_argument("--chromium", metavar="PATH", help="browser binary (default: $CHROMIUM or chromium on PATH)")
+    p.add_argument("--colors", type=int, default=0, metavar="N",
+                   help="save with a palette of N colours (2..256, no dithering: a small PNG for docs/); 0: full colour")
     p.add_argument("--check-viewer", action="store_true",
                    help="capture every 5 s until the shearloop viewer shows particles and plots (at most "
                         "--wait s); exit 1 if it never does")
@@ -226,6 +242,9 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 def _cli(args: argparse.Namespace) -> int:
     if not (args.wait >= 0 and args.wait < 3600):
         print("shearloop: error: screenshot: --wait must be 0..3600 s", file=sys.stderr)
+        return 2
+    if args.colors and not 2 <= args.colors <= 256:
+        print("shearloop: error: screenshot: --colors must be 0 or 2..256", file=sys.stderr)
         return 2
     out = Path(args.out)
     if not out.resolve().parent.is_dir():
@@ -241,6 +260,8 @@ def _cli(args: argparse.Namespace) -> int:
     except BrowserError as e:
         print(f"shearloop: error: screenshot: {e}", file=sys.stderr)
         return 1
+    if args.colors:
+        png = _palette(png, args.colors)
     out.write_bytes(png)
     print(f"wrote {out} ({len(png) // 1024} KiB)")
     if args.check_viewer:

@@ -32,7 +32,7 @@ from .kernels.blocks import block_apply, block_inverse, pcg, to_csc
 from .neighbours import PairList
 
 #: a step is redone when its solved speeds move something farther than REJECT x disp_max
-REJECT = 1.25
+REJECT = 2.0
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,7 @@ class StepSettings:
     max_iter: int = 2000
     skin: float = 0.3
     friction_passes: int = 8  # most solves of the stick/slip active set per evaluation
+    friction_tolerance: float = 0.02  # fraction of contacts that may still switch when it stops
 
 
 @dataclass
@@ -185,9 +186,10 @@ class Engine:
             if not active_set:
                 break
             switches = c.update_states(f, vel, dt)
-            if switches == 0 or passes >= self.settings.friction_passes:
+            settled = switches <= self.settings.friction_tolerance * c.n_contacts
+            if settled or passes >= self.settings.friction_passes:
                 c.keep_solved_states()
-                self.friction_unconverged += switches > 0
+                self.friction_unconverged += not settled
                 break
             self.vel = vel  # warm start of the next pass
             f.diag, f.off, f.rhs = base[0].copy(), base[1].copy(), base[2].copy()

@@ -235,6 +235,7 @@ class RunConfig(_Model):
     tol: _num(gt=0) = 1e-6
     max_iter: _int(ge=1) = 2000
     friction_passes: _int(ge=1) = 8
+    friction_tolerance: _num(ge=0, le=1) = 0.02
 
 
 class ControlConfig(_Model):

@@ -96,7 +96,8 @@ def build_engine(scene: Scene, positions=None, radii=None, box=None) -> Engine:
         positions, radii, box = pk.positions, pk.radii, pk.box
     rc = scene.run
     settings = StepSettings(disp_max=rc.disp_max, integrator=rc.integrator, solver=rc.solver,
-                            tol=rc.tol, max_iter=rc.max_iter, friction_passes=rc.friction_passes)
+                            tol=rc.tol, max_iter=rc.max_iter, friction_passes=rc.friction_passes,
+                            friction_tolerance=rc.friction_tolerance)
     rate = float(scene.protocol.params["rate"])
     return Engine(positions, radii, box, build_effects(scene), scene.rotation,
                   make_flow(scene.protocol.name, **scene.protocol.params), settings, rate_ref=rate)

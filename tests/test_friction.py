@@ -23,7 +23,8 @@ N_FOR_PHI = {0.50: 60, 0.56: 100}
 def _run(base: str, phi: float, strain: float, preshear: float, **sets):
     scene = small_scene(base, **{"system.n": N_FOR_PHI[phi], "system.phi": phi, "run.preshear": preshear,
                                  "run.strain": strain, "run.sample_every": 0.01, **sets})
-    assert scene.contacts.kn == 1e6 and scene.contacts.mu == 1.0 and scene.run.disp_max == 1e-3
+    assert scene.contacts.kn == 1e6 and scene.contacts.mu == 1.0  # the shipped contacts
+    assert scene.run.disp_max == float(sets.get("run.disp_max", 1e-3))
     return simulate(scene)
 
 

@@ -116,7 +116,8 @@ COMMAND_MODULES: list[str] = ["sim_server.service", "shearloop.run", "shearloop.
                               "shearloop.validate", "shearloop.configs", "shearloop.recorder",
                               "shearloop.replay", "shearloop.viewer", "shearloop.sessions_cmd"]
 BENCH_MODULES: list[str] = ["shearloop.bench_solver", "shearloop.bench_viscosity", "shearloop.bench_latency",
-                            "shearloop.bench_accuracy", "shearloop.bench_fuzz", "shearloop.bench_ledger"]
+                            "shearloop.bench_accuracy", "shearloop.bench_fuzz", "shearloop.bench_ledger",
+                            "shearloop.bench_lfdem"]
 
 
 def _register(modules: list[str], subparsers) -> None:

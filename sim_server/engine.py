@@ -69,6 +69,7 @@ class Evaluation:
     slip: np.ndarray | None
     sliding_energy: float = 0.0  # spring energy removed by Coulomb clipping at this evaluation
     passes: int = 1  # velocity solves of the stick/slip active set
+    diss_dashpot: float = 0.0  # LF_DEM's contact dashpot (physics.contacts.damping), power per volume
 
 
 class Engine:
@@ -119,7 +120,8 @@ class Engine:
         self.implicit = self.lub is not None and self.contacts is not None
         self._explicit_cap = math.inf
         if self.contacts is not None and not self.implicit:
-            self._explicit_cap = self.contacts.explicit_time_limit(float(self._drag_diag[:, 0, 0].min()))
+            self._explicit_cap = self.contacts.explicit_time_limit(float(self._drag_diag[:, 0, 0].min()),
+                                                                   float(self.radii.max()))
         self._dt_next = self.dt_cap()
         self.rejected_steps = 0
         self.friction_unconverged = 0
@@ -209,7 +211,8 @@ class Engine:
             elastic=(c.energy / v) if c else 0.0, contacts=c.n_contacts if c else 0,
             sliding=c.n_sliding if c else 0, max_overlap=c.max_overlap if c else 0.0,
             vmax=vmax, iterations=iterations, rate_xy=f.rate_xy, rate_zy=f.rate_zy, slip=slip,
-            sliding_energy=sliding_energy, passes=passes)
+            sliding_energy=sliding_energy, passes=passes,
+            diss_dashpot=(self.lub.dashpot_power / v) if self.lub is not None else 0.0)
 
     def _solve(self, f: Frame, x: np.ndarray) -> int:
         s = self.settings
@@ -337,4 +340,4 @@ def _average(a: Evaluation, b: Evaluation, vel: np.ndarray) -> Evaluation:
         max_overlap=max(a.max_overlap, b.max_overlap), vmax=max(a.vmax, b.vmax),
         iterations=a.iterations + b.iterations, rate_xy=h * (a.rate_xy + b.rate_xy),
         rate_zy=h * (a.rate_zy + b.rate_zy), slip=None, sliding_energy=a.sliding_energy,
-        passes=a.passes + b.passes)
+        passes=a.passes + b.passes, diss_dashpot=h * (a.diss_dashpot + b.diss_dashpot))

@@ -4,7 +4,10 @@ Over the sampled windows after the first (so that the spring-energy change is me
 window ends), per unit volume and time (eta rate_ref^2):
 
 ``P = power - diss_solvent`` (the power put into the particles) ``= diss_lub + diss_drag +
-diss_sliding + diss_numerical + dE/dt + remainder``.
+diss_sliding + diss_numerical + diss_dashpot + dE/dt + remainder``.
+
+``diss_dashpot`` is LF_DEM's contact dashpot (``physics.contacts.damping = "dashpot"``), a
+dissipative contact force; rows without the column count it as 0.
 
 ``diss_numerical`` is the backward-Euler damping of the implicit springs, ``k (v dt)^2 / 2`` per
 step: the dissipation of contact relaxation faster than a step, which vanishes as dt -> 0.
@@ -22,9 +25,9 @@ __all__ = ["REMAINDER_LIMIT", "energy_ledger", "ledger_warning"]
 #: largest acceptable |remainder| and contact source, as fractions of P
 REMAINDER_LIMIT = 0.02
 
-_TERMS = ("diss_lub", "diss_drag", "diss_sliding", "diss_numerical")
+_TERMS = ("diss_lub", "diss_drag", "diss_sliding", "diss_numerical", "diss_dashpot")
 _COLUMNS = {"diss_lub": "diss_lub", "diss_drag": "diss_drag", "diss_sliding": "diss_sliding",
-            "diss_numerical": "diss_contact"}
+            "diss_numerical": "diss_contact", "diss_dashpot": "diss_dashpot"}
 
 
 def energy_ledger(rows: list[dict]) -> dict[str, float] | None:
@@ -37,7 +40,7 @@ def energy_ledger(rows: list[dict]) -> dict[str, float] | None:
         return None
 
     def mean(key: str) -> float:
-        return sum(r[key] * r["duration"] for r in used) / t
+        return sum(r.get(key, 0.0) * r["duration"] for r in used) / t
 
     out = {"power": mean("power") - mean("diss_solvent")}
     for term, column in _COLUMNS.items():

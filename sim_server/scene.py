@@ -173,11 +173,18 @@ class SystemConfig(_Model):
 
 
 class LubricationConfig(_Model):
-    """Pairwise hydrodynamic lubrication (regularised 1/(gap+delta))."""
+    """Pairwise hydrodynamic lubrication (regularised 1/(gap+delta)).
+
+    ``form``: "jeffrey-onishi" (default) equals JO's leading-order resistance and stresslet at every
+    gap (LF_DEM's), with a rigid rotation of a pair costing ``O(h^2 log h)``; "rigid" scales the
+    lever arms to the centre distance so that rigid rotations cost nothing, and drifts from JO by
+    O(h) away from contact (:mod:`sim_server.kernels.lubrication`).
+    """
 
     model: Literal["full", "squeeze"] = "full"
     delta: _num(gt=0) = 1e-3
     cutoff: _num(gt=0) = 0.5
+    form: Literal["jeffrey-onishi", "rigid"] = "jeffrey-onishi"
 
 
 class StokesDragConfig(_Model):
@@ -193,12 +200,29 @@ class ContactsConfig(_Model):
     tangential springs). ``kn = "auto"`` lets the preshear choose kn so that
     the largest overlap is ``target_overlap`` (units of a), then freezes it
     (:mod:`sim_server.stiffness`); kt then follows kn / 2 and must not be set.
+
+    ``stiffness``: "overlap" (default) — normal force ``kn x overlap`` and tangential ``kt x u``
+    (lengths in units of the small radius a); "lfdem" — LF_DEM's convention, ``kn (a_i + a_j)/2 x
+    overlap`` = ``kn ((a_i + a_j)/2)^2 x reduced overlap`` and ``kt (a_i + a_j)/2 x u``, so LF_DEM's
+    parameter values run unchanged (1.2x / 1.4x stiffer small-large / large-large springs at size
+    ratio 1.4).
+
+    ``damping``: the normal resistance of a pair in contact. "lubrication" (default, the paper's
+    Methods): the regularised lubrication 1/delta stays. "dashpot" (LF_DEM's default): the squeeze
+    lubrication of an overlapping pair is replaced by a dashpot, its 1/(h + delta) by
+    ``4 kn relaxation_time`` (LF_DEM's ``contact_relaxation_time``, units 1/rate_ref); with
+    ``relaxation_time_tan > 0`` the tangential log(1/delta) gets ``+ 6 kt relaxation_time_tan``
+    (LF_DEM's ``contact_relaxation_time_tan``; 0 = none, its default). Needs lubrication.
     """
 
     kn: Annotated[Union[float, str], PlainValidator(_stiffness)] = 1e6
     kt: Optional[_num(ge=0)] = 5e5  # None (only with kn = "auto"): kn / 2
     mu: _num(ge=0) = 1.0
     target_overlap: _num(gt=0, le=0.1) = 0.02
+    stiffness: Literal["overlap", "lfdem"] = "overlap"
+    damping: Literal["lubrication", "dashpot"] = "lubrication"
+    relaxation_time: _num(gt=0) = 1e-3
+    relaxation_time_tan: _num(ge=0) = 0.0
 
     @model_validator(mode="before")
     @classmethod
@@ -737,6 +761,10 @@ def _validate(data: Any, label: str, default_name: str, source: str,
     contacts = parsed.physics.contacts
     if contacts is not None and contacts.present and contacts.auto and parsed.run.preshear <= 0:
         _raise(label, [("physics.contacts.kn", "'auto' is chosen during the preshear: needs run.preshear > 0")])
+    lubr = parsed.physics.lubrication
+    if (contacts is not None and contacts.present and contacts.damping == "dashpot"
+            and (lubr is None or not lubr.present)):
+        _raise(label, [("physics.contacts.damping", "'dashpot' replaces the lubrication at contact: needs physics.lubrication")])
     return _build(parsed, source)
 
 

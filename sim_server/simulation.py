@@ -19,6 +19,9 @@ diss_contact           the spring energy they gained), and the numerical damping
                        backward-Euler springs (``diss_contact``, ``k (v dt)^2 / 2`` per step; it
                        vanishes as dt -> 0)
 diss_solvent           the solvent's dissipation 2 eta E:E, window mean of rate_xy^2 + rate_zy^2
+diss_dashpot           dissipated power per volume of LF_DEM's contact dashpot
+                       (``physics.contacts.damping = "dashpot"``; 0 otherwise); its stress is in the
+                       ``_contact`` columns, a contact force
 elastic_energy         contact spring energy per volume (window end)
 contacts_per_particle  2 * contacts / n (window end); sliding_fraction: sliding / contacts
 max_overlap            largest overlap in the window, units of a
@@ -70,6 +73,7 @@ COLUMNS = [
     "duration", "power_xy", "power_zy", "t_primary", "strain_primary", "sigma_xy_primary",
     "sigma_xy_hydro_primary", "sigma_xy_contact_primary", "eta_r_primary",
     "diss_solvent", "solver_passes",
+    "diss_dashpot",
 ]
 
 
@@ -78,13 +82,20 @@ def build_effects(scene: Scene) -> list:
     effects: list = []
     if scene.stokes_drag is not None:
         effects.append(StokesDrag(scene.stokes_drag.weight))
+    lub = contacts = None
     if scene.lubrication is not None:
         lc = scene.lubrication
-        effects.append(Lubrication(lc.model, lc.delta, lc.cutoff))
+        cc = scene.contacts
+        dashpot = (cc.relaxation_time, cc.relaxation_time_tan) if cc is not None and cc.damping == "dashpot" else None
+        lub = Lubrication(lc.model, lc.delta, lc.cutoff, lc.form, dashpot)
+        effects.append(lub)
     if scene.contacts is not None:
         cc = scene.contacts
         kn = KN_START if cc.auto else cc.kn
-        effects.append(Contacts(kn, kn / 2 if cc.kt is None else cc.kt, cc.mu))
+        contacts = Contacts(kn, kn / 2 if cc.kt is None else cc.kt, cc.mu, cc.stiffness)
+        effects.append(contacts)
+    if lub is not None:
+        lub.contacts = contacts  # the dashpot reads kn, kt (also while kn = "auto" moves)
     return effects
 
 
@@ -114,6 +125,7 @@ class _Window:
     d_lub: float = 0.0
     d_drag: float = 0.0
     d_contact: float = 0.0
+    d_dashpot: float = 0.0
     d_solvent: float = 0.0
     passes: int = 0
     slid: float = 0.0
@@ -135,6 +147,7 @@ class _Window:
         self.d_lub += ev.diss_lub * dt
         self.d_drag += ev.diss_drag * dt
         self.d_contact += ev.diss_contact * dt
+        self.d_dashpot += ev.diss_dashpot * dt
         self.d_solvent += (ev.rate_xy**2 + ev.rate_zy**2) * dt
         self.passes += ev.passes
         self.slid += slid
@@ -182,6 +195,7 @@ def _row(engine: Engine, w: _Window, start_strains: tuple[float, float], last: E
         "sigma_xy_contact_primary": w.s_pri_c / w.t_pri if w.t_pri > 0 else math.nan,
         "eta_r_primary": w.s_pri / w.strain_pri if abs(w.strain_pri) > 1e-300 else math.nan,
         "diss_solvent": w.d_solvent / t, "solver_passes": w.passes,
+        "diss_dashpot": w.d_dashpot / t,
     }
 
 

@@ -25,28 +25,28 @@ def _pair_arrays(sep, ai, aj):
     return (np.array([0]), np.array([1]), sep, r, gap, np.array([ai, aj], float))
 
 
-def _coef(pi, pj, r, gap, radii, delta, cutoff, full):
+def _coef(pi, pj, r, gap, radii, delta, cutoff, full, rigid=False):
     coef = np.zeros((1, 5))
     act = np.zeros(1, np.int8)
-    lub.lubrication_coefficients(pi, pj, r, gap, radii, delta, cutoff, full, coef, act)
+    lub.lubrication_coefficients(pi, pj, r, gap, radii, delta, cutoff, full, coef, act, rigid)
     return coef, act
 
 
-def _assemble(sep, ai, aj, delta=1e-3, cutoff=0.5, full=True, dof=6, rates=(0.0, 0.0)):
+def _assemble(sep, ai, aj, delta=1e-3, cutoff=0.5, full=True, dof=6, rates=(0.0, 0.0), rigid=False):
     pi, pj, s, r, gap, radii = _pair_arrays(sep, ai, aj)
     diag = np.zeros((2, dof, dof))
     off = np.zeros((1, dof, dof))
     rhs = np.zeros(2 * dof)
-    coef, act = _coef(pi, pj, r, gap, radii, delta, cutoff, full)
+    coef, act = _coef(pi, pj, r, gap, radii, delta, cutoff, full, rigid)
     assemble_modes(pi, pj, s, r, coef, dof, rates[0], rates[1], diag, off, rhs)
     return to_dense_np(diag, off, pi, pj), rhs, act
 
 
-def _forces(sep, ai, aj, vel, delta=1e-3, full=True, dof=6, rates=(0.0, 0.0)):
+def _forces(sep, ai, aj, vel, delta=1e-3, full=True, dof=6, rates=(0.0, 0.0), rigid=False):
     pi, pj, s, r, gap, radii = _pair_arrays(sep, ai, aj)
     stress = np.zeros((3, 3))
     f = np.zeros((1, 3))
-    coef, _ = _coef(pi, pj, r, gap, radii, delta, 0.5, full)
+    coef, _ = _coef(pi, pj, r, gap, radii, delta, 0.5, full, rigid)
     d = mode_forces(pi, pj, s, r, coef, dof, rates[0], rates[1], np.asarray(vel, float), stress, f)
     return f[0], stress, d
 
@@ -103,39 +103,45 @@ def test_symmetric_positive_semidefinite():
 
 
 def test_rigid_motion_costs_nothing():
-    """Rigid translation and rigid rotation of a pair give zero force, torque and dissipation."""
+    """Rigid form: rigid translation and rigid rotation of a pair give zero force, torque and
+    dissipation (the JO form's rotation residual is checked in test_lubrication_jo.py)."""
     ai, aj = 1.0, 1.4
     sep = _unit([0.3, -0.8, 0.5]) * (ai + aj) * 1.002
-    m = lub.pair_resistance_np(sep, ai, aj)
+    m = lub.pair_resistance_np(sep, ai, aj, rigid=True)
     xi, xj = np.zeros(3), sep
     for _ in range(5):
         u, w = RNG.normal(size=3), RNG.normal(size=3)
         rigid = np.concatenate([u + np.cross(w, xi), w, u + np.cross(w, xj), w])
         assert np.abs(m @ rigid).max() < 1e-10 * np.abs(m).max()
         vel = rigid.reshape(2, 6)
-        f, _, d = _forces(sep, ai, aj, vel)
+        f, _, d = _forces(sep, ai, aj, vel, rigid=True)
         assert np.abs(f).max() < 1e-8 and abs(d) < 1e-8
 
 
-def test_newton_third_law_and_angular_momentum():
-    """Generalised pair forces: F_j = -F_i, and total torque about the origin vanishes."""
+@pytest.mark.parametrize("rigid", [True, False])
+def test_newton_third_law_and_angular_momentum(rigid):
+    """Generalised pair forces: F_j = -F_i; the total torque about the origin vanishes in the rigid
+    form and is ``(r - a_i - a_j) n x F_j`` in the JO form (its truncation at O(h))."""
     ai, aj = 1.4, 1.0
     sep = _unit([1, 2, -0.5]) * (ai + aj) * 1.01
-    m = lub.pair_resistance_np(sep, ai, aj)
+    m = lub.pair_resistance_np(sep, ai, aj, rigid=rigid)
     vel = RNG.normal(size=12)
     gen = -m @ vel
     f_i, t_i, f_j, t_j = gen[0:3], gen[3:6], gen[6:9], gen[9:12]
     np.testing.assert_allclose(f_i, -f_j, atol=1e-9 * np.abs(gen).max())
     total_torque = t_i + t_j + np.cross(np.zeros(3), f_i) + np.cross(sep, f_j)
-    np.testing.assert_allclose(total_torque, 0, atol=1e-9 * np.abs(gen).max())
+    r = np.linalg.norm(sep)
+    expected = 0.0 if rigid else (r - ai - aj) * np.cross(sep / r, f_j)
+    np.testing.assert_allclose(total_torque, expected, atol=1e-9 * np.abs(gen).max())
 
 
 def test_affine_flow_rhs_equals_resistance_times_affine_velocity():
-    """The background-flow term is -M U_inf for U_inf = Gamma x, Omega_inf = (rzy/2, 0, -rxy/2)."""
+    """Rigid form: the background-flow term is -M U_inf for U_inf = Gamma x, Omega_inf =
+    (rzy/2, 0, -rxy/2) (the JO form's is JO's R_FE : E, test_lubrication_jo.py)."""
     ai, aj = 1.0, 1.4
     sep = _unit([0.4, 0.7, -0.2]) * (ai + aj) * 1.03
     rates = (0.8, -0.35)
-    m, rhs, _ = _assemble(sep, ai, aj, rates=rates)
+    m, rhs, _ = _assemble(sep, ai, aj, rates=rates, rigid=True)
     gamma = np.array([[0, rates[0], 0], [0, 0, 0], [0, rates[1], 0]])
     om = np.array([rates[1] / 2, 0, -rates[0] / 2])
     x_i = np.array([3.0, 5.0, 7.0])
@@ -164,4 +170,5 @@ def test_cutoff_and_regularisation():
     np.testing.assert_allclose([bx, by, br, ci, cj], lub.pair_coefficients_np(1.0, 1.0, 1.99, -0.01, 1e-3))
     assert bx == pytest.approx(6 * math.pi * 0.25 / 1e-3)
     assert by == pytest.approx(math.pi * math.log(1e3))
-    assert all(np.isfinite([bx, by, br, ci, cj])) and ci + cj == pytest.approx(1.99)
+    assert all(np.isfinite([bx, by, br, ci, cj])) and ci + cj == pytest.approx(2.0)
+    assert sum(lub.pair_coefficients(1.0, 1.0, 1.99, -0.01, 1e-3, True, True)[3:]) == pytest.approx(1.99)

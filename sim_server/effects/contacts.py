@@ -18,11 +18,17 @@ class Contacts:
     """Contacts with normal stiffness ``kn``, tangential ``kt`` (scene units, x 6 pi) and friction ``mu``.
 
     ``mu = 0`` (or ``kt = 0``) means frictionless: no tangential springs are stored or updated.
+    ``stiffness`` "overlap" (force ``kn x overlap``) or "lfdem" (LF_DEM's, ``kn (a_i + a_j)/2 x
+    overlap``, tangential alike; see :mod:`sim_server.kernels.contacts`).
     """
 
     name = "contacts"
 
-    def __init__(self, kn: float, kt: float, mu: float):
+    def __init__(self, kn: float, kt: float, mu: float, stiffness: str = "overlap"):
+        if stiffness not in ("overlap", "lfdem"):
+            raise ValueError(f"contact stiffness convention must be 'overlap' or 'lfdem', got {stiffness!r}")
+        self.stiffness = stiffness
+        self.scaled = stiffness == "lfdem"
         self.kn = float(kn) * STIFFNESS_UNIT
         self.mu = float(mu)
         self.frictional = self.mu > 0.0 and kt > 0.0
@@ -55,15 +61,22 @@ class Contacts:
         """kn in the scene's units (6 pi eta a rate_ref)."""
         return self.kn / STIFFNESS_UNIT
 
+    @property
+    def kt_scene(self) -> float:
+        """kt in the scene's units."""
+        return self.kt / STIFFNESS_UNIT
+
     def set_stiffness(self, kn: float) -> None:
         """Change kn (scene units) keeping the ratio kt / kn (automatic stiffness)."""
         ratio = self.kt / self.kn
         self.kn = float(kn) * STIFFNESS_UNIT
         self.kt = ratio * self.kn
 
-    def explicit_time_limit(self, drag_min: float) -> float:
-        """Stability bound of explicit stepping against the smallest one-body drag (no solve)."""
-        return 0.5 * drag_min / max(self.kn, self.kt)
+    def explicit_time_limit(self, drag_min: float, a_max: float = 1.0) -> float:
+        """Stability bound of explicit stepping against the smallest one-body drag (no solve);
+        ``a_max`` the largest radius (the "lfdem" convention's springs are up to ``a_max`` stiffer)."""
+        scale = max(a_max, 1.0) if self.scaled else 1.0
+        return 0.5 * drag_min / (max(self.kn, self.kt) * scale)
 
     def prepare(self, f: Frame) -> float:
         """Turn and clip springs to the current geometry and guess the stick/slip states; return the
@@ -71,18 +84,18 @@ class Contacts:
         if not self.frictional:
             return 0.0
         return k.prepare_springs(f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, self.mu,
-                                 self.spring, self.sliding, self.direction)
+                                 self.spring, self.sliding, self.direction, self.scaled)
 
     def assemble(self, f: Frame, implicit_dt: float = 0.0) -> None:
         """Spring forces into the right-hand side; with ``implicit_dt > 0`` also their backward-Euler
         part into the matrix (needs off-diagonal storage)."""
         self.energy, self.n_contacts, self.max_overlap = k.contact_forces(
             f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, self.mu, f.dof, self.spring, self.sliding,
-            self.direction, f.rhs, f.stress_contact, self._force)
+            self.direction, f.rhs, f.stress_contact, self._force, self.scaled)
         self.implicit_dt = implicit_dt
         if implicit_dt > 0.0:
             k.damping_coefficients(f.pi, f.pj, f.dist, f.radii, self.kn, self.kt, implicit_dt, self.sliding,
-                                   self._coef)
+                                   self._coef, self.scaled)
             assemble_modes(f.pi, f.pj, f.sep, f.dist, self._coef, f.dof, f.rate_xy, f.rate_zy,
                            f.diag, f.off, f.rhs)
 
@@ -147,7 +160,8 @@ class Contacts:
         if not self.frictional:
             return 0.0, 0.0
         return k.advance_springs(f.pi, f.pj, f.sep, f.dist, f.radii, self.kn, self.kt, self.mu, self.spring,
-                                 self._slip if slip is None else slip, dt, self.sliding, self.direction, implicit)
+                                 self._slip if slip is None else slip, dt, self.sliding, self.direction, implicit,
+                                 self.scaled)
 
     @property
     def n_sliding(self) -> int:

@@ -13,6 +13,9 @@ A listed pair is in contact when ``r < a_i + a_j``; overlap ``delta = a_i + a_j 
 
 The contact slip velocity (j relative to i) is ``v_c = P (U_j - U_i) + ~a_i n x Omega_i + ~a_j n x Omega_j``;
 its affine part is ``r P E n``. ``kn`` and ``kt`` here are in engine units (force / length).
+Stiffness convention (``scaled``): False, the pair's springs are ``kn`` and ``kt`` as given (force =
+``kn x overlap``); True, LF_DEM's, both are multiplied by ``(a_i + a_j) / 2`` (its normal force
+``kn ro_12^2 x reduced gap``, ``ro_12 = (a_i + a_j) / 2``, tangential ``kt ro_12 x u``).
 
 When a velocity solve exists (lubrication present), the contacts are integrated implicitly over
 the step ``dt`` that is taken (backward Euler), with Coulomb's law imposed at the end of the step:
@@ -42,7 +45,17 @@ from numba import njit
 
 
 @njit(cache=True)
-def prepare_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, sliding, direction):
+def _pair_stiffness(kn, kt, ai, aj, scaled):
+    """``(kn, kt)`` of one pair: as given, or (``scaled``, LF_DEM's convention) times
+    ``(a_i + a_j) / 2``. The Coulomb cone ``kt |u| <= mu kn delta`` does not change."""
+    if scaled:
+        s = 0.5 * (ai + aj)
+        return kn * s, kt * s
+    return kn, kt
+
+
+@njit(cache=True)
+def prepare_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, sliding, direction, scaled=False):
     """Bring every tangential spring to the current geometry, in place, and set the initial guess
     of the stick/slip state.
 
@@ -56,6 +69,7 @@ def prepare_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, sliding, direc
     """
     dissipated = 0.0
     for p in range(pi.shape[0]):
+        knp, ktp = _pair_stiffness(kn, kt, radii[pi[p]], radii[pj[p]], scaled)
         i, j = pi[p], pj[p]
         r = dist[p]
         overlap = radii[i] + radii[j] - r
@@ -78,8 +92,8 @@ def prepare_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, sliding, direc
         tx *= scale
         ty *= scale
         tz *= scale
-        limit = mu * kn * overlap
-        ft = kt * math.sqrt(u2)
+        limit = mu * knp * overlap
+        ft = ktp * math.sqrt(u2)
         if was_sliding or ft >= limit * (1.0 - 1e-9):
             sliding[p] = 1
             inv = 1.0 / math.sqrt(u2)
@@ -88,7 +102,7 @@ def prepare_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, sliding, direc
             direction[p, 2] = tz * inv
         if ft > limit:
             f = limit / ft
-            dissipated += 0.5 * kt * u2 * (1.0 - f * f)
+            dissipated += 0.5 * ktp * u2 * (1.0 - f * f)
             tx *= f
             ty *= f
             tz *= f
@@ -100,7 +114,7 @@ def prepare_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, sliding, direc
 
 @njit(cache=True)
 def contact_forces(pi, pj, sep, dist, radii, kn, kt, mu, dof, spring, sliding, direction, rhs, stress,
-                   force_i):
+                   force_i, scaled=False):
     """Add contact forces and torques to ``rhs`` (n * dof,), their stresslets
     ``sym(F_i (x) (x_j - x_i))`` to ``stress`` (3, 3), write ``force_i`` (m, 3) and return
     ``(elastic_energy, contacts, max_overlap)``.
@@ -112,6 +126,7 @@ def contact_forces(pi, pj, sep, dist, radii, kn, kt, mu, dof, spring, sliding, d
     n_contacts = 0
     max_overlap = 0.0
     for p in range(pi.shape[0]):
+        knp, ktp = _pair_stiffness(kn, kt, radii[pi[p]], radii[pj[p]], scaled)
         i, j = pi[p], pj[p]
         r = dist[p]
         asum = radii[i] + radii[j]
@@ -128,15 +143,15 @@ def contact_forces(pi, pj, sep, dist, radii, kn, kt, mu, dof, spring, sliding, d
         ux, uy, uz = 0.0, 0.0, 0.0
         if kt > 0.0:
             ux, uy, uz = spring[p, 0], spring[p, 1], spring[p, 2]
-        energy += 0.5 * kn * overlap * overlap + 0.5 * kt * (ux * ux + uy * uy + uz * uz)
+        energy += 0.5 * knp * overlap * overlap + 0.5 * ktp * (ux * ux + uy * uy + uz * uz)
         if kt > 0.0 and sliding[p] == 1:
-            limit = mu * kn * overlap
+            limit = mu * knp * overlap
             ftx, fty, ftz = limit * direction[p, 0], limit * direction[p, 1], limit * direction[p, 2]
         else:
-            ftx, fty, ftz = kt * ux, kt * uy, kt * uz
-        fx = -kn * overlap * nx + ftx
-        fy = -kn * overlap * ny + fty
-        fz = -kn * overlap * nz + ftz
+            ftx, fty, ftz = ktp * ux, ktp * uy, ktp * uz
+        fx = -knp * overlap * nx + ftx
+        fy = -knp * overlap * ny + fty
+        fz = -knp * overlap * nz + ftz
         force_i[p, 0] = fx
         force_i[p, 1] = fy
         force_i[p, 2] = fz
@@ -168,7 +183,7 @@ def contact_forces(pi, pj, sep, dist, radii, kn, kt, mu, dof, spring, sliding, d
 
 
 @njit(cache=True)
-def damping_coefficients(pi, pj, dist, radii, kn, kt, dt, sliding, coef):
+def damping_coefficients(pi, pj, dist, radii, kn, kt, dt, sliding, coef, scaled=False):
     """Mode coefficients (m, 5) of the springs' implicit (backward-Euler) part, ``k dt``.
 
     Over a step the normal force changes by ``kn dt v_X`` and a sticking tangential force by
@@ -177,6 +192,7 @@ def damping_coefficients(pi, pj, dist, radii, kn, kt, dt, sliding, coef):
     force sits on the Coulomb limit). Lever arms are the contact's ``~a_i, ~a_j``.
     """
     for p in range(pi.shape[0]):
+        knp, ktp = _pair_stiffness(kn, kt, radii[pi[p]], radii[pj[p]], scaled)
         i, j = pi[p], pj[p]
         r = dist[p]
         asum = radii[i] + radii[j]
@@ -184,8 +200,8 @@ def damping_coefficients(pi, pj, dist, radii, kn, kt, dt, sliding, coef):
             for k in range(5):
                 coef[p, k] = 0.0
             continue
-        coef[p, 0] = kn * dt
-        coef[p, 1] = kt * dt if (kt > 0.0 and sliding[p] != 1) else 0.0
+        coef[p, 0] = knp * dt
+        coef[p, 1] = ktp * dt if (kt > 0.0 and sliding[p] != 1) else 0.0
         coef[p, 2] = 0.0
         coef[p, 3] = r * radii[i] / asum
         coef[p, 4] = r * radii[j] / asum
@@ -302,7 +318,8 @@ def guess_states(pi, pj, sep, dist, radii, kn, kt, mu, dt, spring, slip, sliding
 
 
 @njit(cache=True)
-def advance_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, slip, dt, sliding, direction, implicit):
+def advance_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, slip, dt, sliding, direction, implicit,
+                    scaled=False):
     """Advance every contact's spring by ``dt``; return ``(sliding dissipation, unpaid energy)``.
 
     Sticking contacts: ``u += (v_slip + w_n n x u) dt`` (the step's force ``kt (u + v dt)`` was
@@ -315,21 +332,22 @@ def advance_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, slip, dt, slid
     dissipated = 0.0
     unpaid = 0.0
     for p in range(pi.shape[0]):
+        knp, ktp = _pair_stiffness(kn, kt, radii[pi[p]], radii[pj[p]], scaled)
         overlap = radii[pi[p]] + radii[pj[p]] - dist[p]
         if overlap <= 0.0:
             continue
         tx, ty, tz = _trial(p, sep, dist, spring, slip, dt)
         if sliding[p] == 1:
-            limit = mu * kn * overlap
+            limit = mu * knp * overlap
             work = limit * (direction[p, 0] * slip[p, 0] + direction[p, 1] * slip[p, 1]
                             + direction[p, 2] * slip[p, 2]) * dt
-            e0 = 0.5 * kt * (spring[p, 0] ** 2 + spring[p, 1] ** 2 + spring[p, 2] ** 2)
+            e0 = 0.5 * ktp * (spring[p, 0] ** 2 + spring[p, 1] ** 2 + spring[p, 2] ** 2)
             tn = math.sqrt(tx * tx + ty * ty + tz * tz)
-            f = limit / (kt * tn) if tn > 0.0 else 0.0
+            f = limit / (ktp * tn) if tn > 0.0 else 0.0
             tx, ty, tz = tx * f, ty * f, tz * f
-            dissipated += work - (0.5 * kt * (tx * tx + ty * ty + tz * tz) - e0)
+            dissipated += work - (0.5 * ktp * (tx * tx + ty * ty + tz * tz) - e0)
         elif not implicit:
-            unpaid += 0.5 * kt * (slip[p, 0] ** 2 + slip[p, 1] ** 2 + slip[p, 2] ** 2) * dt * dt
+            unpaid += 0.5 * ktp * (slip[p, 0] ** 2 + slip[p, 1] ** 2 + slip[p, 2] ** 2) * dt * dt
         spring[p, 0] = tx
         spring[p, 1] = ty
         spring[p, 2] = tz

@@ -12,17 +12,29 @@ The pair dissipates ``D = beta_X v_X^2 + beta_Y |v_Y|^2 + beta_R |v_R|^2`` with 
 in *total* (lab) velocities, n the unit vector from i to j and P = I - n n:
 
 * ``v_X = n . (U_j - U_i)``                                          normal approach
-* ``v_Y = P (U_j - U_i) + c_i n x Omega_i + c_j n x Omega_j``              gap shear
+* ``v_Y = P (U_j - U_i) + c_i n x Omega_i + c_j n x Omega_j``   gap shear
 * ``v_R = P (Omega_i - Omega_j)``                                     rolling
 
-The lever arms ``c_i = r * c^_i / (c^_i + c^_j)``, ``c^_i = (2/3) a_i |g2_YB(lambda)| / g2_YA(lambda)``
-reproduce JO's Y^B exactly; JO's own coefficients satisfy ``c^_i + c^_j = a_i + a_j``, and scaling the
-sum to the current ``r`` makes a rigid rotation of the pair dissipate nothing. With these three modes the
-pair resistance ``M = sum_k beta_k g_k^T g_k`` equals JO's leading X^A, Y^A, Y^B, Y^C matrices at contact
-(checked in tests), is symmetric positive semi-definite by construction, and rigid translations and
-rotations are in its null space (Ball & Melrose 1997 use the same relative-surface-velocity idea).
-The background flow enters only through the affine mode velocities ``v_X^inf = r n.E.n`` and
-``v_Y^inf = r P E n`` (``v_R^inf = 0``), so the pair sees the relative, not absolute, affine motion.
+The lever arms are ``c^_i = (2/3) a_i |g2_YB(lambda)| / g2_YA(lambda)``; JO's coefficients give
+``c^_i + c^_j = a_i + a_j``. Two forms (``rigid``):
+
+* ``rigid = False`` (default, "jeffrey-onishi"): ``c_i = c^_i``. Then ``M = sum_k beta_k g_k^T g_k``
+  equals LF_DEM's leading-order JO matrices X^A (1/h), Y^A, Y^B, Y^C (log 1/h) at *every* gap (the
+  rolling mode supplies C11, C22 and C12 at once because all three carry the same log), the affine
+  force is JO's ``R_FE : E`` (X^G, Y^G) and the stresslet ``sym(F_i (x) (a_i + a_j) n)`` is JO's
+  leading G, H, M stresslet (all checked against an independent numpy JO in
+  ``tests/test_lubrication_jo.py``). M is symmetric positive semi-definite by construction and rigid
+  translations are in its null space; a rigid rotation of the pair at distance r is not: it
+  dissipates ``beta_Y (r - a_i - a_j)^2 |P Omega|^2`` = ``beta_Y (h (a_i + a_j) / 2)^2 |P Omega|^2``,
+  as JO's truncated leading terms do (the exact resistance is non-singular there). A global
+  rotation of the suspension costs nothing either way (only E enters the affine velocities).
+* ``rigid = True``: ``c_i = r c^_i / (c^_i + c^_j)`` (sum r): also rigid rotations are in the null
+  space (Ball & Melrose 1997's relative surface velocity), but away from contact Y^B scales as
+  ``(1 + h/2)``, C11/C22/C12 and the affine stresslet (``(r / (a_i + a_j))^2``) drift from JO.
+
+Both are SPSD; they coincide at contact. The background flow enters only through the affine mode
+velocities ``v_X^inf = l n.E.n`` and ``v_Y^inf = l P E n`` with ``l = c_i + c_j`` (see
+:mod:`sim_server.kernels.modes`).
 
 Layout: a particle's unknowns are ``[U (3), Omega (3)]`` when rotation is on (``dof = 6``), else
 ``[U (3)]`` (``dof = 3``, rotations slaved to the vorticity). The pair's 12 (or 6) unknowns are
@@ -64,35 +76,66 @@ def g4_yc(lam):
 
 
 @njit(cache=True)
-def pair_coefficients(ai, aj, r, gap, delta, full):
-    """Return ``(beta_X, beta_Y, beta_R, c_i, c_j)`` for one pair (``beta_Y = beta_R = 0`` if not full)."""
+def pair_coefficients(ai, aj, r, gap, delta, full, rigid=False, contact_x=0.0, contact_y=0.0):
+    """Return ``(beta_X, beta_Y, beta_R, c_i, c_j)`` for one pair.
+
+    ``rigid`` False (JO form): lever arms ``c^_i, c^_j`` (sum ``a_i + a_j``); True: scaled to sum
+    ``r``. For an overlapping pair (``gap < 0``) a ``contact_x > 0`` replaces ``1 / h_eff`` (LF_DEM's
+    normal contact dashpot ``4 kn tau``) and ``contact_y > 0`` is added to ``log(1 / h_eff)``
+    (its tangential one, ``6 kt tau_t``). Squeeze-only (``full`` False) pairs keep their lever arms
+    (they fix the affine length ``c_i + c_j``) with ``beta_Y = beta_R = 0``.
+    """
     lam = aj / ai
     h_eff = max(gap, 0.0) + delta
-    beta_x = 6.0 * math.pi * ai * g1_xa(lam) / h_eff
-    if not full:
-        return beta_x, 0.0, 0.0, 0.0, 0.0
+    inv = 1.0 / h_eff
     log_term = max(math.log(1.0 / h_eff), 0.0)
-    ya = 6.0 * math.pi * ai * g2_ya(lam)
+    if gap < 0.0:
+        if contact_x > 0.0:
+            inv = contact_x
+        log_term += contact_y
+    beta_x = 6.0 * math.pi * ai * g1_xa(lam) * inv
     chat_i = (2.0 / 3.0) * ai * abs(g2_yb(lam)) / g2_ya(lam)
     chat_j = (2.0 / 3.0) * aj * abs(g2_yb(1.0 / lam)) / g2_ya(1.0 / lam)
+    scale = r / (chat_i + chat_j) if rigid else 1.0
+    if not full:
+        return beta_x, 0.0, 0.0, chat_i * scale, chat_j * scale
+    ya = 6.0 * math.pi * ai * g2_ya(lam)
     beta_y = ya * log_term
     beta_r = (8.0 * math.pi * ai ** 3 * g2_yc(lam) - ya * chat_i * chat_i) * log_term
-    scale = r / (chat_i + chat_j)
     return beta_x, beta_y, max(beta_r, 0.0), chat_i * scale, chat_j * scale
 
 
 @njit(cache=True)
-def lubrication_coefficients(pi, pj, dist, gap, radii, delta, cutoff, full, coef, active):
+def lubrication_coefficients(pi, pj, dist, gap, radii, delta, cutoff, full, coef, active, rigid=False,
+                             contact_x=0.0, contact_y=0.0, dash=None):
     """Fill ``coef`` (m, 5) with ``(beta_X, beta_Y, beta_R, c_i, c_j)`` per listed pair (zeros beyond
-    the cut-off) and ``active`` (m,) with 1 inside the cut-off."""
+    the cut-off) and ``active`` (m,) with 1 inside the cut-off.
+
+    With ``dash`` (m, 5) given, overlapping pairs get LF_DEM's contact dashpot (``contact_x``,
+    ``contact_y``, see :func:`pair_coefficients`) split off into ``dash``: ``coef`` keeps the
+    lubrication proper (``beta_X = 0`` when the dashpot replaces it), ``dash`` the extra resistance,
+    so that the two dissipations can be booked apart; ``coef + dash`` is the pair's resistance."""
     for p in range(pi.shape[0]):
+        if dash is not None:
+            for k in range(5):
+                dash[p, k] = 0.0
         if gap[p] >= cutoff:
             active[p] = 0
             for k in range(5):
                 coef[p, k] = 0.0
             continue
         active[p] = 1
-        bx, by, br, ci, cj = pair_coefficients(radii[pi[p]], radii[pj[p]], dist[p], gap[p], delta, full)
+        ai, aj = radii[pi[p]], radii[pj[p]]
+        bx, by, br, ci, cj = pair_coefficients(ai, aj, dist[p], gap[p], delta, full, rigid)
+        if dash is not None and gap[p] < 0.0 and (contact_x > 0.0 or contact_y > 0.0):
+            tx, ty, tr, _, _ = pair_coefficients(ai, aj, dist[p], gap[p], delta, full, rigid, contact_x, contact_y)
+            if contact_x > 0.0:
+                dash[p, 0] = tx
+                bx = 0.0
+            dash[p, 1] = ty - by
+            dash[p, 2] = tr - br
+            dash[p, 3] = ci
+            dash[p, 4] = cj
         coef[p, 0] = bx
         coef[p, 1] = by
         coef[p, 2] = br
@@ -103,34 +146,34 @@ def lubrication_coefficients(pi, pj, dist, gap, radii, delta, cutoff, full, coef
 # --- numpy twins (reference for tests) -------------------------------------------------------------
 
 
-def pair_coefficients_np(ai, aj, r, gap, delta, full=True):
-    """Numpy twin of :func:`pair_coefficients`."""
+def pair_coefficients_np(ai, aj, r, gap, delta, full=True, rigid=False):
+    """Numpy twin of :func:`pair_coefficients` (without the contact dashpot)."""
     lam = aj / ai
     h_eff = max(gap, 0.0) + delta
     g1 = 2 * lam**2 / (1 + lam) ** 3
     bx = 6 * np.pi * ai * g1 / h_eff
-    if not full:
-        return bx, 0.0, 0.0, 0.0, 0.0
     ya_f = lambda l: 4 / 15 * l * (2 + l + 2 * l * l) / (1 + l) ** 3  # noqa: E731
     yb_f = lambda l: -1 / 5 * l * (4 + l) / (1 + l) ** 2  # noqa: E731
-    log_term = max(np.log(1 / h_eff), 0.0)
-    ya = 6 * np.pi * ai * ya_f(lam)
     chat_i = 2 / 3 * ai * abs(yb_f(lam)) / ya_f(lam)
     chat_j = 2 / 3 * aj * abs(yb_f(1 / lam)) / ya_f(1 / lam)
+    s = r / (chat_i + chat_j) if rigid else 1.0
+    if not full:
+        return bx, 0.0, 0.0, chat_i * s, chat_j * s
+    log_term = max(np.log(1 / h_eff), 0.0)
+    ya = 6 * np.pi * ai * ya_f(lam)
     yc = 2 / 5 * lam / (1 + lam)
     br = (8 * np.pi * ai**3 * yc - ya * chat_i**2) * log_term
-    s = r / (chat_i + chat_j)
     return bx, ya * log_term, max(br, 0.0), chat_i * s, chat_j * s
 
 
-def pair_resistance_np(sep, ai, aj, delta=1e-3, full=True, dof=6):
+def pair_resistance_np(sep, ai, aj, delta=1e-3, full=True, dof=6, rigid=False):
     """The pair's lubrication resistance ``M`` ((2 dof, 2 dof)) from explicit mode vectors."""
     from .modes import mode_matrix_np
 
     sep = np.asarray(sep, dtype=float)
     r = np.linalg.norm(sep)
     gap = 2 * (r - ai - aj) / (ai + aj)
-    return mode_matrix_np(sep, pair_coefficients_np(ai, aj, r, gap, delta, full), dof)
+    return mode_matrix_np(sep, pair_coefficients_np(ai, aj, r, gap, delta, full, rigid), dof)
 
 
 def jeffrey_onishi_matrix_np(sep, ai, aj, delta=1e-3):

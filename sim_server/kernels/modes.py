@@ -6,8 +6,11 @@ modes with coefficients ``coef = (beta_X, beta_Y, beta_R, c_i, c_j)`` (see
 ``v_Y = P (U_j - U_i) + c_i n x Omega_i + c_j n x Omega_j`` and rolling ``v_R = P (Omega_i - Omega_j)``.
 Its resistance is ``M = sum_k beta_k g_k^T g_k`` (symmetric positive semi-definite), it dissipates
 ``sum_k beta_k v_k^2`` and exerts ``-M U`` on the pair. In a background flow the mode velocities
-have affine parts ``v_X^inf = r n.E.n``, ``v_Y^inf = r P E n``, ``v_R^inf = 0`` (valid when
-``c_i + c_j = r``), so only the relative affine motion of the pair enters.
+have affine parts ``v_X^inf = l n.E.n``, ``v_Y^inf = l P E n``, ``v_R^inf = 0`` with the pair's
+lever length ``l = c_i + c_j``, and a pair's stresslet is ``sym(F_i (x) l n)``. For contact springs
+``l = r`` (the relative affine motion of the two centres; a rigid rotation costs nothing). For
+Jeffrey-Onishi lubrication ``l = a_i + a_j``, which is what JO's leading G and M functions give
+(LF_DEM's ``R_FE : E`` and stresslet), so resistance, affine force and stresslet are all JO's.
 
 Unknowns per particle: ``[U (3), Omega (3)]`` for ``dof = 6``, ``[U (3)]`` for ``dof = 3``.
 """
@@ -58,7 +61,8 @@ def mode_operator(nx, ny, nz, bx, by, br, ci, cj, dof, g):
 
 @njit(cache=True)
 def affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, bx, by, w):
-    """Fill ``w`` (7,) with sqrt(beta) * affine mode velocities for ``u = (rate_xy y, 0, rate_zy y)``."""
+    """Fill ``w`` (7,) with sqrt(beta) * affine mode velocities for ``u = (rate_xy y, 0, rate_zy y)``;
+    ``r`` is the pair's lever length ``c_i + c_j``."""
     # E n with E_xy = E_yx = rate_xy/2, E_zy = E_yz = rate_zy/2
     enx = 0.5 * rate_xy * ny
     eny = 0.5 * (rate_xy * nx + rate_zy * nz)
@@ -76,17 +80,18 @@ def affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, bx, by, w):
 def assemble_modes(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs):
     """Add every pair's resistance: i-i and j-j blocks to ``diag`` (n, dof, dof), the i-j block to
     ``off`` (m, dof, dof) (j-i is its transpose), and ``-M U_inf`` to ``rhs`` (n * dof,).
-    Pairs with ``beta_X == 0`` are skipped."""
+    Pairs with all three ``beta`` zero are skipped."""
     g = np.empty((N_MODES, 2 * dof))
     w = np.empty(N_MODES)
     for p in range(pi.shape[0]):
-        if coef[p, 0] == 0.0:
+        if coef[p, 0] == 0.0 and coef[p, 1] == 0.0 and coef[p, 2] == 0.0:
             continue
         i, j = pi[p], pj[p]
         r = dist[p]
         nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
         nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
-        affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
+        ell = coef[p, 3] + coef[p, 4]
+        affine_mode_velocities(nx, ny, nz, ell, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
         for a in range(2 * dof):
             s = 0.0
             for k in range(nrow):
@@ -111,7 +116,7 @@ def assemble_modes(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rh
 def mode_forces(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, force_i):
     """Pair forces, stresslets and dissipation from the solved non-affine velocities ``vel`` (n, dof).
 
-    Adds ``sym(F_i (x) (x_j - x_i))`` to ``stress`` (3, 3) (divide by the volume outside), adds the
+    Adds ``sym(F_i (x) l n)`` (``l = c_i + c_j``, see the module docstring) to ``stress`` (3, 3) (divide by the volume outside), adds the
     force on i to ``force_i`` (m, 3) (the force on j is its negative) and returns the dissipated
     power ``sum_k beta_k v_k^2`` in total velocities.
     """
@@ -119,13 +124,14 @@ def mode_forces(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, for
     w = np.empty(N_MODES)
     diss = 0.0
     for p in range(pi.shape[0]):
-        if coef[p, 0] == 0.0:
+        if coef[p, 0] == 0.0 and coef[p, 1] == 0.0 and coef[p, 2] == 0.0:
             continue
         i, j = pi[p], pj[p]
         r = dist[p]
         nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
         nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
-        affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
+        ell = coef[p, 3] + coef[p, 4]
+        affine_mode_velocities(nx, ny, nz, ell, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
         for k in range(nrow):
             s = w[k]
             for b in range(dof):
@@ -143,7 +149,7 @@ def mode_forces(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, for
         force_i[p, 1] += f1
         force_i[p, 2] += f2
         f = (f0, f1, f2)
-        d = (sep[p, 0], sep[p, 1], sep[p, 2])
+        d = (ell * nx, ell * ny, ell * nz)
         for a in range(3):
             for b in range(3):
                 stress[a, b] += 0.5 * (f[a] * d[b] + f[b] * d[a])

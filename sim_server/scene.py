@@ -259,6 +259,9 @@ class RunConfig(_Model):
     tol: _num(gt=0) = 1e-6
     max_iter: _int(ge=1) = 2000
     friction_passes: _int(ge=1) = 8
+    #: LF_DEM's stress split by velocity source at each sample window's end (one more solve per
+    #: window; :mod:`sim_server.stress_split`); needs lubrication
+    stress_split: StrictBool = False
 
 
 class ControlConfig(_Model):
@@ -765,6 +768,8 @@ def _validate(data: Any, label: str, default_name: str, source: str,
     if (contacts is not None and contacts.present and contacts.damping == "dashpot"
             and (lubr is None or not lubr.present)):
         _raise(label, [("physics.contacts.damping", "'dashpot' replaces the lubrication at contact: needs physics.lubrication")])
+    if parsed.run.stress_split and (lubr is None or not lubr.present):
+        _raise(label, [("run.stress_split", "the split by velocity source needs a velocity solve: needs physics.lubrication")])
     return _build(parsed, source)
 
 

@@ -19,6 +19,10 @@ diss_contact           the spring energy they gained), and the numerical damping
                        backward-Euler springs (``diss_contact``, ``k (v dt)^2 / 2`` per step; it
                        vanishes as dt -> 0)
 diss_solvent           the solvent's dissipation 2 eta E:E, window mean of rate_xy^2 + rate_zy^2
+sigma_xy_hydro_lfdem,  LF_DEM's split of the particle shear stress by velocity source (``run.stress_split``;
+sigma_xy_contact_lfdem NaN otherwise), instantaneous at the window's end, eta rate_ref: ``_contact`` the
+                       springs' dipoles plus every resistance's stresslet at the velocities the springs
+                       drive, ``_hydro`` the rest (solvent excluded), :mod:`sim_server.stress_split`
 diss_dashpot           dissipated power per volume of LF_DEM's contact dashpot
                        (``physics.contacts.damping = "dashpot"``; 0 otherwise); its stress is in the
                        ``_contact`` columns, a contact force
@@ -63,6 +67,7 @@ from .ledger import energy_ledger, ledger_warning
 from .packing import random_packing
 from .scene import Scene
 from .stiffness import KN_START, AutoStiffness
+from .stress_split import split_by_velocity_source
 
 COLUMNS = [
     "time", "strain_xy", "strain_zy", "rate_xy", "rate_zy", "sigma_xy", "sigma_zy",
@@ -73,7 +78,7 @@ COLUMNS = [
     "duration", "power_xy", "power_zy", "t_primary", "strain_primary", "sigma_xy_primary",
     "sigma_xy_hydro_primary", "sigma_xy_contact_primary", "eta_r_primary",
     "diss_solvent", "solver_passes",
-    "diss_dashpot",
+    "diss_dashpot", "sigma_xy_hydro_lfdem", "sigma_xy_contact_lfdem",
 ]
 
 
@@ -196,12 +201,14 @@ def _row(engine: Engine, w: _Window, start_strains: tuple[float, float], last: E
         "eta_r_primary": w.s_pri / w.strain_pri if abs(w.strain_pri) > 1e-300 else math.nan,
         "diss_solvent": w.d_solvent / t, "solver_passes": w.passes,
         "diss_dashpot": w.d_dashpot / t,
+        "sigma_xy_hydro_lfdem": math.nan, "sigma_xy_contact_lfdem": math.nan,
     }
 
 
 def run_windows(engine: Engine, duration: float, sample_every: float,
-                on_sample: Callable[[dict], None] | None = None) -> list[dict]:
-    """Advance ``engine`` by ``duration`` time units, returning one row per sample window."""
+                on_sample: Callable[[dict], None] | None = None, split: bool = False) -> list[dict]:
+    """Advance ``engine`` by ``duration`` time units, returning one row per sample window; with
+    ``split`` each row also gets LF_DEM's stress split at the window's end."""
     rows: list[dict] = []
     t_end = engine.time + duration
     n_windows = max(1, int(round(duration / sample_every)))
@@ -217,6 +224,9 @@ def run_windows(engine: Engine, duration: float, sample_every: float,
         if last is None:
             continue
         row = _row(engine, w, start, last, engine.volume)
+        if split:
+            hydro, contact = split_by_velocity_source(engine)
+            row["sigma_xy_hydro_lfdem"], row["sigma_xy_contact_lfdem"] = hydro[0, 1], contact[0, 1]
         rows.append(row)
         if on_sample is not None:
             on_sample(row)
@@ -288,7 +298,7 @@ def simulate(scene: Scene, strain: float | None = None, progress: Callable[[floa
         if progress is not None:
             progress(rc.sample_every)
 
-    run_windows(engine, strain / rate, rc.sample_every / rate, sample)
+    run_windows(engine, strain / rate, rc.sample_every / rate, sample, split=rc.stress_split)
     summary = summarize(scene, engine, rows, strain, rc.preshear, _time.perf_counter() - wall0,
                         engine.steps - step0)
     return RunResult(rows=rows, summary=summary)

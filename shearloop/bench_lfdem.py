@@ -8,7 +8,9 @@ FILE and prints, beside the reference values given with ``--reference``:
   error of the block means (blocks of 0.5 strain are still correlated: the error is a lower bound);
   the full setting is blocks >= 0.5 over >= 5 strain units (``--strain 6.5`` with the default skip
   1.5); shorter runs are flagged as such;
-* its split by force type (lubrication, contact incl. the dashpot; solvent 1);
+* its split by force type (lubrication, contact incl. the dashpot; solvent 1) and, with
+  ``run.stress_split`` (on in the scene), LF_DEM's split by velocity source (hydro, contact;
+  :mod:`sim_server.stress_split`), means of the window-end values;
 * contacts per particle (time mean), the per-window largest overlap (median, 90 %, max, units of
   a) and the distribution of every contact's reduced overlap ``overlap / ((a_i + a_j)/2)`` (LF_DEM's
   reduced gap) in the final configuration;
@@ -34,7 +36,8 @@ from sim_server.simulation import simulate
 PROG = "shearloop"
 #: the full setting: blocks of at least this much strain, over at least this much strain
 FULL_BLOCK, FULL_SPAN = 0.5, 5.0
-_REFERENCE_KEYS = {"eta": "eta_r", "z": "contacts per particle", "overlap": "largest reduced overlap"}
+_REFERENCE_KEYS = {"eta": "eta_r", "z": "contacts per particle", "overlap": "largest reduced overlap",
+                   "hydro": "LF_DEM's hydro part", "contact": "LF_DEM's contact part"}
 
 
 def parse_reference(text: str) -> dict[str, float]:
@@ -134,6 +137,8 @@ def measure(scene, init: str, skip: float, block: float, progress=None, forms: b
         "forms": fe,
         "eta": eta, "eta_err": err, "eta_blocks": eta_blocks, "eta_window": sum(r["sigma_xy"] * r["duration"] for r in rows) / strain,
         "hydro": tmean("sigma_xy_hydro"), "contact": tmean("sigma_xy_contact"),
+        "lf_hydro": float(np.nanmean([r["sigma_xy_hydro_lfdem"] for r in rows])) if scene.run.stress_split else math.nan,
+        "lf_contact": float(np.nanmean([r["sigma_xy_contact_lfdem"] for r in rows])) if scene.run.stress_split else math.nan,
         "z": tmean("contacts_per_particle"), "win_overlap": (float(np.median(win)), float(np.quantile(win, 0.9)), float(win.max())),
         "reduced": red, "cpu_per_strain": cpu / max(total_strain, 1e-300), "span": strain,
         "ledger": res.summary.get("energy"), "n": engine.n, "strain": total_strain,
@@ -153,7 +158,9 @@ def report(m: dict, ref: dict[str, float], skip: float, block: float, scene_labe
         return f"{r:.4g} ({(value - r) / r:+.1%})"
 
     lines = [("eta_r (block mean +- s.e.)", f"{m['eta']:.2f} +- {m['eta_err']:.2f}", ref_cell("eta", m["eta"])),
-             ("  lubrication part", f"{m['hydro']:.2f}", "-"), ("  contact part (incl. dashpot)", f"{m['contact']:.2f}", "-"),
+             ("  by force: lubrication", f"{m['hydro']:.2f}", "-"), ("  by force: contact (incl. dashpot)", f"{m['contact']:.2f}", "-"),
+             ("  by velocity source (LF_DEM): hydro", f"{m['lf_hydro']:.2f}", ref_cell("hydro", m["lf_hydro"])),
+             ("  by velocity source (LF_DEM): contact", f"{m['lf_contact']:.2f}", ref_cell("contact", m["lf_contact"])),
              ("contacts per particle", f"{m['z']:.3f}", ref_cell("z", m["z"]))]
     red = m["reduced"]
     lmax = float(red.max()) if red.size else 0.0
@@ -212,7 +219,8 @@ def register(subparsers) -> None:
                               description=__doc__.split("\n\n")[0])
     p.add_argument("--init", required=True, metavar="FILE", help="configuration file (LF_DEM's .dat or shearloop's)")
     p.add_argument("--reference", default="", metavar="eta=..,z=..,overlap=..",
-                   help="reference values printed beside (eta_r, contacts per particle, largest reduced overlap)")
+                   help="reference values printed beside (eta_r, contacts per particle, largest reduced overlap, "
+                        "hydro and contact parts by velocity source)")
     p.add_argument("--strain", type=float, default=6.5, help="total strain (default 6.5: 5 units after the skip)")
     p.add_argument("--skip", type=float, default=1.5, help="strain discarded before measuring (default 1.5)")
     p.add_argument("--block", type=float, default=0.5, help="block length in strain for the error (default 0.5)")

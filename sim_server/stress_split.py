@@ -2,14 +2,15 @@
 
 shearloop's own columns split the stress by force type: ``_hydro`` is every lubrication stresslet,
 ``_contact`` the contact springs (and the dashpot). LF_DEM splits by what drives the velocity: the
-velocities are linear in their sources, ``R U = F_flow + F_springs``, so ``U = U_H + U_C`` with
-``R U_C = F_springs`` (the contact spring forces and torques) and ``U_H`` the rest (the affine flow
-acting through the lubrication). Then
+velocities are linear in their sources, so ``U = U_H + U_C`` with ``U_H`` the velocities the
+affine flow alone drives through the resistance (Stokes drag, lubrication, the dashpot when
+selected; no springs and none of their implicit backward-Euler part, which LF_DEM does not have)
+and ``U_C`` the rest, driven by the contact springs. Then
 
-* ``contact`` (LF_DEM's "contact") = the springs' force dipoles + the stresslets every resistance
-  (lubrication, dashpot, implicit-spring damping) exerts at ``U_C`` (no affine part);
-* ``hydro`` (LF_DEM's "hydro" + "dashpot") = the rest of the particle stress: the resistances'
-  stresslets at ``U_H`` with the affine flow. The solvent's ``2 eta E`` is in neither.
+* ``hydro`` (LF_DEM's "hydro" + "dashpot") = the lubrication's (and dashpot's) stresslets at
+  ``U_H`` with the affine flow;
+* ``contact`` (LF_DEM's "contact") = the rest of the particle stress: the springs' force dipoles
+  and every resistance's stresslet at ``U_C``. The solvent's ``2 eta E`` is in neither.
 
 Both parts sum to shearloop's ``_hydro + _contact``. The split needs one more evaluation and one
 more solve, so it is taken at the end of each sample window (instantaneous values; their mean
@@ -19,7 +20,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import contacts as kc
 from .kernels.modes import mode_forces
 
 __all__ = ["split_by_velocity_source"]
@@ -38,27 +38,22 @@ def split_by_velocity_source(engine) -> tuple[np.ndarray, np.ndarray]:
     try:
         ev = engine.evaluate(engine.pos, engine.strain_xy, engine.strain_zy, engine.time, dt)
         total = ev.stress_hydro + ev.stress_contact  # per volume
+        # the flow alone: drag + lubrication (+ dashpot), no springs (nor their implicit part)
         f = engine.frame
-        contact = np.zeros((3, 3))
-        if c is not None and c.n_contacts > 0:
-            rhs = np.zeros(engine.n * engine.dof)
-            force = np.zeros((f.pi.shape[0], 3))
-            kc.contact_forces(f.pi, f.pj, f.sep, f.dist, f.radii, c.kn, c.kt, c.mu, f.dof, c.spring, c.sliding,
-                              c.direction, rhs, contact, force, c.scaled)
-            f.rhs = rhs
-            x = np.zeros(engine.n * engine.dof)
-            engine._solve(f, x)
-            v_c = x.reshape(engine.n, engine.dof)
-            scratch = np.zeros((f.pi.shape[0], 3))
-            coefs = [engine.lub._coef]
-            if engine.lub.dashpot is not None:
-                coefs.append(engine.lub._dash)
-            if c.implicit_dt > 0.0:
-                coefs.append(c._coef)
-            for coef in coefs:
-                mode_forces(f.pi, f.pj, f.sep, f.dist, coef, f.dof, 0.0, 0.0, v_c, contact, scratch)
-            contact /= engine.volume
-        return total - contact, contact
+        f.diag = engine._drag_diag.copy()
+        f.off[:] = 0.0
+        f.rhs = np.zeros(engine.n * engine.dof)
+        engine.lub.assemble(f)
+        x = np.zeros(engine.n * engine.dof)
+        engine._solve(f, x)
+        v_h = x.reshape(engine.n, engine.dof)
+        hydro = np.zeros((3, 3))
+        scratch = np.zeros((f.pi.shape[0], 3))
+        mode_forces(f.pi, f.pj, f.sep, f.dist, engine.lub._coef, f.dof, f.rate_xy, f.rate_zy, v_h, hydro, scratch)
+        if engine.lub.dashpot is not None:
+            mode_forces(f.pi, f.pj, f.sep, f.dist, engine.lub._dash, f.dof, f.rate_xy, f.rate_zy, v_h, hydro, scratch)
+        hydro /= engine.volume
+        return hydro, total - hydro
     finally:
         engine.vel = saved_vel
         if saved_state is not None:

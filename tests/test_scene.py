@@ -366,6 +366,6 @@ def test_scene_error_is_value_error():
 def test_values_are_plain_python_types():
     s = load_scene("ao")
     for value in [*s.system.model_dump().values(), *s.run.model_dump().values(), *s.protocol.params.values()]:
-        assert type(value) in (int, float, str)
+        assert type(value) in (int, float, str, bool)  # bool: run.stress_split
         if isinstance(value, float):
             assert math.isfinite(value)

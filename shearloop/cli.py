@@ -304,7 +304,9 @@ def print_summary(summary: dict, out: TextIO, target: str | None = None) -> None
         p = e["power"]
         print(f"  energy ledger     P = {_fmt(p, '.4g')} (power into the particles, per volume): lubrication "
               f"{e['diss_lub'] / p:.1%}, drag {e['diss_drag'] / p:.1%}, sliding {e['diss_sliding'] / p:.1%}, "
-              f"implicit-spring damping {e['diss_numerical'] / p:.1%}, spring energy {e['elastic_rate'] / p:+.1%}, "
+              f"implicit-spring damping {e['diss_numerical'] / p:.1%}, "
+              + (f"contact dashpot {e['diss_dashpot'] / p:.1%}, " if e.get("diss_dashpot") else "")
+              + f"spring energy {e['elastic_rate'] / p:+.1%}, "
               f"remainder {e['remainder'] / p:+.2%}", file=out)
     for key in ("stiffness_warning", "energy_warning"):
         if s.get(key):

@@ -145,7 +145,8 @@ def measure(scene, init: str, skip: float, block: float, progress=None, forms: b
     }
 
 
-def report(m: dict, ref: dict[str, float], skip: float, block: float, scene_label: str, out=sys.stdout) -> None:
+def report(m: dict, ref: dict[str, float], skip: float, block: float, scene_label: str, out=None) -> None:
+    out = sys.stdout if out is None else out
     full = block >= FULL_BLOCK and m["span"] >= FULL_SPAN * (1 - 1e-6)
     print(f"\n{scene_label}: N = {m['n']}, strain 0-{m['strain']:.2f}, measured over {skip:g}-{m['strain']:.2f} "
           f"({len(m['eta_blocks'])} blocks of {block:g} strain)"

@@ -116,3 +116,25 @@ def test_stress_split_by_velocity_source():
     assert contact[0, 1] > 0 and hydro[0, 1] > 0
     assert all(math.isfinite(r["sigma_xy_contact_lfdem"]) for r in rows_a)
     assert all(math.isnan(r["sigma_xy_contact_lfdem"]) for r in rows_b)
+
+
+def test_bench_lfdem_cli(tmp_path, capsys):
+    """`bench lfdem` end to end on a tiny LF_DEM-format file: the table with the reference beside,
+    the short-run flag; a missing file and a bad --reference are one-line errors (exit 2)."""
+    from shearloop.cli import main
+
+    conf = tmp_path / "n40.dat"
+    assert main(["export-config", "lfdem-reference", "--set", "system.n=40", "--set", "run.preshear=0",
+                 "--strain", "0", "--out", str(conf), "--quiet"]) == 0
+    capsys.readouterr()
+    rc = main(["bench", "lfdem", "--init", str(conf), "--strain", "0.02", "--skip", "0", "--block", "0.01",
+               "--set", "run.integrator=euler", "--reference", "eta=10,z=1"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "SHORT" in out and "eta_r (block mean +- s.e.)" in out and "by velocity source (LF_DEM): hydro" in out
+    eta_line = next(line for line in out.splitlines() if line.startswith("eta_r"))
+    assert "10 (" in eta_line  # the reference and the relative difference beside it
+    for argv in (["--init", str(tmp_path / "none.dat")], ["--init", str(conf), "--reference", "eta=abc"]):
+        assert main(["bench", "lfdem", "--strain", "0.02", "--skip", "0", "--block", "0.01", *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("shearloop: error: bench lfdem:")

@@ -93,10 +93,13 @@ def test_energy_balance_over_a_steady_stretch(make_engine):
 
 
 def test_energy_balance_midpoint_with_friction(make_engine):
-    """The midpoint scheme's ledger with friction closes to the ledger's 2 % (measured ~1 %: its
-    springs advance with the mean slip of both stages and the corrector's stick/slip states, which
-    the bookkeeping follows only to first order)."""
-    e = _ledger(make_engine(**{"system.n": 60, "system.phi": 0.5, "run.integrator": "midpoint"}), warm=200, steps=500)
+    """The midpoint scheme's ledger with friction closes to the ledger's 2 % with the active set
+    run to the end (friction_tolerance 0; measured ~1 %: its springs advance with the mean slip of
+    both stages and the corrector's stick/slip states, which the bookkeeping follows only to first
+    order). With the shipped tolerance (2 % of contacts may stay unsettled) it closes to ~3 %, and
+    the run summary warns; Euler, the shipped integrator, closes to 0.05 % either way."""
+    e = _ledger(make_engine(**{"system.n": 60, "system.phi": 0.5, "run.integrator": "midpoint",
+                               "run.friction_tolerance": 0.0}), warm=200, steps=500)
     assert e["sliding"] > 0.01 * e["power"]
     balance = e["viscous"] + e["numerical"] + e["sliding"] + e["elastic"]
     assert balance == pytest.approx(e["power"], rel=0.02)

@@ -145,10 +145,13 @@ def test_hostile_peer_cannot_crash_silence_or_hijack_the_loop(tmp_path):
     assert {"malformed", "not_controller", "too_far_ahead"} <= reasons, reasons
     messages = " ".join(e.message for e in events if e.kind == "command_rejected")
     assert "duplicate member 'omega'" in messages and "surrogate" in messages
-    assert "longer than 128 characters" in messages and "larger than the 65536 bytes" in messages
     taken = [e for e in events if e.kind == "control_taken"]
     assert all(e.detail["controller"] == HOST for e in taken)  # nobody else ever held control
     fin = next(e for e in events if e.kind == "finished")
+    # the oversized payloads are rejected with an event, unless the bounded inbox (8 MiB) or the
+    # event rate limit dropped them first, which a loaded machine makes possible: then counted
+    if not (fin.detail["inbox_dropped"] or fin.detail["rejections_suppressed"]):
+        assert "longer than 128 characters" in messages and "larger than the 65536 bytes" in messages
     assert fin.detail["ticks"] == 160
     # every applied omega was commanded by the real controller (or is the start value)
     commanded = set().union(*real.values())

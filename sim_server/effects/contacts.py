@@ -142,6 +142,14 @@ class Contacts:
     def keep_solved_states(self) -> None:
         self.sliding[:], self.direction[:] = self._solved_states
 
+    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Copies of (springs, stick/slip states, sliding directions), to :meth:`restore` after a
+        trial evaluation (stress split, benches)."""
+        return self.spring.copy(), self.sliding.copy(), self.direction.copy()
+
+    def restore(self, state: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        self.spring, self.sliding, self.direction = (a.copy() for a in state)
+
     def advance(self, f: Frame, dt: float, slip: np.ndarray | None = None, implicit: bool = True) -> tuple[float, float]:
         """Advance the springs by ``dt`` with ``slip`` (default: the last computed): sticking springs
         stretch, sliding ones are return-mapped onto the cone.

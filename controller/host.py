@@ -83,6 +83,9 @@ QUEUE_CAP = {"stress": 256, "event": 256, "command": 256, "telemetry": 256, "ali
 QUEUE_BYTES = 8 * 1024 * 1024
 """Payload bytes waiting to be handled at most (all kinds together)."""
 STATUS_RECHECK_S = 0.1
+#: after a confirmed 'finished' event, how long the host waits for the run's last sample (which
+#: travels on another key and may arrive after the event) to answer it before it exits
+FINISH_GRACE_S = 1.0
 """Least time between two status queries made to check a sample or an event."""
 
 
@@ -191,6 +194,7 @@ class ControllerHost:
         self._stop_status = 0
         self.answered = 0
         self.last_sample: wire.StressSample | None = None
+        self._finish_after: tuple[int, float] | None = None  # (last tick, deadline) after 'finished'
         self.last_command: wire.ActuatorCommand | None = None
         self._cmd_seq = 0
         self._tel_seq = 0
@@ -410,6 +414,7 @@ class ControllerHost:
             try:
                 kind, data = self._get(0.1)
             except queue.Empty:
+                self._maybe_finish()
                 idle = time.monotonic() - last_rx
                 if self.cfg.idle_timeout_s is not None and idle > self.cfg.idle_timeout_s:
                     self.stop(f"no sample for {idle:.1f} s (idle timeout)", 3)
@@ -421,10 +426,19 @@ class ControllerHost:
                 last_rx = time.monotonic()
                 warned = False
             self._handle(kind, data, serving=True)
+            self._maybe_finish()
             if self._yielding is not None and time.monotonic() - self._yield_t0 > 2 * self.cfg.takeover_timeout_s + 1:
                 # a token that never commands (a stale or hostile peer) must not end the session's control
                 self._log(f"newcomer {self._yielding!r} never commanded; resuming control")
                 self._yielding = None
+
+    def _maybe_finish(self) -> None:
+        """Stop once the run's last sample is answered, or its grace period is over."""
+        if self._finish_after is None:
+            return
+        last_tick, deadline = self._finish_after
+        if (self.last_sample is not None and self.last_sample.tick >= last_tick) or time.monotonic() > deadline:
+            self.stop("the simulation finished", 0)
 
     # -- message handling ------------------------------------------------------------------
     def _handle(self, kind: str, data: Any, serving: bool) -> None:
@@ -462,7 +476,13 @@ class ControllerHost:
                 return
             if ev.session == self.cfg.session and ev.kind == "finished" and self.cfg.exit_on_finished:
                 if self._finished_confirmed():
-                    self.stop("the simulation finished", 0)
+                    ticks = ev.detail.get("ticks") if isinstance(ev.detail, dict) else None
+                    last = self.last_sample.tick if self.last_sample is not None else -1
+                    if isinstance(ticks, int) and not isinstance(ticks, bool) and last < ticks - 1 and serving:
+                        # the event may overtake the last sample (another key): answer it first
+                        self._finish_after = (ticks - 1, time.monotonic() + FINISH_GRACE_S)
+                    else:
+                        self.stop("the simulation finished", 0)
                 else:
                     self.untrusted += 1
                     self._log("ignored a 'finished' event: the server's status says it still runs")

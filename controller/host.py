@@ -62,6 +62,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence, TextIO
 
 from protocols import wire
+from protocols.status_query import status_replies
 
 from . import registry
 from .plugin import Actuation, ControllerPlugin, Measurement
@@ -340,17 +341,9 @@ class ControllerHost:
         if self.cfg.status_timeout_s <= 0 or session is None:
             return None
         self._status_t = time.monotonic()
-        best = None
         try:
-            for reply in session.get(wire.status_key(self.cfg.session), timeout=self.cfg.status_timeout_s):
-                if reply.ok is None:
-                    continue
-                try:
-                    st = wire.decode(reply.ok.payload.to_bytes(), wire.Status)
-                except wire.WireError:
-                    continue
-                if st.session == self.cfg.session and (best is None or st.tick > best.tick):
-                    best = st
+            best = max(status_replies(session, self.cfg.session, self.cfg.status_timeout_s),
+                       key=lambda st: st.tick, default=None)
         except Exception as exc:  # noqa: BLE001 - no server yet is fine
             if log:
                 self._log(f"status query failed: {exc}")

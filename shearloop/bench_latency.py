@@ -89,16 +89,9 @@ def _spawn_echo(session: str, ep: str, log: Path) -> subprocess.Popen:
 
 
 def _stop(*procs: subprocess.Popen | None) -> None:
-    for p in procs:
-        if p is not None and p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    for p in procs:
-        if p is not None:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5)
+    from .procs import stop_processes
+
+    stop_processes(procs)
 
 
 def _sample(session: str, tick: int) -> wire.StressSample:

@@ -409,16 +409,9 @@ def run(n_per_key: int, *, keys: Iterable[str] = KEYS, seed: int = 0, workdir: P
     finally:
         if obs is not None:
             obs.close()
-        for p in (host, srv):
-            if p is not None and p.poll() is None:
-                p.terminate()
-        for p in (host, srv):
-            if p is not None:
-                try:
-                    p.wait(10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait(5)
+        from .procs import stop_processes
+
+        stop_processes((host, srv))
     return results
 
 

@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any, Iterator, Optional, Sequence, Union, get_args, get_origin
 
 from protocols import wire
+from protocols.status_query import status_replies
 
 from .peer_args import add_zenoh_arguments, check_peer_arguments, error
 
@@ -461,18 +462,10 @@ def record(session: str, out: str | Path, *, connect: Sequence[str] = (), listen
 def _finished_confirmed(z: Any, session: str, timeout_s: float = 1.0) -> bool:
     """A ``finished`` event is believed unless a server's status reply says the run goes on."""
     try:
-        for reply in z.get(wire.status_key(session), timeout=timeout_s):
-            if reply.ok is None:
-                continue
-            try:
-                st = wire.decode(reply.ok.payload.to_bytes(), wire.Status)
-            except wire.WireError:
-                continue
-            if st.state not in ("finished", "error"):
-                return False
+        replies = status_replies(z, session, timeout_s)
     except Exception:  # noqa: BLE001 - no server to ask
-        pass
-    return True
+        return True
+    return all(st.state in ("finished", "error") for st in replies)
 
 
 def start_recorder_process(session: str, out_path: str | Path, connect_endpoints: Sequence[str], *,

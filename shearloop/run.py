@@ -60,6 +60,7 @@ from typing import Any
 from protocols import wire
 from protocols.zenoh_config import loopback_endpoint, zenoh_config_json5
 
+from .procs import stop_processes
 from .recorder import start_recorder_process
 from .viewer import GRPC_PORT, WEB_PORT, grpc_url, web_url
 
@@ -131,15 +132,7 @@ def _spawn(argv: list[str], log: Path) -> subprocess.Popen:
 
 
 def _stop(procs: list[subprocess.Popen], timeout: float = 10.0) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    for p in procs:
-        try:
-            p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(5)
+    stop_processes(procs, timeout)
 
 
 def summarize(samples: list[wire.StressSample], scene: Any, started: wire.Event | None,

@@ -96,16 +96,17 @@ def form_effect(engine) -> dict[str, float]:
     """Instantaneous eta_r of the engine's current configuration with each lubrication form
     (same positions, springs and states; one evaluation each), the JO form restored after."""
     out = {}
-    lub = engine.lub
+    lub = engine.effect("lubrication")
     keep = lub.rigid
     dt = engine.dt_cap()
     engine._update_pairs()
     for form in ("jeffrey-onishi", "rigid"):
         lub.rigid = form == "rigid"
-        state = engine.contacts.state() if engine.contacts is not None else None
+        states = [e.state() for e in engine.effects]
         ev = engine.evaluate(engine.pos, engine.strain_xy, engine.strain_zy, engine.time, dt)
-        if state is not None:
-            engine.contacts.restore(state)
+        for e, state in zip(engine.effects, states):
+            if state is not None:
+                e.restore(state)
         sxy = ev.stress_hydro[0, 1] + ev.stress_contact[0, 1] + ev.rate_xy
         out[form] = sxy / ev.rate_xy
         out[form + " hydro"] = ev.stress_hydro[0, 1] / ev.rate_xy
@@ -132,7 +133,7 @@ def measure(scene, init: str, skip: float, block: float, progress=None, forms: b
     win = np.array([r["max_overlap"] for r in rows])
     red = reduced_overlaps(engine)
     total_strain = res.rows[-1]["strain_xy"] if res.rows else 0.0
-    fe = form_effect(engine) if forms and engine.lub is not None else None
+    fe = form_effect(engine) if forms and engine.effect("lubrication") is not None else None
     return {
         "forms": fe,
         "eta": eta, "eta_err": err, "eta_blocks": eta_blocks, "eta_window": sum(r["sigma_xy"] * r["duration"] for r in rows) / strain,

@@ -40,7 +40,7 @@ def measure(n: int, phi: float, snapshots: int, tol: float) -> list[dict]:
         prev = eng.vel.reshape(-1).copy()
         eng.step()  # advances the state and leaves the frame assembled at the step's start
         f = eng.frame
-        act = np.flatnonzero(eng.lub.active)
+        act = np.flatnonzero(f.coupled)
         dinv = np.empty_like(f.diag)
         for name, x0 in (("pcg-warm", prev), ("pcg-cold", np.zeros_like(prev))):
             x = x0.copy()

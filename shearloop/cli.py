@@ -327,12 +327,6 @@ def cmd_simulate(args: argparse.Namespace, out: TextIO) -> int:
     if args.strain is not None:
         overrides.append(f"run.strain={args.strain!r}")
     scene = load_scene(args.scene, overrides)
-    src = os.fspath(getattr(scene, "source", "") or "")
-    if scene.stokes_drag is None and os.path.isfile(src) and not open(src, "rb").read(4096).strip():
-        raise UsageError(f"scene file '{src}' is empty: the engine needs at least a [physics.stokes_drag] table")
-    if scene.stokes_drag is None:
-        raise UsageError(f"scene '{scene.name}': physics.stokes_drag: the engine requires Stokes drag "
-                         "(the only resistance of an isolated particle); it cannot be switched off")
     if args.summary_json:
         check_writable(args.summary_json, "--summary-json")
     writer = open_row_writer(args.out, COLUMNS) if args.out else None

@@ -98,8 +98,6 @@ def cmd_export_config(args: argparse.Namespace, out: TextIO | None = None, err: 
     try:
         check_writable(args.out, "--out")
         scene = load_scene(args.scene, list(args.overrides))
-        if scene.stokes_drag is None and (scene.run.preshear > 0 or args.strain > 0):
-            raise ConfigError(f"scene '{scene.name}': the engine requires Stokes drag to shear the packing")
         engine = engine_for(scene, args.init)
         run_preshear(engine, scene)
         rate = float(scene.protocol.params["rate"])

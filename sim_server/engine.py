@@ -1,16 +1,22 @@
-"""The inertia-free particle engine: state, effects, velocity solve and time stepping.
+"""The inertia-free particle engine: state, the list of effects, velocity solve and time stepping.
+
+The engine knows no effect by name: it walks its list of :class:`~sim_server.effects.base.Effect`
+objects through the same small interface (the pair list's reach is the largest any effect needs;
+a solve exists when some effect couples particles; effects with discrete states are solved as an
+active set). Rotation is a property of the state (6 or 3 unknowns per particle).
 
 Step order: the step ``dt`` is chosen first — ``disp_max`` over the previous step's largest
-non-affine speed, never more than ``disp_max / peak_rate``, nor past the protocol's next phase
-boundary or the next sample — because the implicit springs need it in the matrix. Then, per force
-evaluation: pair list (rebuilt only when the skin may be crossed) -> pair geometry -> springs to the
-geometry and first stick/slip guess (``prepare``) -> resistance and right-hand side (``assemble``)
--> solve ``(R_drag + R_lub + K dt) U' = F_contact - R_lub U_inf`` for the non-affine velocities ->
-check Coulomb's law and solve again while contacts switch (stick/slip active set) -> stress and
-dissipation (``measure``). If the solved speeds move something farther than ``REJECT x disp_max``
-the step is redone shorter; so the step taken is the step the matrix was built with. Particles
-move, strains advance by ``rate * dt``, positions wrap through the Lees-Edwards boundaries, and
-tangential springs advance (return mapping of sliding ones). ``midpoint`` is the
+non-affine speed, never more than ``disp_max / peak_rate`` nor the effects' stability limits, nor
+past the protocol's next phase boundary or the next sample — because implicit springs need it in
+the matrix. Then, per force evaluation: pair list (rebuilt only when the skin may be crossed) ->
+pair geometry -> every effect's ``prepare`` (per-pair state to the geometry) -> ``assemble``
+(resistance blocks, forces, right-hand side) -> solve ``R U' = F - R_pair U_inf`` for the
+non-affine velocities -> ``revise`` (friction's stick/slip states against Coulomb's law at the end
+of the step; re-assemble and solve again while states switch) -> ``measure`` (stress,
+dissipation). If the solved speeds move something farther than ``REJECT x disp_max`` the step is
+redone shorter, so the step taken is the step the matrix was built with. Particles move, strains
+advance by ``rate * dt``, positions wrap through the Lees-Edwards boundaries, and every effect
+``advance``s its per-pair state (friction: return mapping of sliding springs). ``midpoint`` is the
 predictor-corrector (Heun) variant: a second evaluation at the predicted state, then the average
 of both velocities.
 
@@ -25,8 +31,8 @@ import numpy as np
 
 from protocols.flows import Flow
 
-from .effects import Contacts, Lubrication, StokesDrag
-from .effects.base import Frame
+from .effects.base import Effect, Frame
+from .evaluation import Evaluation, average, merge
 from .geometry import le_shift, pair_geometry, wrap_positions
 from .kernels.blocks import block_apply, block_inverse, pcg, to_csc
 from .neighbours import PairList
@@ -49,30 +55,6 @@ class StepSettings:
     friction_tolerance: float = 0.02  # fraction of contacts that may still switch when it stops
 
 
-@dataclass
-class Evaluation:
-    """Velocities and measurements of one force evaluation."""
-
-    vel: np.ndarray  # (n, dof) non-affine velocities
-    stress_hydro: np.ndarray  # (3, 3) per volume
-    stress_contact: np.ndarray  # (3, 3) per volume
-    diss_lub: float  # power per volume
-    diss_drag: float
-    diss_contact: float  # numerical damping of the implicit springs, power per volume
-    elastic: float  # elastic energy per volume
-    contacts: int
-    sliding: int
-    max_overlap: float
-    vmax: float  # largest non-affine speed (translation, a * rotation, contact slip)
-    iterations: int
-    rate_xy: float
-    rate_zy: float
-    slip: np.ndarray | None
-    sliding_energy: float = 0.0  # spring energy removed by Coulomb clipping at this evaluation
-    passes: int = 1  # velocity solves of the stick/slip active set
-    diss_dashpot: float = 0.0  # LF_DEM's contact dashpot (physics.contacts.damping), power per volume
-
-
 class Engine:
     """One periodic box of bidisperse spheres under a flow protocol.
 
@@ -81,14 +63,19 @@ class Engine:
     positions : (n, 3) float64, length
     radii : (n,) float64, length
     box : (3,) float64, length
-    effects : list of effect objects (:mod:`sim_server.effects`); StokesDrag is required
+    effects : list of :class:`~sim_server.effects.base.Effect`, walked in order; together they must
+        give every particle a positive one-body resistance (the scene edge requires Stokes drag)
     rotation : bool, angular unknowns on (else rotations follow the vorticity)
     flow : protocol object with ``rates(t)`` and ``next_boundary(t)``
     settings : StepSettings
+
+    The engine solves for the velocities only when some effect :attr:`~Effect.couples` particles;
+    then every spring is implicit over the step (``implicit``). Otherwise the system is block
+    diagonal and springs are explicit, their stability limit capping the step.
     """
 
-    def __init__(self, positions, radii, box, effects, rotation: bool, flow: Flow, settings: StepSettings,
-                 rate_ref: float = 1.0):
+    def __init__(self, positions, radii, box, effects: list[Effect], rotation: bool, flow: Flow,
+                 settings: StepSettings, rate_ref: float = 1.0):
         self.pos = np.array(positions, dtype=np.float64)
         self.radii = np.array(radii, dtype=np.float64)
         self.box = np.array(box, dtype=np.float64)
@@ -102,31 +89,38 @@ class Engine:
         self.strain_zy = 0.0
         self.steps = 0
         self.volume = float(np.prod(self.box))
-        self.drag = next((e for e in effects if isinstance(e, StokesDrag)), None)
-        if self.drag is None:
-            raise ValueError("stokes_drag is required: it is the only resistance of an isolated particle")
-        self.lub = next((e for e in effects if isinstance(e, Lubrication)), None)
-        self.contacts = next((e for e in effects if isinstance(e, Contacts)), None)
-        reach = self.lub.reach if self.lub else 1.0
-        self.pairs = PairList(reach=reach, skin=settings.skin)
-        self.frame = Frame(radii=self.radii, dof=self.dof, has_offdiagonal=self.lub is not None)
-        self._drag_diag = self.drag.diagonal(self.radii, self.dof)
-        self._drag_inv = np.empty_like(self._drag_diag)
-        block_inverse(self._drag_diag, self._drag_inv)
-        self._dinv = np.empty_like(self._drag_diag)
+        self.effects = list(effects)
+        self.implicit = any(e.couples for e in self.effects)
+        self.iterates = any(e.iterates for e in self.effects)
+        reach = max((e.reach for e in self.effects), default=0.0)
+        self.pairs = PairList(reach=reach, skin=settings.skin) if reach > 0 else None
+        self.frame = Frame(radii=self.radii, dof=self.dof, has_offdiagonal=self.implicit)
+        one_body = self._one_body_diagonal()
+        if not np.all(one_body[:, range(self.dof), range(self.dof)] > 0):
+            raise ValueError("every particle needs a positive one-body resistance (Stokes drag): "
+                             "without it an isolated particle's velocity is undetermined")
+        self._dinv = np.empty_like(one_body)
         self.vel = np.zeros((self.n, self.dof))  # warm start of the iterative solve
         self.solver_failures = 0
-        # Springs are implicit (backward Euler) whenever a solve exists; the matrix needs the step
-        # before the solve, so the step is chosen first and redone when it proves too long.
-        self.implicit = self.lub is not None and self.contacts is not None
-        self._explicit_cap = math.inf
-        if self.contacts is not None and not self.implicit:
-            self._explicit_cap = self.contacts.explicit_time_limit(float(self._drag_diag[:, 0, 0].min()),
-                                                                   float(self.radii.max()))
+        self._cap = min(e.time_limit(float(one_body[:, 0, 0].min()), float(self.radii.max()), self.implicit)
+                        for e in self.effects)
         self._dt_next = self.dt_cap()
         self.rejected_steps = 0
         self.friction_unconverged = 0
         wrap_positions(self.pos, self.box, self.shift)
+
+    def effect(self, name: str) -> Effect | None:
+        """The effect called ``name`` (None if the scene does not have it), for tools and tests."""
+        return next((e for e in self.effects if e.name == name), None)
+
+    def _one_body_diagonal(self) -> np.ndarray:
+        """The resistance the effects give with no pairs listed (the isolated particles')."""
+        probe = Frame(radii=self.radii, dof=self.dof, has_offdiagonal=True)
+        probe.resize_pairs(np.empty(0, np.int64), np.empty(0, np.int64))
+        probe.clear_system()
+        for e in self.effects:
+            e.assemble(probe, 0.0)
+        return probe.diag
 
     # -- geometry -------------------------------------------------------------------------------
     @property
@@ -134,107 +128,96 @@ class Engine:
         return le_shift(self.box, self.strain_xy, self.strain_zy)
 
     def _update_pairs(self) -> None:
-        if not self.pairs.needs_rebuild():
+        if self.pairs is None or not self.pairs.needs_rebuild():
             return
         old_keys = self.pairs.keys(self.n)
         self.pairs.build(self.pos, self.radii, self.box, self.shift)
         self.frame.resize_pairs(self.pairs.pi, self.pairs.pj)
-        if self.contacts is not None:
-            self.contacts.on_pairs_rebuilt(old_keys, self.pairs.keys(self.n))
+        new_keys = self.pairs.keys(self.n)
+        for e in self.effects:
+            e.on_pairs_rebuilt(old_keys, new_keys)
 
     # -- one force evaluation --------------------------------------------------------------------
     def evaluate(self, pos: np.ndarray, strain_xy: float, strain_zy: float, t: float,
                  dt: float = 0.0) -> Evaluation:
         """Solve the velocities at configuration ``pos`` (pair list must be valid) and measure.
 
-        ``dt`` is the step the implicit contact springs are integrated over (ignored without a
-        solve). Frictional contacts are solved with a stick/slip active set: solve, check Coulomb's
-        law at the end of the step, switch the contacts that violate it, solve again, until no
-        contact switches (at most ``settings.friction_passes`` solves)."""
+        ``dt`` is the step the implicit springs are integrated over (ignored without a solve).
+        Effects with discrete states (friction's stick/slip) are solved as an active set: solve,
+        let them revise their states against the solution, re-assemble them and solve again,
+        until at most ``settings.friction_tolerance`` of their states would still switch (at most
+        ``settings.friction_passes`` solves); the step then keeps the states it was solved with."""
         f = self.frame
         f.rate_xy, f.rate_zy = self.flow.rates(t)
         pair_geometry(pos, self.radii, self.box, le_shift(self.box, strain_xy, strain_zy),
                       f.pi, f.pj, f.sep, f.dist, f.gap)
-        f.diag = self._drag_diag.copy()
-        f.rhs = np.zeros(self.n * self.dof)
-        f.stress_hydro[:] = 0.0
-        f.stress_contact[:] = 0.0
-        sliding_energy = 0.0
-        iterations = 0
-        passes = 0
-        c = self.contacts
-        if self.lub is not None:
-            f.off[:] = 0.0
-            self.lub.assemble(f)
-        implicit_dt = dt if self.implicit else 0.0
-        if c is not None:
-            sliding_energy = c.prepare(f)
-        active_set = c is not None and c.frictional and self.implicit and dt > 0.0
-        if active_set:
-            c.guess_states(f, dt)
-        base = (f.diag.copy(), f.off.copy(), f.rhs.copy()) if active_set else None
+        dt = dt if self.implicit else 0.0
+        prepared = sum(e.prepare(f, dt) for e in self.effects)
+        f.clear_system()
+        for e in self.effects:
+            if not e.iterates:
+                e.assemble(f, dt)
+        active_set = self.iterates and dt > 0.0
+        fixed = f.save_system() if active_set else None
+        iterations = passes = 0
         while True:
             passes += 1
-            if c is not None:
-                c.assemble(f, implicit_dt)
-            if self.lub is not None:
-                x = self.vel.reshape(-1).copy()
-                iterations += self._solve(f, x)
-                vel = x.reshape(self.n, self.dof)
-            else:
-                x = np.empty(self.n * self.dof)
-                block_apply(self._drag_inv, f.rhs, x)
-                vel = x.reshape(self.n, self.dof)
+            for e in self.effects:
+                if e.iterates:
+                    e.assemble(f, dt)
+            vel, it = self._solve(f)
+            iterations += it
             if not active_set:
                 break
-            switches = c.update_states(f, vel, dt)
-            settled = switches <= self.settings.friction_tolerance * c.n_contacts
+            switches = states = 0
+            for e in self.effects:
+                if e.iterates:
+                    s, m = e.revise(f, vel, dt)
+                    switches, states = switches + s, states + m
+            settled = switches <= self.settings.friction_tolerance * states
             if settled or passes >= self.settings.friction_passes:
-                c.keep_solved_states()
+                for e in self.effects:
+                    e.settle()
                 self.friction_unconverged += not settled
                 break
             self.vel = vel  # warm start of the next pass
-            f.diag, f.off, f.rhs = base[0].copy(), base[1].copy(), base[2].copy()
-            f.stress_contact[:] = 0.0
-        diss_lub = self.lub.measure(f, vel) if self.lub is not None else 0.0
-        diss_drag = self.drag.dissipation(f, vel)
-        diss_contact = c.measure(f, vel) if c is not None else 0.0
+            f.restore_system(fixed)
+        records = [e.measure(f, vel) for e in self.effects]
         vmax = float(np.sqrt(np.einsum("ij,ij->i", vel[:, :3], vel[:, :3]).max()))
         if self.dof == 6:
             vmax = max(vmax, float(np.sqrt((self.radii**2 * np.einsum("ij,ij->i", vel[:, 3:], vel[:, 3:])).max())))
-        slip = None
-        if c is not None and c.frictional:
-            vmax = max(vmax, c.slip(f, vel))
-            slip = c.slip_snapshot()
+        vmax = max([vmax] + [r.speed for r in records])
         v = self.volume
+        diss, elastic, counts = merge(records, v)
         return Evaluation(
             vel=vel, stress_hydro=f.stress_hydro / v, stress_contact=f.stress_contact / v,
-            diss_lub=diss_lub / v, diss_drag=diss_drag / v, diss_contact=diss_contact / v,
-            elastic=(c.energy / v) if c else 0.0, contacts=c.n_contacts if c else 0,
-            sliding=c.n_sliding if c else 0, max_overlap=c.max_overlap if c else 0.0,
-            vmax=vmax, iterations=iterations, rate_xy=f.rate_xy, rate_zy=f.rate_zy, slip=slip,
-            sliding_energy=sliding_energy, passes=passes,
-            diss_dashpot=(self.lub.dashpot_power / v) if self.lub is not None else 0.0)
+            dissipation=diss, elastic=elastic, counts=counts, vmax=vmax, iterations=iterations,
+            rate_xy=f.rate_xy, rate_zy=f.rate_zy, motions=[r.motion for r in records],
+            sliding_energy=prepared, passes=passes)
 
-    def _solve(self, f: Frame, x: np.ndarray) -> int:
+    def _solve(self, f: Frame) -> tuple[np.ndarray, int]:
+        """The non-affine velocities (n, dof) of the assembled system and the solver iterations:
+        block-diagonal inversion when no effect couples particles, else PCG warm-started from the
+        last velocities (exact sparse solve with ``solver = "direct"`` or when PCG fails)."""
+        x = np.empty(self.n * self.dof)
+        if not self.implicit:
+            block_inverse(f.diag, self._dinv)
+            block_apply(self._dinv, f.rhs, x)
+            return x.reshape(self.n, self.dof), 0
         s = self.settings
         if s.solver == "direct":
-            from scipy.sparse.linalg import spsolve
-
-            x[:] = spsolve(to_csc(f.diag, f.off, f.pi, f.pj), f.rhs)
-            return 1
+            x[:] = _direct(f)
+            return x.reshape(self.n, self.dof), 1
+        x[:] = self.vel.reshape(-1)
         block_inverse(f.diag, self._dinv)
-        # only pairs inside the lubrication cut-off couple particles: pass those alone
-        act = np.flatnonzero(self.lub.active)
+        act = np.flatnonzero(f.coupled)  # only these pairs' blocks are in use
         it, _ = pcg(f.diag, f.off[act], f.pi[act], f.pj[act], self._dinv, f.rhs, x, s.tol, s.max_iter)
         if it < 0:
             # Not converged: fall back to the exact solve rather than move on a wrong velocity.
-            from scipy.sparse.linalg import spsolve
-
             self.solver_failures += 1
-            x[:] = spsolve(to_csc(f.diag, f.off, f.pi, f.pj), f.rhs)
-            return -it
-        return it
+            x[:] = _direct(f)
+            it = -it
+        return x.reshape(self.n, self.dof), it
 
     # -- stepping -----------------------------------------------------------------------------
     def _affine(self, pos: np.ndarray, rate_xy: float, rate_zy: float) -> np.ndarray:
@@ -244,8 +227,8 @@ class Engine:
         return u
 
     def dt_cap(self) -> float:
-        """Largest step allowed by the flow (``disp_max / peak_rate``) and by explicit contacts."""
-        return min(self.settings.disp_max / self.peak_rate(), self._explicit_cap)
+        """Largest step allowed by the flow (``disp_max / peak_rate``) and by the effects' stability."""
+        return min(self.settings.disp_max / self.peak_rate(), self._cap)
 
     def peak_rate(self) -> float:
         """Upper bound of |rate| over the protocol, for the time-step cap (at least ``rate_ref``)."""
@@ -286,14 +269,11 @@ class Engine:
         self._dt_next = min(s.disp_max / max(ev0.vmax, 1e-300), cap)
         self.vel = ev0.vel.copy()
         disp0 = (self._affine(self.pos, ev0.rate_xy, ev0.rate_zy) + ev0.vel[:, :3]) * dt
-        frictional = self.contacts is not None and self.contacts.frictional
-        unpaid = 0.0
         if s.integrator == "midpoint":
             pos1 = self.pos + disp0
             sxy1, szy1 = self.strain_xy + ev0.rate_xy * dt, self.strain_zy + ev0.rate_zy * dt
-            spring0 = self.contacts.spring.copy() if frictional else None
-            if frictional:
-                self.contacts.advance(self.frame, dt, ev0.slip, self.implicit)
+            for e, motion in zip(self.effects, ev0.motions):
+                e.advance(self.frame, dt, motion, self.implicit)
             # rates at the end of the step, but from inside the same protocol phase
             t1 = self.time + dt
             ev1 = self.evaluate(pos1, sxy1, szy1, math.nextafter(t1, -math.inf) if dt > 0 else t1, dt)
@@ -302,42 +282,36 @@ class Engine:
             self.pos += 0.5 * (disp0 + disp1)
             self.strain_xy += 0.5 * (ev0.rate_xy + ev1.rate_xy) * dt
             self.strain_zy += 0.5 * (ev0.rate_zy + ev1.rate_zy) * dt
-            if frictional:
-                # springs from the step's start with the mean slip and the corrector's states;
-                # the geometry of the final state is applied by the next prepare()
-                self.contacts.spring[:] = spring0
-                d_slide, unpaid = self.contacts.advance(self.frame, dt, 0.5 * (ev0.slip + ev1.slip), self.implicit)
-                slid += d_slide
-            vel = 0.5 * (ev0.vel + ev1.vel)
-            ev = _average(ev0, ev1, vel)
+            # per-pair state from the step's start with the mean motion and the corrector's states;
+            # the geometry of the final state is applied by the next prepare()
+            for e in self.effects:
+                e.rewind()
+            motions = [None if a is None else 0.5 * (a + b) for a, b in zip(ev0.motions, ev1.motions)]
+            ev = average(ev0, ev1, 0.5 * (ev0.vel + ev1.vel))
             self.vel = ev1.vel.copy()
         else:
             self.pos += disp0
             self.strain_xy += ev0.rate_xy * dt
             self.strain_zy += ev0.rate_zy * dt
-            if frictional:
-                d_slide, unpaid = self.contacts.advance(self.frame, dt, ev0.slip, self.implicit)
-                slid += d_slide
+            motions = ev0.motions
             ev = ev0
+        unpaid = 0.0
+        for e, motion in zip(self.effects, motions):
+            d_slide, d_unpaid = e.advance(self.frame, dt, motion, self.implicit)
+            slid += d_slide
+            unpaid += d_unpaid
         if unpaid and dt > 0:
-            ev.diss_contact -= unpaid / (dt * self.volume)
+            ev.book_unpaid(unpaid / (dt * self.volume))
         wrap_positions(self.pos, self.box, self.shift)
-        self.pairs.advance(float(np.sqrt(np.einsum("ij,ij->i", ev.vel[:, :3], ev.vel[:, :3]).max())) * dt,
-                           (abs(ev.rate_xy) + abs(ev.rate_zy)) * dt)
+        if self.pairs is not None:
+            self.pairs.advance(float(np.sqrt(np.einsum("ij,ij->i", ev.vel[:, :3], ev.vel[:, :3]).max())) * dt,
+                               (abs(ev.rate_xy) + abs(ev.rate_zy)) * dt)
         self.time += dt
         self.steps += 1
         return dt, ev, slid
 
 
-def _average(a: Evaluation, b: Evaluation, vel: np.ndarray) -> Evaluation:
-    h = 0.5
-    return Evaluation(
-        vel=vel, stress_hydro=h * (a.stress_hydro + b.stress_hydro),
-        stress_contact=h * (a.stress_contact + b.stress_contact),
-        diss_lub=h * (a.diss_lub + b.diss_lub), diss_drag=h * (a.diss_drag + b.diss_drag),
-        diss_contact=h * (a.diss_contact + b.diss_contact),
-        elastic=b.elastic, contacts=b.contacts, sliding=b.sliding,
-        max_overlap=max(a.max_overlap, b.max_overlap), vmax=max(a.vmax, b.vmax),
-        iterations=a.iterations + b.iterations, rate_xy=h * (a.rate_xy + b.rate_xy),
-        rate_zy=h * (a.rate_zy + b.rate_zy), slip=None, sliding_energy=a.sliding_energy,
-        passes=a.passes + b.passes, diss_dashpot=h * (a.diss_dashpot + b.diss_dashpot))
+def _direct(f: Frame) -> np.ndarray:
+    from scipy.sparse.linalg import spsolve
+
+    return spsolve(to_csc(f.diag, f.off, f.pi, f.pj), f.rhs)

@@ -38,6 +38,7 @@ class Plant(Protocol):
     time: float  # since the controlled protocol started, 1/rate_ref
     strain_xy: float  # primary strain since that start
     steady_shear_dissipation: float | None  # W_SS (eta_0 rate_ref) when known
+    contact_stiffness: float | None  # kn the engine runs with (scene units; chosen if "auto"), or None
 
     def advance(self, d_time: float) -> dict[str, float]:
         """Advance by ``d_time`` (1/rate_ref) and return the sample row of that interval."""
@@ -82,6 +83,11 @@ class EnginePlant:
         return self.engine.time
 
     @property
+    def contact_stiffness(self) -> float | None:
+        contacts = self.engine.effect("contacts")
+        return contacts.kn_scene if contacts is not None else None
+
+    @property
     def strain_xy(self) -> float:
         return self.engine.strain_xy - self._sxy0
 
@@ -111,7 +117,8 @@ class EnginePlant:
         counts = np.zeros(e.n, dtype=np.int64)
         bonds, forces = [], []
         pi = getattr(f, "pi", None)
-        if e.contacts is not None and pi is not None and len(pi):
+        contacts = e.effect("contacts")
+        if contacts is not None and pi is not None and len(pi):
             pj, dist = f.pj, f.dist
             overlap = e.radii[pi] + e.radii[pj] - dist
             touching = overlap > 0
@@ -119,7 +126,7 @@ class EnginePlant:
             counts += np.bincount(pj[touching], minlength=e.n)
             # the contact network (as of the last force evaluation): touching pairs, kn * overlap
             bonds = np.stack([pi[touching], pj[touching]], axis=1).tolist()
-            forces = (e.contacts.kn * overlap[touching]).tolist()
+            forces = (contacts.kn * overlap[touching]).tolist()
         shift = e.shift
         return {
             "time": e.time, "strain_xy": self.strain_xy, "strain_zy": e.strain_zy - self._szy0,
@@ -168,6 +175,7 @@ class SurrogatePlant:
         self.rng = np.random.default_rng(scene.system.seed)
         self.time = 0.0
         self.steady_shear_dissipation = float(sg.eta_lo(self.phi, self.params))
+        self.contact_stiffness = None
         self._eta_hi = float(sg.eta_hi(self.phi, self.params))
 
     @property

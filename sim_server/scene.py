@@ -762,6 +762,10 @@ def _validate(data: Any, label: str, default_name: str, source: str,
         _raise(label, [("control", f"needs protocol.name = 'controlled', got '{parsed.protocol.name}'")])
     if parsed.plant.model == "surrogate" and parsed.control is None:
         _raise(label, [("plant.model", "'surrogate' needs a [control] table")])
+    drag = parsed.physics.stokes_drag
+    if drag is None or not drag.present:
+        _raise(label, [("physics.stokes_drag", "is required: it is the only resistance of an isolated particle "
+                        "(without it the velocity of a particle with no neighbour is undetermined)")])
     contacts = parsed.physics.contacts
     if contacts is not None and contacts.present and contacts.auto and parsed.run.preshear <= 0:
         _raise(label, [("physics.contacts.kn", "'auto' is chosen during the preshear: needs run.preshear > 0")])

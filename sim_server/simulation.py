@@ -60,7 +60,7 @@ import numpy as np
 
 from protocols.flows import SteadyShear, make_flow
 
-from .effects import Contacts, Lubrication, StokesDrag
+from .effects import Contacts, Friction, Lubrication, StokesDrag
 from .engine import Engine, Evaluation, StepSettings
 from .hardness import overlap_limit, stiffness_warning
 from .ledger import energy_ledger, ledger_warning
@@ -83,7 +83,8 @@ COLUMNS = [
 
 
 def build_effects(scene: Scene) -> list:
-    """The scene's effects as engine objects; absent effects are simply not in the list."""
+    """The scene's effects as engine objects, in the order the engine walks them; absent effects are
+    simply not in the list. Friction (the tangential springs) comes with frictional contacts."""
     effects: list = []
     if scene.stokes_drag is not None:
         effects.append(StokesDrag(scene.stokes_drag.weight))
@@ -99,6 +100,8 @@ def build_effects(scene: Scene) -> list:
         kn = KN_START if cc.auto else cc.kn
         contacts = Contacts(kn, kn / 2 if cc.kt is None else cc.kt, cc.mu, cc.stiffness)
         effects.append(contacts)
+        if contacts.frictional:
+            effects.append(Friction(contacts))
     if lub is not None:
         lub.contacts = contacts  # the dashpot reads kn, kt (also while kn = "auto" moves)
     return effects
@@ -249,11 +252,12 @@ def preshear(engine: Engine, scene: Scene, progress: Callable[[float], None] | N
     auto = None
     if scene.contacts is not None and scene.contacts.auto:
         target = min(scene.contacts.target_overlap, overlap_limit(protocol_flow)[0])
-        auto = AutoStiffness(target, engine.contacts.kn_scene)
+        contacts = engine.effect("contacts")
+        auto = AutoStiffness(target, contacts.kn_scene)
 
     def after_window(row: dict) -> None:
         if auto is not None:
-            engine.contacts.set_stiffness(auto.update(row["max_overlap"]))
+            contacts.set_stiffness(auto.update(row["max_overlap"]))
         if progress is not None:
             progress(window)
 
@@ -263,7 +267,7 @@ def preshear(engine: Engine, scene: Scene, progress: Callable[[float], None] | N
     finally:
         engine.flow = protocol_flow
     if auto is not None:
-        engine.contacts.set_stiffness(auto.freeze(engine.peak_rate(), rate))
+        contacts.set_stiffness(auto.freeze(engine.peak_rate(), rate))
     engine.time = 0.0
 
 
@@ -328,7 +332,7 @@ def summarize(scene: Scene, engine: Engine, rows: list[dict], strain: float, pre
         "steps_per_strain": steps / total_strain if total_strain > 0 else math.nan,
         "max_overlap": max_overlap,
         "stiffness_warning": stiffness_warning(max_overlap, engine.flow) if scene.contacts is not None else None,
-        "kn": engine.contacts.kn_scene if engine.contacts is not None else None,
+        "kn": engine.effect("contacts").kn_scene if scene.contacts is not None else None,
         "kn_auto": bool(scene.contacts is not None and scene.contacts.auto),
         "energy": ledger,
         "energy_warning": ledger_warning(ledger),

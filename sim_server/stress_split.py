@@ -20,41 +20,38 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels.modes import mode_forces
-
 __all__ = ["split_by_velocity_source"]
+
+#: the effects whose resistance the affine flow drives in LF_DEM's "hydro" part
+HYDRODYNAMIC = ("stokes_drag", "lubrication")
 
 
 def split_by_velocity_source(engine) -> tuple[np.ndarray, np.ndarray]:
     """``(hydro, contact)`` (3, 3) particle stresses per volume at the engine's current state,
     split by velocity source (see the module docstring). Needs lubrication (a velocity solve)."""
-    if engine.lub is None:
+    lub = engine.effect("lubrication")
+    if lub is None:
         raise ValueError("the stress split by velocity source needs lubrication (a velocity solve)")
-    c = engine.contacts
     engine._update_pairs()  # what the next step would do first; the state is saved after it
     saved_vel = engine.vel.copy()
-    saved_state = c.state() if c is not None else None
+    saved_states = [e.state() for e in engine.effects]
     dt = engine._dt_next if engine.implicit else 0.0
     try:
         ev = engine.evaluate(engine.pos, engine.strain_xy, engine.strain_zy, engine.time, dt)
         total = ev.stress_hydro + ev.stress_contact  # per volume
         # the flow alone: drag + lubrication (+ dashpot), no springs (nor their implicit part)
         f = engine.frame
-        f.diag = engine._drag_diag.copy()
-        f.off[:] = 0.0
-        f.rhs = np.zeros(engine.n * engine.dof)
-        engine.lub.assemble(f)
-        x = np.zeros(engine.n * engine.dof)
-        engine._solve(f, x)
-        v_h = x.reshape(engine.n, engine.dof)
-        hydro = np.zeros((3, 3))
-        scratch = np.zeros((f.pi.shape[0], 3))
-        mode_forces(f.pi, f.pj, f.sep, f.dist, engine.lub._coef, f.dof, f.rate_xy, f.rate_zy, v_h, hydro, scratch)
-        if engine.lub.dashpot is not None:
-            mode_forces(f.pi, f.pj, f.sep, f.dist, engine.lub._dash, f.dof, f.rate_xy, f.rate_zy, v_h, hydro, scratch)
-        hydro /= engine.volume
+        f.clear_system()
+        for e in engine.effects:
+            if e.name in HYDRODYNAMIC:
+                e.assemble(f, 0.0)
+        engine.vel = np.zeros_like(saved_vel)  # cold start
+        v_h, _ = engine._solve(f)
+        lub.measure(f, v_h)  # its stresslets (the dashpot's into stress_contact) at U_H
+        hydro = (f.stress_hydro + f.stress_contact) / engine.volume
         return hydro, total - hydro
     finally:
         engine.vel = saved_vel
-        if saved_state is not None:
-            c.restore(saved_state)
+        for e, state in zip(engine.effects, saved_states):
+            if state is not None:
+                e.restore(state)

@@ -183,7 +183,8 @@ def test_contact_only_steps_stay_below_explicit_stability_limit():
     from sim_server.effects import Contacts
 
     c = Contacts(kn=1e4, kt=5e3, mu=1.0)
-    limit = c.explicit_time_limit(6 * math.pi)
+    limit = c.time_limit(6 * math.pi, 1.0, implicit=False)
+    assert c.time_limit(6 * math.pi, 1.0, implicit=True) == math.inf
     # explicit Euler on a spring against drag zeta is stable for dt < 2 zeta / k (relative motion: zeta/2)
     assert limit <= 0.5 * 6 * math.pi / c.kn + 1e-18
 

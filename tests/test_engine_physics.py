@@ -132,10 +132,10 @@ def test_absent_effects_cost_nothing(make_engine):
     no rotation: 3 unknowns per particle."""
     eng = make_engine(**{**TINY, "physics.lubrication": "false"})
     dt, ev, _ = eng.step()
-    assert eng.lub is None and eng.frame.off is None and ev.iterations == 0
+    assert eng.effect("lubrication") is None and eng.frame.off is None and ev.iterations == 0
     eng = make_engine(**{**TINY, "physics.contacts.mu": 0.0})
     eng.step()
-    assert not eng.contacts.frictional and eng.contacts.spring.size == 0
+    assert not eng.effect("contacts").frictional and eng.effect("friction") is None
     eng = make_engine(**{**TINY, "physics.rotation": "false"})
     dt, ev, _ = eng.step()
     assert eng.dof == 3 and ev.vel.shape == (40, 3)

@@ -40,7 +40,7 @@ def test_particle_number_is_bounded_by_memory(capsys):
 
 
 @pytest.mark.parametrize("content, fragment", [
-    ("", "is empty"),
+    ("", "physics.stokes_drag: is required"),
     ("[system]\nn = " + "9" * 5000 + "\n", "invalid TOML"),
 ])
 def test_bad_scene_files_name_the_file(tmp_path, capsys, content, fragment):

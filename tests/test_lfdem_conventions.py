@@ -103,12 +103,12 @@ def test_stress_split_by_velocity_source():
     scene = small_scene("lfdem-reference", **base)
     eng = build_engine(small_scene("lfdem-reference", **{**base, "system.phi": 0.2}))
     hydro, contact = split_by_velocity_source(eng)  # dilute packing: no contacts
-    assert eng.contacts.n_contacts == 0 and not contact.any() and hydro[0, 1] > 0
+    assert eng.effect("contacts").n_contacts == 0 and not contact.any() and hydro[0, 1] > 0
     a, b = build_engine(scene), build_engine(scene)
     rows_a = run_windows(a, 0.25, 0.05, split=True)
     rows_b = run_windows(b, 0.25, 0.05, split=False)
     np.testing.assert_allclose([r["sigma_xy"] for r in rows_a], [r["sigma_xy"] for r in rows_b], rtol=1e-7)
-    assert a.contacts.n_contacts > 0
+    assert a.effect("contacts").n_contacts > 0
     hydro, contact = split_by_velocity_source(a)
     ev = a.evaluate(a.pos, a.strain_xy, a.strain_zy, a.time, a._dt_next)
     np.testing.assert_allclose(hydro + contact, ev.stress_hydro + ev.stress_contact, rtol=1e-5,

@@ -27,5 +27,5 @@ def test_engine_snapshot_carries_a_consistent_contact_network():
         overlap = radii[i] + radii[j] - np.linalg.norm(d)
         # the network is that of the last force evaluation: each particle has moved at most
         # disp_max since
-        assert f > 0 and abs(f / plant.engine.contacts.kn - overlap) <= 2 * scene.run.disp_max + 1e-12
+        assert f > 0 and abs(f / plant.engine.effect("contacts").kn - overlap) <= 2 * scene.run.disp_max + 1e-12
     assert counts.tolist() == msg.contacts

@@ -123,10 +123,13 @@ def test_scenes_are_frozen():
 # defaults and presence rules
 # ---------------------------------------------------------------------------
 
-def test_minimal_file_uses_defaults_and_no_effects(tmp_path):
-    s = load_scene(write(tmp_path, "", "bare.toml"))
+def test_minimal_file_uses_defaults_and_only_stokes_drag(tmp_path):
+    """Stokes drag is the one effect a scene must name (an empty file is refused, naming it)."""
+    with pytest.raises(SceneError, match="physics.stokes_drag: is required"):
+        load_scene(write(tmp_path, "", "empty.toml"))
+    s = load_scene(write(tmp_path, "[physics.stokes_drag]\n", "bare.toml"))
     assert s.name == "bare"  # defaults to the file stem
-    assert s.effects() == []
+    assert s.effects() == ["stokes_drag"]
     assert s.rotation is False
     assert (s.system.n, s.system.phi, s.system.size_ratio, s.system.mixture, s.system.seed) == (
         500, 0.55, 1.4, "equal-volume", 1)
@@ -148,12 +151,12 @@ def test_empty_tables_mean_present_with_defaults(tmp_path):
 
 def test_present_false_and_false_value_mean_absent(tmp_path):
     text = (
-        "[physics]\nstokes_drag = false\nrotation = false\ncontacts = true\n"
+        "[physics]\nstokes_drag = true\nrotation = false\ncontacts = true\n"
         "[physics.lubrication]\npresent = false\ndelta = 0.01\n"
     )
     s = load_scene(write(tmp_path, text))
-    assert s.effects() == ["contacts", "friction"]
-    assert s.lubrication is None and s.stokes_drag is None and s.rotation is False
+    assert s.effects() == ["stokes_drag", "contacts", "friction"]
+    assert s.lubrication is None and s.rotation is False
 
 
 def test_protocol_defaults_filled():
@@ -220,10 +223,10 @@ def test_override_switches_effect_back_on_keeping_settings():
 
 def test_override_creates_table(tmp_path):
     path = write(tmp_path, '[protocol]\nname = "SS"\n')
-    s = load_scene(path, ["physics.rotation.present=true", "physics.contacts.kn=100"])
+    s = load_scene(path, ["physics.rotation.present=true", "physics.contacts.kn=100", "physics.stokes_drag=true"])
     assert s.rotation is True
     assert s.contacts is not None and s.contacts.kn == 100.0 and s.contacts.kt == 50.0
-    assert s.effects() == ["contacts", "friction", "rotation"]
+    assert s.effects() == ["stokes_drag", "contacts", "friction", "rotation"]
 
 
 def test_override_into_false_table_keeps_it_absent_until_present():

@@ -159,7 +159,8 @@ def test_bad_commands_are_rejected_and_the_run_goes_on(tmp_path):
         stop(ctl, srv)
 
 
-def _lockstep_stream(tmp_path, tag: str, *extra: str, snapshots: list | None = None) -> list[bytes]:
+def _lockstep_stream(tmp_path, tag: str, *extra: str, snapshots: list | None = None,
+                     events: list | None = None) -> list[bytes]:
     ep = endpoint()
     srv = ctl = lst = None
     try:
@@ -172,6 +173,8 @@ def _lockstep_stream(tmp_path, tag: str, *extra: str, snapshots: list | None = N
         assert not {"failsafe_entered", "command_rejected"} & set(lst.kinds()), lst.kinds()
         if snapshots is not None:
             snapshots.extend(lst.snapshots)
+        if events is not None:
+            events.extend(lst.events)
         return list(lst.raw_samples)
     finally:
         if lst:
@@ -183,9 +186,12 @@ def test_lockstep_is_deterministic_on_the_engine(tmp_path):
     extra = ("--scene", "extruder", "--duration", "0.3", "--set", "system.n=24", "--set", "run.preshear=0.1",
              "--set", "control.snapshot_every=2")
     snaps: list = []
-    a = _lockstep_stream(tmp_path, "a", *extra, snapshots=snaps)
+    events: list = []
+    a = _lockstep_stream(tmp_path, "a", *extra, snapshots=snaps, events=events)
     b = _lockstep_stream(tmp_path, "b", *extra)
     assert len(a) == 6
+    started = next(e for e in events if e.kind == "started")
+    assert started.detail["kn"] == 1e5  # the contact stiffness the engine runs with (the scene's)
     assert len(snaps) == 3 and len(snaps[0].positions) == 24 == len(snaps[0].radii) == len(snaps[0].contacts)
     assert all(0 <= p[i] < snaps[0].box[i] for p in snaps[-1].positions for i in range(3))
     assert a == b  # bit-identical payloads

@@ -87,18 +87,19 @@ def test_two_point_sweep_then_restart_skips_finished_runs(tmp_path):
 
 
 def test_failing_run_is_reported_and_kept_out(tmp_path):
-    """physics.stokes_drag=false is a valid scene but the engine refuses it: a real run failure."""
+    """protocol.gamma0 = 0 is a valid scene but a pure oscillation without amplitude has no cycle to
+    measure: a real run failure (the runner raises), not a scene error."""
     out = tmp_path / "t.csv"
-    rc, _, err = _run(["steady-shear", "--over", "physics.stokes_drag=true,false", *TINY, "--jobs", "2",
+    rc, _, err = _run(["random-organization", "--over", "protocol.gamma0=0.01,0", *TINY, "--jobs", "2",
                        "--out", str(out), "--quiet"])
     assert rc == 1
-    assert "run failed (physics.stokes_drag=false): ValueError: stokes_drag is required" in err
+    assert "run failed (protocol.gamma0=0): ValueError: pure oscillation with gamma0 = 0" in err
     rows = _rows(out)
-    assert [r["physics.stokes_drag"] for r in rows] == ["true"]
+    assert [r["protocol.gamma0"] for r in rows] == ["0.01"]
     fails = [json.loads(line) for line in (tmp_path / "t.failures.jsonl").read_text().splitlines()]
-    assert len(fails) == 1 and fails[0]["physics.stokes_drag"] == "false"
-    assert "Traceback" in fails[0]["traceback"] and "stokes_drag is required" in fails[0]["error"]
+    assert len(fails) == 1 and fails[0]["protocol.gamma0"] == "0"
+    assert "Traceback" in fails[0]["traceback"] and "pure oscillation with gamma0 = 0" in fails[0]["error"]
     # a restart retries only the failure (and still reports it)
-    rc, _, err = _run(["steady-shear", "--over", "physics.stokes_drag=true,false", *TINY, "--jobs", "1",
+    rc, _, err = _run(["random-organization", "--over", "protocol.gamma0=0.01,0", *TINY, "--jobs", "1",
                        "--out", str(out), "--quiet"])
     assert rc == 1 and "0 runs finished, 1 already in the table, 1 failed" in err

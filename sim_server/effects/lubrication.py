@@ -6,10 +6,10 @@ import numpy as np
 
 from ..kernels import lubrication as k
 from ..kernels.modes import assemble_modes, mode_forces
-from .base import Frame
+from .base import Effect, Frame, Measurement
 
 
-class Lubrication:
+class Lubrication(Effect):
     """Leading-order Jeffrey-Onishi lubrication, ``model`` "full" or "squeeze" (X^A only).
 
     Parameters: ``delta`` regularisation of the gap (``1/h -> 1/(h + delta)``), ``cutoff`` the
@@ -26,6 +26,7 @@ class Lubrication:
     """
 
     name = "lubrication"
+    couples = True
 
     def __init__(self, model: str = "full", delta: float = 1e-3, cutoff: float = 0.5,
                  form: str = "jeffrey-onishi", dashpot: tuple[float, float] | None = None):
@@ -60,7 +61,7 @@ class Lubrication:
         c = self.contacts
         return 4.0 * c.kn_scene * self.dashpot[0], 6.0 * c.kt_scene * self.dashpot[1]
 
-    def assemble(self, f: Frame) -> None:
+    def assemble(self, f: Frame, dt: float = 0.0) -> None:
         m = f.pi.shape[0]
         if self.active.shape[0] != m:
             self.active = np.zeros(m, dtype=np.int8)
@@ -71,14 +72,15 @@ class Lubrication:
         k.lubrication_coefficients(f.pi, f.pj, f.dist, f.gap, f.radii, self.delta, self.cutoff, self.full,
                                    self._coef, self.active, self.rigid, cx, cy, self._dash)
         assemble_modes(f.pi, f.pj, f.sep, f.dist, self._coef, f.dof, f.rate_xy, f.rate_zy, f.diag, f.off, f.rhs)
+        np.maximum(f.coupled, self.active, out=f.coupled)
         if cx > 0.0 or cy > 0.0:
             assemble_modes(f.pi, f.pj, f.sep, f.dist, self._dash, f.dof, f.rate_xy, f.rate_zy,
                            f.diag, f.off, f.rhs)
 
-    def measure(self, f: Frame, vel: np.ndarray) -> float:
+    def measure(self, f: Frame, vel: np.ndarray) -> Measurement:
         """Add the hydrodynamic pair stresslets to ``f.stress_hydro`` (the dashpot's to
-        ``f.stress_contact``, its power to :attr:`dashpot_power`); return the lubrication's
-        dissipated power."""
+        ``f.stress_contact``, its power to :attr:`dashpot_power`); report the dissipated powers
+        (``lub`` and ``dashpot``)."""
         self._force[:] = 0.0
         out = mode_forces(f.pi, f.pj, f.sep, f.dist, self._coef, f.dof, f.rate_xy, f.rate_zy, vel,
                           f.stress_hydro, self._force)
@@ -86,4 +88,4 @@ class Lubrication:
         if self.dashpot is not None and self._dash.any():
             self.dashpot_power = mode_forces(f.pi, f.pj, f.sep, f.dist, self._dash, f.dof, f.rate_xy,
                                              f.rate_zy, vel, f.stress_contact, self._force)
-        return out
+        return Measurement(dissipation={"lub": out, "dashpot": self.dashpot_power})

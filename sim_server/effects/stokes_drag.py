@@ -5,16 +5,17 @@ import math
 
 import numpy as np
 
-from .base import Frame
+from .base import Effect, Frame, Measurement
 
 
-class StokesDrag:
+class StokesDrag(Effect):
     """Diagonal drag, ``weight`` times the isolated-sphere values (eta = 1)."""
 
     name = "stokes_drag"
 
     def __init__(self, weight: float = 1.0):
         self.weight = float(weight)
+        self._blocks = np.zeros((0, 0, 0))
 
     def diagonal(self, radii: np.ndarray, dof: int) -> np.ndarray:
         """Constant diagonal blocks (n, dof, dof)."""
@@ -26,10 +27,15 @@ class StokesDrag:
                 blocks[:, a, a] = 8.0 * math.pi * self.weight * radii**3
         return blocks
 
-    def dissipation(self, frame: Frame, vel: np.ndarray) -> float:
+    def assemble(self, f: Frame, dt: float) -> None:
+        if self._blocks.shape != f.diag.shape:
+            self._blocks = self.diagonal(f.radii, f.dof)
+        f.diag += self._blocks
+
+    def measure(self, f: Frame, vel: np.ndarray) -> Measurement:
         """Power dissipated by the drag, ``sum 6 pi a |U'|^2 + 8 pi a^3 |Omega'|^2``."""
-        a = frame.radii
+        a = f.radii
         d = 6.0 * math.pi * self.weight * float(np.sum(a * np.einsum("ij,ij->i", vel[:, :3], vel[:, :3])))
-        if frame.dof == 6:
+        if f.dof == 6:
             d += 8.0 * math.pi * self.weight * float(np.sum(a**3 * np.einsum("ij,ij->i", vel[:, 3:], vel[:, 3:])))
-        return d
+        return Measurement(dissipation={"drag": d})

@@ -114,14 +114,16 @@ def prepare_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, sliding, direc
 
 @njit(cache=True)
 def contact_forces(pi, pj, sep, dist, radii, kn, kt, mu, dof, spring, sliding, direction, rhs, stress,
-                   force_i, scaled=False):
+                   force_i, scaled=False, normal=True):
     """Add contact forces and torques to ``rhs`` (n * dof,), their stresslets
     ``sym(F_i (x) (x_j - x_i))`` to ``stress`` (3, 3), write ``force_i`` (m, 3) and return
     ``(elastic_energy, contacts, max_overlap)``.
 
     The tangential force on i is ``kt u`` for a sticking contact and ``mu kn delta t`` (``t`` =
     ``direction``) for a sliding one. ``spring``, ``sliding`` and ``direction`` are not read when
-    ``kt == 0``, so frictionless runs pass empty arrays."""
+    ``kt == 0``, so frictionless runs pass empty arrays. ``normal = False`` leaves the normal spring
+    out (force and energy): the tangential part alone, for the friction effect (``kn`` still sets
+    the Coulomb limit)."""
     energy = 0.0
     n_contacts = 0
     max_overlap = 0.0
@@ -143,15 +145,16 @@ def contact_forces(pi, pj, sep, dist, radii, kn, kt, mu, dof, spring, sliding, d
         ux, uy, uz = 0.0, 0.0, 0.0
         if kt > 0.0:
             ux, uy, uz = spring[p, 0], spring[p, 1], spring[p, 2]
-        energy += 0.5 * knp * overlap * overlap + 0.5 * ktp * (ux * ux + uy * uy + uz * uz)
+        fn = knp * overlap if normal else 0.0
+        energy += 0.5 * fn * overlap + 0.5 * ktp * (ux * ux + uy * uy + uz * uz)
         if kt > 0.0 and sliding[p] == 1:
             limit = mu * knp * overlap
             ftx, fty, ftz = limit * direction[p, 0], limit * direction[p, 1], limit * direction[p, 2]
         else:
             ftx, fty, ftz = ktp * ux, ktp * uy, ktp * uz
-        fx = -knp * overlap * nx + ftx
-        fy = -knp * overlap * ny + fty
-        fz = -knp * overlap * nz + ftz
+        fx = -fn * nx + ftx
+        fy = -fn * ny + fty
+        fz = -fn * nz + ftz
         force_i[p, 0] = fx
         force_i[p, 1] = fy
         force_i[p, 2] = fz
@@ -183,8 +186,9 @@ def contact_forces(pi, pj, sep, dist, radii, kn, kt, mu, dof, spring, sliding, d
 
 
 @njit(cache=True)
-def damping_coefficients(pi, pj, dist, radii, kn, kt, dt, sliding, coef, scaled=False):
-    """Mode coefficients (m, 5) of the springs' implicit (backward-Euler) part, ``k dt``.
+def damping_coefficients(pi, pj, dist, radii, kn, kt, dt, sliding, coef, scaled=False, normal=True):
+    """Mode coefficients (m, 5) of the springs' implicit (backward-Euler) part, ``k dt`` (without
+    the normal spring's when ``normal`` is False).
 
     Over a step the normal force changes by ``kn dt v_X`` and a sticking tangential force by
     ``kt dt v_t``; putting these into the resistance matrix makes stiff springs unconditionally
@@ -200,7 +204,7 @@ def damping_coefficients(pi, pj, dist, radii, kn, kt, dt, sliding, coef, scaled=
             for k in range(5):
                 coef[p, k] = 0.0
             continue
-        coef[p, 0] = knp * dt
+        coef[p, 0] = knp * dt if normal else 0.0
         coef[p, 1] = ktp * dt if (kt > 0.0 and sliding[p] != 1) else 0.0
         coef[p, 2] = 0.0
         coef[p, 3] = r * radii[i] / asum

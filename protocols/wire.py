@@ -95,6 +95,7 @@ from .wire_messages import (
     EVENT_KINDS,
     MESSAGES,
     MODES,
+    SAMPLE_FIELDS,
     STATES,
     ActuatorCommand,
     ControllerTelemetry,

@@ -17,11 +17,14 @@ viscosity ``sigma_xy / (eta_0 * rate_xy)``), power per volume in
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass, field
 from typing import ClassVar, Optional, Union
 
 __all__ = [
     "StressSample",
+    "SAMPLE_FIELDS",
     "StateSnapshot",
     "ActuatorCommand",
     "ControllerTelemetry",
@@ -132,6 +135,12 @@ class StressSample:
     dissipation_per_strain: float
     contacts_per_particle: float
     setpoint: Optional[float] = None
+
+
+#: the measured fields of a :class:`StressSample`, in order (what a plant's tick row holds; the
+#: envelope ``session, seq, tick`` and the scene's ``setpoint`` are added by the server)
+SAMPLE_FIELDS = tuple(f.name for f in dataclasses.fields(StressSample)
+                      if f.name not in ("session", "seq", "tick", "setpoint"))
 
 
 @dataclass(frozen=True)

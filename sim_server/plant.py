@@ -2,7 +2,8 @@
 
 A plant owns the scene's ``controlled`` protocol (:class:`protocols.flows.ControlledOscillatory`)
 and advances by one control interval (primary strain) per call of :meth:`Plant.advance`, returning
-one sample row whose keys are the :class:`protocols.wire.StressSample` measurement fields.
+one sample row whose keys are the :class:`protocols.wire.StressSample` measurement fields
+(:data:`protocols.wire_messages.SAMPLE_FIELDS`).
 Commands go through :meth:`Plant.set_command`, which the service calls only at tick boundaries,
 so a command takes effect exactly at the start of a tick.
 
@@ -25,6 +26,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from protocols.flows import ControlledOscillatory
+from protocols.wire_messages import SAMPLE_FIELDS
 
 from .scene import Scene
 
@@ -95,21 +97,19 @@ class EnginePlant:
         self.flow.set_command(self.engine.time, omega=omega, gamma0=gamma0)
 
     def advance(self, d_time: float) -> dict[str, float]:
+        """One sample window of ``d_time``: the simulation's sample row (:mod:`sim_server.simulation`)
+        restricted to the wire's fields, with strains counted from the protocol's start and the
+        actuator's values of the window."""
         omega, gamma0 = self.flow.omega, self.flow.gamma0
-        rows = self._run_windows(self.engine, d_time, d_time)
-        r = rows[-1]
-        rxy = r["rate_xy"]
-        power = r["power"]  # window mean of the instantaneous power, cross-shear work included
-        return {
-            "time": self.engine.time, "strain_xy": self.strain_xy,
-            "strain_zy": self.engine.strain_zy - self._szy0,
-            "rate_xy": rxy, "rate_zy": r["rate_zy"], "sigma_xy": r["sigma_xy"], "sigma_zy": r["sigma_zy"],
-            "sigma_xy_hydro": r["sigma_xy_hydro"], "sigma_xy_contact": r["sigma_xy_contact"],
-            "eta_r": r["eta_r"], "pressure": r["pressure"], "power": power,
+        row = self._run_windows(self.engine, d_time, d_time)[-1]
+        rxy = row["rate_xy"]
+        control = {
+            "strain_xy": self.strain_xy, "strain_zy": self.engine.strain_zy - self._szy0,
             "omega": omega, "gamma0": gamma0,
-            "dissipation_per_strain": power / rxy if abs(rxy) > 1e-12 else 0.0,
-            "contacts_per_particle": r["contacts_per_particle"],
+            # power: window mean of the instantaneous power, cross-shear work included
+            "dissipation_per_strain": row["power"] / rxy if abs(rxy) > 1e-12 else 0.0,
         }
+        return {k: control[k] if k in control else row[k] for k in SAMPLE_FIELDS}
 
     def snapshot(self) -> dict[str, Any]:
         e = self.engine

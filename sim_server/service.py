@@ -372,12 +372,8 @@ def _log_pace(run: _Run, wall0: float, state: dict, every: float = PACE_LOG_S) -
 def _sample(run: _Run, tick: int, row: dict) -> wire.StressSample:
     key = wire.stress_key(run.cfg.session)
     sp = run.scene.control.setpoint_at(row["strain_xy"])
-    fields = {k: row[k] for k in ("time", "strain_xy", "strain_zy", "rate_xy", "rate_zy", "sigma_xy",
-                                  "sigma_zy", "sigma_xy_hydro", "sigma_xy_contact", "eta_r", "pressure",
-                                  "power", "omega", "gamma0", "dissipation_per_strain",
-                                  "contacts_per_particle")}
     return wire.StressSample(session=run.cfg.session, seq=run.bus.next_seq(key), tick=tick, setpoint=sp,
-                             **{k: float(v) for k, v in fields.items()})
+                             **{k: float(row[k]) for k in wire.SAMPLE_FIELDS})
 
 
 def _snapshot(run: _Run) -> None:

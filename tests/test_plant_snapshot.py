@@ -29,3 +29,24 @@ def test_engine_snapshot_carries_a_consistent_contact_network():
         # disp_max since
         assert f > 0 and abs(f / plant.engine.effect("contacts").kn - overlap) <= 2 * scene.run.disp_max + 1e-12
     assert counts.tolist() == msg.contacts
+
+
+def test_a_tick_row_is_the_simulation_sample_restricted_to_the_wire():
+    """One sample record: the engine plant's tick is the simulation's sample window (same engine
+    steps, same values), keyed by the wire's measured fields; the surrogate plant gives the same keys."""
+    from sim_server.plant import SurrogatePlant
+    from sim_server.simulation import build_engine, preshear, run_windows
+
+    scene = load_scene("extruder-live", ["system.n=24", "run.preshear=0.05"])
+    plant = EnginePlant(scene)
+    tick = plant.advance(0.02)
+    assert tuple(tick) == wire.SAMPLE_FIELDS
+    engine = build_engine(scene)
+    engine.flow = plant.flow.__class__(rate=plant.rate, gamma0=plant.flow.gamma0, omega=plant.flow.omega)
+    preshear(engine, scene)
+    sxy0 = engine.strain_xy
+    row = run_windows(engine, 0.02, 0.02)[-1]
+    for key in ("time", "rate_xy", "sigma_xy", "sigma_xy_contact", "eta_r", "power", "contacts_per_particle"):
+        assert tick[key] == row[key], key
+    assert tick["strain_xy"] == row["strain_xy"] - sxy0
+    assert tuple(SurrogatePlant(load_scene("extruder-surrogate")).advance(0.02)) == wire.SAMPLE_FIELDS

@@ -2,7 +2,7 @@
 
 Every protocol is a small object whose rates and strains are *pure functions
 of time* (closed form, no integration), following Ness, Mari & Cates (2018),
-"Shaken and stirred", and ``PHYSICS.md`` ("Flow protocols").
+"Shaken and stirred", and ``docs/physics.md#flow-protocols``.
 
 Conventions and units
 ---------------------

@@ -2,7 +2,7 @@
 
 Everything here is a plain function of arrays (numpy and the standard library only), so the same
 definitions serve a live run, a table written by ``shearloop sweep`` and the unit tests. The
-definitions follow Ness, Mari & Cates (2018) and ``PHYSICS.md`` ("Measurements the paper reports").
+definitions follow Ness, Mari & Cates (2018) and ``docs/physics.md#measurements``.
 
 Units: lengths in the small radius ``a``; time in ``1/rate_ref``; stress in ``eta * rate_ref``;
 power per volume in ``eta * rate_ref**2``; work per volume and unit strain in ``eta * rate_ref``.

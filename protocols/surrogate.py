@@ -5,7 +5,7 @@ the simulation server runs it when a scene asks for ``plant = "surrogate"`` (onl
 controller's behaviour matters), and the controller side uses it for design and tests
 (``shearloop tune``, ``controller.design``). It depends on numpy and the standard library only.
 
-Model (``PHYSICS.md``, "What the paper found"; Ness, Mari & Cates 2018, Fig. 1C-D)
+Model (``docs/physics.md#what-the-paper-found``; Ness, Mari & Cates 2018, Fig. 1C-D)
 ----------------------------------------------------------------------------------
 Steady state at reduced frequency ``omega = w gamma0 / rate`` and volume fraction ``phi``::
 

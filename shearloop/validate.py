@@ -13,7 +13,7 @@ W / W_SS against alpha). All runs go through the sweep machinery (:mod:`shearloo
 tidy table ``DIR/runs.csv``, restartable: rerunning with the same ``--out`` skips finished runs);
 each parameter set is run once, so Fig 3B's point at ``phi_ao`` is the Fig 3A/3C run and its steady
 shear references are the Fig 1D runs. Then ``DIR/report.md`` is written with one PNG per figure and
-a table that puts every statement of PHYSICS.md "What the paper found" beside the measured value
+a table that puts every statement of docs/physics.md#what-the-paper-found beside the measured value
 and a verdict (:mod:`shearloop.validate_report`; the figures are in :mod:`shearloop.validate_figures`,
 the verdicts in :mod:`shearloop.validate_statements`, table access in :mod:`shearloop.validate_data`).
 

@@ -135,7 +135,7 @@ def _settings(plan) -> list[str]:
 
 def _findings(stmts: list[Verdict], extra: list[Verdict]) -> list[str]:
     counts = {k: sum(v.verdict == k for v in stmts) for k in (AGREE, DISAGREE, OPEN, MISSING)}
-    L = ["## The paper's findings (PHYSICS.md) against this run", ""]
+    L = ["## The paper's findings (docs/physics.md#what-the-paper-found) against this run", ""]
     L.append(f"Summary: {counts[AGREE]} agree, {counts[DISAGREE]} disagree, {counts[OPEN]} not resolved, "
              f"{counts[MISSING]} not measured.")
     L.append("")

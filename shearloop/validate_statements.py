@@ -1,6 +1,6 @@
 """The paper's statements as verdicts on a validation table.
 
-:func:`statements` turns every statement of PHYSICS.md "What the paper found" into a predicate on
+:func:`statements` turns every statement of docs/physics.md#what-the-paper-found into a predicate on
 measured quantities (e.g. "eta_SS / eta_SO(omega_hi) at phi = 0.56 lies between 5 and 20" for
 "about a decade"), evaluated on draws of those quantities within their error bars
 (:mod:`shearloop.validate_data`):
@@ -10,7 +10,7 @@ measured quantities (e.g. "eta_SS / eta_SO(omega_hi) at phi = 0.56 lies between 
 * a quantity without an error bar (run too short: fewer than 8 averaged windows) or not in the grid: **not resolved**
   or **not measured** -- never a verdict by default.
 
-It also returns further checks taken from the paper's text (not in PHYSICS.md's list), among them
+It also returns further checks taken from the paper's text (not in docs/physics.md#what-the-paper-found), among them
 Fig 3B's: AO n = 1 cuts the viscosity more than high-frequency SO at phi > 0.54. Tolerances of
 "about" statements are stated beside each one.
 """
@@ -87,7 +87,7 @@ def _osc_verdict(data: Data, phi: float, threshold: float = 1e-5) -> Verdict:
 
 
 def statements(data: Data, plan) -> tuple[list[Verdict], list[Verdict]]:
-    """(PHYSICS.md statements, further checks) with measured values and verdicts.
+    """(docs/physics.md#what-the-paper-found statements, further checks) with measured values and verdicts.
 
     The order of the draws is fixed (the sampler is seeded once per process), so a table gives the
     same verdicts run after run.
@@ -333,7 +333,7 @@ def _oscillation_statements(data: Data, plan) -> list[Verdict]:
 
 
 def _further_checks(data: Data, plan) -> list[Verdict]:
-    """Checks from the paper's text beyond PHYSICS.md's list."""
+    """Checks from the paper's text beyond docs/physics.md#what-the-paper-found."""
     extra: list[Verdict] = []
     om_hi = plan.omega_hi
     phis = list(plan.phis)

@@ -1,6 +1,6 @@
 """Periodic box with biaxial Lees-Edwards boundaries in y.
 
-Conventions (PHYSICS.md): x flow, y gradient, z cross (vorticity) direction. The image of the box
+Conventions (docs/physics.md#units-and-conventions): x flow, y gradient, z cross (vorticity). The image of the box
 above (y + Ly) is shifted by ``(shift_x, 0, shift_z) = (strain_xy * Ly mod Lx, 0, strain_zy * Ly mod Lz)``.
 A particle leaving through the top (y >= Ly) re-enters at the bottom with x, z reduced by the shift;
 its *non-affine* velocity is unchanged (the affine velocity jumps by ``(rate_xy Ly, 0, rate_zy Ly)``,

@@ -2,7 +2,7 @@
 
 Two limits on the largest overlap ``delta`` (units of the small radius ``a``):
 
-* every protocol: ``delta <= 0.03`` — PHYSICS.md's "overlaps below a few percent of a at the
+* every protocol: ``delta <= 0.03`` — docs/physics.md#hardness: "overlaps below a few percent of a at the
   highest stresses reached";
 * protocols with an oscillation of strain amplitude ``gamma0`` (SO, AO, biaxial, pure and
   controlled oscillation): ``delta <= gamma0``.  A cycle displaces touching neighbours by about

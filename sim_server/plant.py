@@ -151,7 +151,7 @@ class SurrogatePlant:
 
     Measurements it does not model are reported as follows: ``sigma_xy = eta_r * rate``; the
     hydrodynamic part is the high-frequency limit ``eta_hi * rate`` (capped at ``sigma_xy``; OCS
-    removes contact stress, PHYSICS.md), the contact part the rest; ``sigma_zy``, ``pressure``
+    removes contact stress, docs/physics.md#what-the-paper-found), the contact part the rest; ``sigma_zy``, ``pressure``
     and ``contacts_per_particle`` are 0; ``dissipation_per_strain`` is the surrogate's ``W`` and
     ``power = W * rate``. Noise is drawn from a generator seeded with ``system.seed``.
     """

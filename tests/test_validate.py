@@ -33,7 +33,7 @@ def test_tiny_validation_writes_report_figures_and_numbers(tmp_path, monkeypatch
         png = tmp_path / f"{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
         assert f"({name}.png)" in report
-    # the statement table: every PHYSICS.md statement with a verdict and a measured value
+    # the statement table: every docs/physics.md#what-the-paper-found statement with a verdict and a measured value
     main = report.split("### Further checks")[0]
     table = [line for line in main.splitlines() if re.match(r"^\| \d+ \|", line)]
     assert len(table) >= 18

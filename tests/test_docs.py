@@ -1,0 +1,103 @@
+"""The model's documentation lives in the project: docs/physics.md, cited by anchor.
+
+Every text file of the repository is scanned (outside version control, build outputs and virtual
+environments; this file, which plants mistakes to test the scan, is left out): none may cite the
+specification file that is not shipped, and every ``physics.md#anchor`` must name a heading of
+docs/physics.md, by GitHub's rule for turning headings into anchors.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PHYSICS = ROOT / "docs" / "physics.md"
+#: the specification outside the repository, which a user who clones the project does not have
+UNSHIPPED = "PHYSICS.md"
+_SKIP_DIRS = {".git", ".venv", "venv", "node_modules", "__pycache__", "build", "dist", ".pytest_cache"}
+_TEXT = {".py", ".md", ".toml", ".txt", ".rst", ".cfg", ".ini", ".yml", ".yaml", ".sh", ".html", ".js", ""}
+_ANCHOR = re.compile(r"physics\.md#([A-Za-z0-9_\-]+)")
+
+
+def github_anchor(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading: lower case, punctuation dropped, spaces to hyphens."""
+    text = re.sub(r"`([^`]*)`", r"\1", heading.strip()).lower()
+    return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
+
+
+def headings(markdown: str) -> set[str]:
+    """Anchors of the ATX headings of ``markdown`` (outside fenced code)."""
+    out, fenced = set(), False
+    for line in markdown.splitlines():
+        if line.startswith("```"):
+            fenced = not fenced
+        elif not fenced and (m := re.match(r"^#{1,6}\s+(.*?)\s*#*\s*$", line)):
+            out.add(github_anchor(m.group(1)))
+    return out
+
+
+def text_files(root: Path) -> list[Path]:
+    """The text files under ``root``, outside version control, build outputs and environments."""
+    files = []
+    for path in root.rglob("*"):
+        rel = path.relative_to(root)
+        if any(part in _SKIP_DIRS or part.endswith(".egg-info") for part in rel.parts[:-1]):
+            continue
+        if path.is_file() and path.suffix in _TEXT and path.stat().st_size < 2_000_000:
+            files.append(path)
+    return files
+
+
+def citation_problems(root: Path, physics: Path, skip: tuple[Path, ...] = ()) -> list[str]:
+    """``file:line`` of every citation of the unshipped specification and of every
+    ``physics.md#anchor`` that is not a heading of ``physics``."""
+    anchors = headings(physics.read_text(encoding="utf-8"))
+    problems = []
+    for path in text_files(root):
+        if path in skip:
+            continue
+        for i, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+            where = f"{path.relative_to(root)}:{i}"
+            if UNSHIPPED in line:
+                problems.append(f"{where} cites {UNSHIPPED} (cite docs/physics.md#<section>)")
+            problems += [f"{where} #{m.group(1)} is no heading of docs/physics.md"
+                         for m in _ANCHOR.finditer(line) if m.group(1) not in anchors]
+    return problems
+
+
+def test_github_anchor_rule():
+    assert github_anchor("Implicit springs and the stick/slip active set") == \
+        "implicit-springs-and-the-stickslip-active-set"
+    assert github_anchor("Contact damping: lubrication or dashpot") == "contact-damping-lubrication-or-dashpot"
+    assert github_anchor("Explicit contacts (no lubrication)") == "explicit-contacts-no-lubrication"
+    assert headings("# A b\n```\n# not a heading\n```\n## C_d `e`\n") == {"a-b", "c_d-e"}
+
+
+def test_physics_doc_has_the_model_sections():
+    anchors = headings(PHYSICS.read_text(encoding="utf-8"))
+    for section in ("units-and-conventions", "flow-protocols", "stokes-drag", "lubrication", "contacts",
+                    "velocity-solve", "time-step", "stress", "measurements", "energy-ledger",
+                    "what-the-paper-found"):
+        assert section in anchors, f"docs/physics.md has no section #{section}"
+
+
+def test_repository_cites_only_existing_sections_of_docs_physics():
+    problems = citation_problems(ROOT, PHYSICS, skip=(Path(__file__).resolve(),))
+    assert not problems, "\n".join(problems)
+    cited = [p for p in text_files(ROOT) if p != PHYSICS and "docs/physics.md#" in p.read_text(errors="replace")]
+    assert len(cited) >= 5, "the docstrings should cite docs/physics.md by section"
+
+
+def test_citation_check_flags_planted_mistakes(tmp_path):
+    (tmp_path / "docs").mkdir()
+    physics = tmp_path / "docs" / "physics.md"
+    physics.write_text("# Model\n## Contacts\n### Stick/slip set\n")
+    (tmp_path / "good.py").write_text('"""See docs/physics.md#contacts and physics.md#stickslip-set."""\n')
+    (tmp_path / "old.py").write_text(f"# see {UNSHIPPED}\n")
+    (tmp_path / "README.md").write_text("text\n[x](docs/physics.md#friction)\n")
+    (tmp_path / ".venv").mkdir()
+    (tmp_path / ".venv" / "ignored.py").write_text(f"# {UNSHIPPED}\n")
+    problems = citation_problems(tmp_path, physics)
+    assert len(problems) == 2, problems
+    assert problems[0].startswith("README.md:2 #friction") or problems[1].startswith("README.md:2 #friction")
+    assert any(p.startswith("old.py:1 cites") for p in problems)

@@ -1,13 +1,15 @@
 """The model's documentation lives in the project: docs/physics.md, cited by anchor.
 
-Every text file of the repository is scanned (outside version control, build outputs and virtual
-environments; this file, which plants mistakes to test the scan, is left out): none may cite the
+Every text file of the project is scanned (git's tracked and not-ignored files; this file, which
+plants mistakes to test the scan, is left out): none may cite the
 specification file that is not shipped, and every ``physics.md#anchor`` must name a heading of
 docs/physics.md, by GitHub's rule for turning headings into anchors.
 """
 from __future__ import annotations
 
+import os
 import re
+import subprocess
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -37,15 +39,19 @@ def headings(markdown: str) -> set[str]:
 
 
 def text_files(root: Path) -> list[Path]:
-    """The text files under ``root``, outside version control, build outputs and environments."""
-    files = []
-    for path in root.rglob("*"):
-        rel = path.relative_to(root)
-        if any(part in _SKIP_DIRS or part.endswith(".egg-info") for part in rel.parts[:-1]):
-            continue
-        if path.is_file() and path.suffix in _TEXT and path.stat().st_size < 2_000_000:
-            files.append(path)
-    return files
+    """The text files of the project under ``root``: git's tracked and untracked-but-not-ignored files
+    when ``root`` is a work tree (so recordings and reports left in ignored folders do not count),
+    else every file outside version control, build outputs and environments."""
+    try:
+        out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"], cwd=root,
+                             capture_output=True, check=True, text=True).stdout
+        paths = [root / name for name in out.split("\0") if name]
+    except (OSError, subprocess.CalledProcessError):
+        paths = []
+        for folder, dirs, names in os.walk(root):
+            dirs[:] = [d for d in dirs if d not in _SKIP_DIRS and not d.endswith(".egg-info")]
+            paths += [Path(folder) / name for name in names]
+    return sorted(p for p in paths if p.suffix in _TEXT and p.is_file() and p.stat().st_size < 2_000_000)
 
 
 def citation_problems(root: Path, physics: Path, skip: tuple[Path, ...] = ()) -> list[str]:
@@ -89,6 +95,7 @@ def test_repository_cites_only_existing_sections_of_docs_physics():
 
 
 def test_citation_check_flags_planted_mistakes(tmp_path):
+    """In a folder that is not a git work tree (the walk's rules: .venv is skipped)."""
     (tmp_path / "docs").mkdir()
     physics = tmp_path / "docs" / "physics.md"
     physics.write_text("# Model\n## Contacts\n### Stick/slip set\n")

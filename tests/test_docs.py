@@ -1,9 +1,9 @@
 """The model's documentation lives in the project: docs/physics.md, cited by anchor.
 
 Every text file of the project is scanned (git's tracked and not-ignored files; this file, which
-plants mistakes to test the scan, is left out): none may cite the
-specification file that is not shipped, and every ``physics.md#anchor`` must name a heading of
-docs/physics.md, by GitHub's rule for turning headings into anchors.
+plants mistakes to test the scan, is left out): none may cite the specification file that is not
+shipped, and every ``physics.md#anchor`` must name a heading of docs/physics.md, by GitHub's rule
+for turning headings into anchors.
 """
 from __future__ import annotations
 

@@ -142,8 +142,9 @@ class Engine:
                  dt: float = 0.0) -> Evaluation:
         """Solve the velocities at configuration ``pos`` (pair list must be valid) and measure.
 
-        ``dt`` is the step the implicit springs are integrated over (ignored without a solve).
-        Effects with discrete states (friction's stick/slip) are solved as an active set: solve,
+        ``dt`` is the step: implicit springs are integrated over it when a solve exists (explicit
+        springs otherwise), and the states are checked at its end. Effects with discrete states
+        (friction's stick/slip) are solved as an active set, with or without a solve: solve,
         let them revise their states against the solution, re-assemble them and solve again,
         until at most ``settings.friction_tolerance`` of their states would still switch (at most
         ``settings.friction_passes`` solves); the step then keeps the states it was solved with."""
@@ -151,12 +152,12 @@ class Engine:
         f.rate_xy, f.rate_zy = self.flow.rates(t)
         pair_geometry(pos, self.radii, self.box, le_shift(self.box, strain_xy, strain_zy),
                       f.pi, f.pj, f.sep, f.dist, f.gap)
-        dt = dt if self.implicit else 0.0
+        dt_matrix = dt if self.implicit else 0.0  # explicit springs without a solve
         prepared = sum(e.prepare(f, dt) for e in self.effects)
         f.clear_system()
         for e in self.effects:
             if not e.iterates:
-                e.assemble(f, dt)
+                e.assemble(f, dt_matrix)
         active_set = self.iterates and dt > 0.0
         fixed = f.save_system() if active_set else None
         iterations = passes = 0
@@ -164,7 +165,7 @@ class Engine:
             passes += 1
             for e in self.effects:
                 if e.iterates:
-                    e.assemble(f, dt)
+                    e.assemble(f, dt_matrix)
             vel, it = self._solve(f)
             iterations += it
             if not active_set:

@@ -179,16 +179,6 @@ def test_implicit_damping_is_spring_times_dt():
     np.testing.assert_allclose(gen[0:3], expected_t + expected_n, rtol=1e-10, atol=1e-12)
 
 
-def test_contact_only_steps_stay_below_explicit_stability_limit():
-    from sim_server.effects import Contacts
-
-    c = Contacts(kn=1e4, kt=5e3, mu=1.0)
-    limit = c.time_limit(6 * math.pi, 1.0, implicit=False)
-    assert c.time_limit(6 * math.pi, 1.0, implicit=True) == math.inf
-    # explicit Euler on a spring against drag zeta is stable for dt < 2 zeta / k (relative motion: zeta/2)
-    assert limit <= 0.5 * 6 * math.pi / c.kn + 1e-18
-
-
 def _one_contact(slip_vec, spin=0.0):
     sep = np.array([1.99, 0.0, 0.0])  # overlap 0.01, n = x
     pi, pj, s, r, radii = _arrays(sep, 1, 1)

@@ -128,11 +128,16 @@ def test_determinism_bit_for_bit():
 
 
 def test_absent_effects_cost_nothing(make_engine):
-    """No lubrication: no off-diagonal blocks and no iterative solve; no friction: no springs;
-    no rotation: 3 unknowns per particle."""
+    """No lubrication and no contacts: no pair list, no off-diagonal blocks, no solve; no
+    lubrication: the pair list reaches contacts only and only touching pairs are coupled; no
+    friction: no tangential springs; no rotation: 3 unknowns per particle."""
+    eng = make_engine(**{**TINY, "physics.lubrication": "false", "physics.contacts": "false"})
+    dt, ev, _ = eng.step()
+    assert eng.pairs is None and eng.frame.off is None and ev.iterations == 0 and not eng.implicit
     eng = make_engine(**{**TINY, "physics.lubrication": "false"})
     dt, ev, _ = eng.step()
-    assert eng.effect("lubrication") is None and eng.frame.off is None and ev.iterations == 0
+    touching = eng.frame.gap < 0
+    assert eng.pairs.reach == 1.0 and np.array_equal(eng.frame.coupled.astype(bool), touching)
     eng = make_engine(**{**TINY, "physics.contacts.mu": 0.0})
     eng.step()
     assert not eng.effect("contacts").frictional and eng.effect("friction") is None

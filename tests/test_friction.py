@@ -28,6 +28,25 @@ def _run(base: str, phi: float, strain: float, preshear: float, **sets):
     return simulate(scene)
 
 
+def test_contact_only_springs_are_implicit_and_passive():
+    """Without lubrication the springs still join a solve (backward Euler): the shipped
+    ``contact-only`` scene (kn = 1e5) steps by disp_max, not by the springs' explicit stability limit
+    ~1/kn, and its ledger closes. Explicit springs at half their stability limit made the drag
+    dissipate 13x the power input here (remainder -9 P, 46x more steps)."""
+    scene = small_scene("contact-only", **{"system.n": 40, "run.preshear": 0.02, "run.strain": 0.06,
+                                           "run.sample_every": 0.01})
+    assert scene.contacts.kn == 1e5 and scene.lubrication is None
+    res = simulate(scene)
+    e = res.summary["energy"]
+    p = e["power"]
+    assert p > 0 and e["diss_lub"] == 0.0
+    assert abs(e["remainder"]) <= REMAINDER_LIMIT * p
+    assert e["contact_dissipation"] >= -REMAINDER_LIMIT * p
+    assert all(r["diss_sliding"] >= 0 for r in res.rows)
+    dt_explicit = 0.5 / scene.contacts.kn  # zeta / (2 k) in engine units
+    assert res.summary["steps_per_strain"] < 0.05 / dt_explicit
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("base,phi", [("steady-shear", 0.50), ("steady-shear", 0.56), ("so", 0.50), ("so", 0.56)])
 def test_contacts_are_passive_and_the_ledger_closes(base, phi):

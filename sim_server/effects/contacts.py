@@ -26,6 +26,11 @@ class Contacts(Effect):
 
     name = "contacts"
     reach = 1.0
+    #: the springs are integrated implicitly (backward Euler), which couples the touching pairs
+    #: through the solve: explicit springs against Stokes drag alone are stable only for
+    #: dt < zeta / k and at half that limit create 1/8 k delta^2 per step (measured: the drag then
+    #: dissipated 13x the power input in ``contact-only``)
+    couples = True
 
     def __init__(self, kn: float, kt: float, mu: float, stiffness: str = "overlap"):
         if stiffness not in ("overlap", "lfdem"):
@@ -64,14 +69,6 @@ class Contacts(Effect):
         ratio = self.kt / self.kn
         self.kn = float(kn) * STIFFNESS_UNIT
         self.kt = ratio * self.kn
-
-    def time_limit(self, drag_min: float, a_max: float, implicit: bool) -> float:
-        """Stability bound of explicit springs against the smallest one-body drag (inf when a solve
-        integrates them implicitly); the "lfdem" convention's springs are up to ``a_max`` stiffer."""
-        if implicit:
-            return math.inf
-        scale = max(a_max, 1.0) if self.scaled else 1.0
-        return 0.5 * drag_min / (max(self.kn, self.kt) * scale)
 
     def assemble(self, f: Frame, dt: float) -> None:
         """Normal spring forces into the right-hand side; with ``dt > 0`` also their backward-Euler

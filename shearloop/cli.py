@@ -115,9 +115,9 @@ COMMAND_MODULES: list[str] = ["sim_server.service", "shearloop.run", "shearloop.
                               "shearloop.tune", "shearloop.fit_surrogate", "shearloop.sweep",
                               "shearloop.validate", "shearloop.configs", "shearloop.recorder",
                               "shearloop.replay", "shearloop.viewer", "shearloop.sessions_cmd", "shearloop.browser"]
-BENCH_MODULES: list[str] = ["shearloop.bench_solver", "shearloop.bench_viscosity", "shearloop.bench_latency",
-                            "shearloop.bench_accuracy", "shearloop.bench_fuzz", "shearloop.bench_ledger",
-                            "shearloop.bench_viewer", "shearloop.bench_lfdem"]
+BENCH_MODULES: list[str] = ["shearloop.bench.solver", "shearloop.bench.viscosity", "shearloop.bench.latency",
+                            "shearloop.bench.accuracy", "shearloop.bench.fuzz", "shearloop.bench.ledger",
+                            "shearloop.bench.viewer", "shearloop.bench.lfdem"]
 
 
 def _register(modules: list[str], subparsers) -> None:
@@ -415,7 +415,7 @@ def _block_progress(bar):
 
 
 def cmd_bench_step(args: argparse.Namespace, out: TextIO) -> int:
-    from . import bench
+    from .bench import step as bench
 
     if args.plot:
         from .output import check_writable
@@ -462,7 +462,7 @@ def cmd_bench_step(args: argparse.Namespace, out: TextIO) -> int:
 
 
 def _lfdem_section(args: argparse.Namespace, out: TextIO, bar) -> int:
-    from . import bench
+    from .bench import step as bench
 
     print("\nLF_DEM comparison: scene lfdem-reference (N = 500, phi = 0.50, kn = 1e4, kt = 5e3, mu = 1, "
           "lubrication delta = 1e-3, cutoff 0.5, disp_max = 1e-3), from a fresh packing: "
@@ -501,7 +501,7 @@ def _lfdem_section(args: argparse.Namespace, out: TextIO, bar) -> int:
 
 
 def cmd_bench_effects(args: argparse.Namespace, out: TextIO) -> int:
-    from . import bench
+    from .bench import step as bench
 
     for line in bench.machine_lines():
         print(line, file=out)

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from shearloop import bench_accuracy as ba
+from shearloop.bench import accuracy as ba
 
 
 def test_tiny_accuracy_bench_end_to_end(tmp_path, monkeypatch):

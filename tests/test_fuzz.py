@@ -6,7 +6,7 @@
 2. The server's command gate: any payload stream leaves it consistent (no exception, only an
    announced controller's omega is ever applied, every event it emits encodes).
 3. Live: hypothesis-generated payloads on every key against the real sim server and controller
-   host (``shearloop.fuzz.run``): no crash, no hijack, bounded memory.
+   host (``shearloop.bench.fuzzer.run``): no crash, no hijack, bounded memory.
 
 Examples are derandomized (same examples every run) and their number is kept small for CI; the
 long run is ``shearloop bench fuzz`` (README).
@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from protocols import wire
-from shearloop import fuzz
+from shearloop.bench import fuzzer as fuzz
 from sim_server.failsafe import Limits, Supervisor
 
 SID = "fuzz"

@@ -12,7 +12,7 @@ from sim_server.kernels import contacts as kc
 from sim_server.ledger import REMAINDER_LIMIT
 from sim_server.scene import SceneError, load_scene
 from sim_server.simulation import build_effects, simulate
-from shearloop.bench_lfdem import blocks, mean_error, parse_reference
+from shearloop.bench.lfdem import blocks, mean_error, parse_reference
 
 from conftest import small_scene
 

@@ -6,7 +6,7 @@
 
 A sim server (scene ``extruder-surrogate``, realtime, 20 ticks per second) and a PID controller host
 run as subprocesses on loopback; this process floods one key at a time with the hostile payloads of
-:mod:`shearloop.fuzz` (default 10,000 per key, ``--quick`` 1,000; ``--seconds S`` repeats a key's
+:mod:`shearloop.bench.fuzzer` (default 10,000 per key, ``--quick`` 1,000; ``--seconds S`` repeats a key's
 flood until it has lasted S seconds) and then watches the loop for 1.5 s. The table has, per key:
 messages sent and their rate, crashes (a process died), hijacks (samples whose omega no command of
 the real controller asked for, fail-safe entries, the controller answering under half the ticks
@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from . import fuzz
+from . import fuzzer as fuzz
 
 __all__ = ["register", "cmd_fuzz"]
 

@@ -57,8 +57,8 @@ def _ticks(watch) -> int:
 def cmd_viewer(args: argparse.Namespace) -> int:
     from protocols.zenoh_config import loopback_endpoint
 
-    from .run import _Watch, _spawn, _stop
-    from .viewer import _memory_limit
+    from shearloop.run import _Watch, _spawn, _stop
+    from shearloop.viewer import _memory_limit
 
     try:
         if not (0 < args.minutes <= 24 * 60 and args.every > 0 and args.rtf > 0):

@@ -11,7 +11,7 @@ Three measurements, all on loopback with multicast scouting off and explicit
 1. **Round trip** sample -> controller -> command -> server: this process plays the server (it
    encodes and publishes a :class:`~protocols.wire.StressSample`, then waits for and decodes the
    :class:`~protocols.wire.ActuatorCommand`), an echo controller runs as a *subprocess*
-   (``python -m shearloop.bench_latency --echo``: decode, answer ``tick + 1``, encode, publish).
+   (``python -m shearloop.bench.latency --echo``: decode, answer ``tick + 1``, encode, publish).
    ``N`` round trips, one at a time, after 20 warm-up ones; median, p99 and max in microseconds.
 2. **Lockstep tick** of the real server on the surrogate plant (``extruder-surrogate``, plant time
    negligible): wall time per tick with the echo controller, i.e. round trip plus the server's
@@ -84,12 +84,12 @@ def echo_controller(session: str, connect: str, max_s: float = 600.0, ident: str
 
 def _spawn_echo(session: str, ep: str, log: Path) -> subprocess.Popen:
     with open(log, "wb") as f:
-        return subprocess.Popen([sys.executable, "-m", "shearloop.bench_latency", "--echo", "--session", session,
+        return subprocess.Popen([sys.executable, "-m", "shearloop.bench.latency", "--echo", "--session", session,
                                  "--connect", ep], stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
 
 
 def _stop(*procs: subprocess.Popen | None) -> None:
-    from .procs import stop_processes
+    from shearloop.procs import stop_processes
 
     stop_processes(procs)
 

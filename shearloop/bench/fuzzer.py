@@ -409,7 +409,7 @@ def run(n_per_key: int, *, keys: Iterable[str] = KEYS, seed: int = 0, workdir: P
     finally:
         if obs is not None:
             obs.close()
-        from .procs import stop_processes
+        from shearloop.procs import stop_processes
 
         stop_processes((host, srv))
     return results

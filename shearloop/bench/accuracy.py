@@ -46,7 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from .runner import RunSpec
+from shearloop.runner import RunSpec
 
 __all__ = ["KNOBS", "Scale", "SCALES", "accuracy_specs", "analyse", "register", "cmd_bench_accuracy"]
 
@@ -287,7 +287,7 @@ MARKERS = {"run.disp_max": "d", "run.tol": "t", "physics.contacts.kn": "k", "phy
 def text_pareto(points: list[Point], proto: str, width: int = 60, height: int = 14) -> list[str]:
     """The Pareto plot of one protocol in characters (|relative error| against s per strain, log-log);
     the same points as :func:`plot_pareto`, for the terminal and for Markdown."""
-    from .textplot import Series, scatter
+    from shearloop.textplot import Series, scatter
 
     pts = [p for p in points if p.proto == proto and not p.is_reference and math.isfinite(p.rel)]
     series = [Series(knob, MARKERS.get(knob, "?"),
@@ -363,7 +363,7 @@ def register(bench_subparsers) -> argparse.ArgumentParser:
 
 
 def cmd_bench_accuracy(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | None = None) -> int:
-    from .sweep import read_table, run_sweep
+    from shearloop.sweep import read_table, run_sweep
 
     out = out or sys.stdout
     err = err or sys.stderr

@@ -113,7 +113,7 @@ def _positive_float(text: str) -> float:
 #: each sets ``func(args) -> int`` as the command's handler
 COMMAND_MODULES: list[str] = ["sim_server.service", "shearloop.run", "shearloop.controllers_cmd",
                               "shearloop.tune", "shearloop.fit_surrogate", "shearloop.sweep",
-                              "shearloop.validate", "shearloop.configs", "shearloop.recorder",
+                              "shearloop.validation.command", "shearloop.configs", "shearloop.recorder",
                               "shearloop.replay", "shearloop.viewer", "shearloop.sessions_cmd", "shearloop.browser"]
 BENCH_MODULES: list[str] = ["shearloop.bench.solver", "shearloop.bench.viscosity", "shearloop.bench.latency",
                             "shearloop.bench.accuracy", "shearloop.bench.fuzz", "shearloop.bench.ledger",

@@ -14,9 +14,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from shearloop import validate
-from shearloop import validate_report as vr
-from shearloop import validate_statements as vs
+from shearloop.validation import command as validate
+from shearloop.validation import report as vr
+from shearloop.validation import statements as vs
 
 
 def test_tiny_validation_writes_report_figures_and_numbers(tmp_path, monkeypatch):
@@ -193,7 +193,7 @@ def test_oscillation_verdict_needs_a_plateau():
 
 
 def test_runs_table_flags_overlaps_over_the_hardness_limit():
-    from shearloop.validate_report import _runs_table
+    from shearloop.validation.report import _runs_table
 
     rows = [{"tag": "SS", "system.phi": "0.56", "max_overlap": "0.02"},   # SS limit 0.03: fine
             {"tag": "SO", "system.phi": "0.56", "max_overlap": "0.02"},   # oscillation limit gamma0 = 0.01

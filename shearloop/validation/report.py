@@ -1,9 +1,9 @@
 """``report.md`` of a validation: the verdict tables, the figures (with captions) and the runs table.
 
-The work is split by job: table access and the error sampling in :mod:`shearloop.validate_data`,
-the paper's statements as verdicts in :mod:`shearloop.validate_statements` (agree at P >= 0.95,
+The work is split by job: table access and the error sampling in :mod:`shearloop.validation.data`,
+the paper's statements as verdicts in :mod:`shearloop.validation.statements` (agree at P >= 0.95,
 disagree at P <= 0.05, otherwise not resolved; never a verdict without an error bar), the PNGs in
-:mod:`shearloop.validate_figures`; this module writes the report. The names other code imports
+:mod:`shearloop.validation.figures`; this module writes the report. The names other code imports
 from here (``Data``, ``statements``, ``FIGURES``, ``fit_phi_m``, ``AGREE`` ...) stay importable.
 
 The report states the scale and its settings, that block errors from runs a few correlation
@@ -18,10 +18,10 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from .validate_data import (AGREE, DISAGREE, DRAWS, MISSING, OPEN, Data, Verdict, ao_drop_series, cell,
+from .data import (AGREE, DISAGREE, DRAWS, MISSING, OPEN, Data, Verdict, ao_drop_series, cell,
                             fit_phi_m, pm_text, verdict)
-from .validate_figures import FIGURES
-from .validate_statements import statements
+from .figures import FIGURES
+from .statements import statements
 
 __all__ = ["Data", "Verdict", "write_report", "verdict", "statements", "fit_phi_m", "ao_drop_series", "FIGURES", "DRAWS",
            "AGREE", "DISAGREE", "OPEN", "MISSING"]

@@ -3,7 +3,7 @@
 :func:`statements` turns every statement of PHYSICS.md "What the paper found" into a predicate on
 measured quantities (e.g. "eta_SS / eta_SO(omega_hi) at phi = 0.56 lies between 5 and 20" for
 "about a decade"), evaluated on draws of those quantities within their error bars
-(:mod:`shearloop.validate_data`):
+(:mod:`shearloop.validation.data`):
 
 * P >= 0.95: **agree**; P <= 0.05: **disagree**;
 * otherwise **not resolved at this scale** (the error bars admit both);
@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from .validate_data import (AGREE, DISAGREE, MISSING, OPEN, Data, Verdict, cell, fit_phi_m, interval_text,
+from .data import (AGREE, DISAGREE, MISSING, OPEN, Data, Verdict, cell, fit_phi_m, interval_text,
                             json_list, lin_draws, pm_text, pos_draws, verdict)
 
 __all__ = ["statements"]

@@ -1,6 +1,6 @@
 """The validation figures: one PNG per paper panel (matplotlib, Agg backend), drawn from a table.
 
-Each ``fig_*`` takes (:class:`~shearloop.validate_data.Data`, plan, path) and writes one PNG;
+Each ``fig_*`` takes (:class:`~shearloop.validation.data.Data`, plan, path) and writes one PNG;
 :data:`FIGURES` lists them in the report's order with their captions: Fig 1C, 1D, 1E, 1F, 2A, 2C,
 3A, 3B, 3C. Error bars are the block standard errors of the runs (a missing error bar is drawn
 as none); ratios carry the first-order propagation of both errors.
@@ -11,7 +11,7 @@ import math
 from pathlib import Path
 from typing import Callable, Sequence
 
-from .validate_data import Data, ao_drop_series, cell, json_list, ratio_with_sem
+from .data import Data, ao_drop_series, cell, json_list, ratio_with_sem
 
 __all__ = ["FIGURES"] + [f"fig_{k}" for k in ("1c", "1d", "1e", "1f", "2a", "2c", "3a", "3b", "3c")]
 

@@ -14,8 +14,8 @@ tidy table ``DIR/runs.csv``, restartable: rerunning with the same ``--out`` skip
 each parameter set is run once, so Fig 3B's point at ``phi_ao`` is the Fig 3A/3C run and its steady
 shear references are the Fig 1D runs. Then ``DIR/report.md`` is written with one PNG per figure and
 a table that puts every statement of PHYSICS.md "What the paper found" beside the measured value
-and a verdict (:mod:`shearloop.validate_report`; the figures are in :mod:`shearloop.validate_figures`,
-the verdicts in :mod:`shearloop.validate_statements`, table access in :mod:`shearloop.validate_data`).
+and a verdict (:mod:`shearloop.validation.report`; the figures are in :mod:`shearloop.validation.figures`,
+the verdicts in :mod:`shearloop.validation.statements`, table access in :mod:`shearloop.validation.data`).
 
 Scales (:data:`PLANS`): ``quick`` (N = 40, short strains, about 9 minutes on 2 cores; what CI
 may run), the default full run (N = 150, strains of a few units; its expected duration is printed
@@ -42,7 +42,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TextIO
 
-from .runner import RunSpec, format_value
+from shearloop.runner import RunSpec, format_value
 
 __all__ = ["Plan", "PLANS", "plan_specs", "estimate_seconds", "register", "cmd_validate", "run_validation"]
 
@@ -215,8 +215,8 @@ def run_validation(plan: Plan, out_dir: str | os.PathLike[str], jobs: int = 2, s
                    progress: bool = True, err: TextIO | None = None, out: TextIO | None = None,
                    command: str = "") -> int:
     """Run (or resume) every run of ``plan`` into ``out_dir/runs.csv`` and write the report."""
-    from .sweep import read_table, run_sweep
-    from .validate_report import write_report
+    from shearloop.sweep import read_table, run_sweep
+    from .report import write_report
 
     err = err or sys.stderr
     out = out or sys.stdout

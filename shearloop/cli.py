@@ -113,8 +113,8 @@ def _positive_float(text: str) -> float:
 #: each sets ``func(args) -> int`` as the command's handler
 COMMAND_MODULES: list[str] = ["sim_server.service", "shearloop.run", "shearloop.controllers_cmd",
                               "shearloop.tune", "shearloop.fit_surrogate", "shearloop.sweep",
-                              "shearloop.validation.command", "shearloop.configs", "shearloop.recorder",
-                              "shearloop.replay", "shearloop.viewer", "shearloop.sessions_cmd", "shearloop.browser"]
+                              "shearloop.validation.command", "shearloop.configs", "shearloop.recording.recorder",
+                              "shearloop.recording.replay", "shearloop.viewer.live", "shearloop.recording.sessions", "shearloop.viewer.screenshot"]
 BENCH_MODULES: list[str] = ["shearloop.bench.solver", "shearloop.bench.viscosity", "shearloop.bench.latency",
                             "shearloop.bench.accuracy", "shearloop.bench.fuzz", "shearloop.bench.ledger",
                             "shearloop.bench.viewer", "shearloop.bench.lfdem"]

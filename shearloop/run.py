@@ -61,8 +61,8 @@ from protocols import wire
 from protocols.zenoh_config import loopback_endpoint, zenoh_config_json5
 
 from .procs import stop_processes
-from .recorder import start_recorder_process
-from .viewer import GRPC_PORT, WEB_PORT, grpc_url, web_url
+from .recording.recorder import start_recorder_process
+from .viewer.live import GRPC_PORT, WEB_PORT, grpc_url, web_url
 
 __all__ = ["register", "cmd_run", "summarize", "SETTLE_WINDOW"]
 
@@ -324,7 +324,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _start_viewer(args, session: str, ep: str, logdir: Path, stop: threading.Event):
     """Start ``shearloop viewer`` on the session; (process, 0) once it is subscribed, else (None, rc)."""
-    argv = [sys.executable, "-m", "shearloop.viewer", "--session", session, "--connect", ep, "--ready-line"]
+    argv = [sys.executable, "-m", "shearloop.viewer.live", "--session", session, "--connect", ep, "--ready-line"]
     if args.view == "web":
         argv += ["--serve-web", "--web-port", str(args.web_port), "--grpc-port", str(args.grpc_port)]
     else:
@@ -414,7 +414,7 @@ def _follow(watch: _Watch, procs, total: int, args, stop: threading.Event) -> in
 
 
 def _viewer_port(text: str) -> int:
-    from .viewer import _port
+    from .viewer.live import _port
 
     return _port(text)
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from shearloop.browser import capture, find_chromium, viewer_drawn
+from shearloop.viewer.screenshot import capture, find_chromium, viewer_drawn
 
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = Path(os.environ.get("SHEARLOOP_ARTIFACTS", ROOT / "test-artifacts"))
@@ -78,7 +78,7 @@ def test_live_web_viewer_draws_particles_and_plots_in_chromium(tmp_path):
 def test_the_pixel_check_rejects_a_viewer_without_data(tmp_path):
     web, grpc = _free_port(), _free_port()
     log = tmp_path / "viewer.log"
-    view = _serve([sys.executable, "-m", "shearloop.viewer", "--session", "nobody-here", "--serve-web",
+    view = _serve([sys.executable, "-m", "shearloop.viewer.live", "--session", "nobody-here", "--serve-web",
                    "--web-port", str(web), "--grpc-port", str(grpc)], log)
     try:
         _wait_for(log, "web viewer:", view, 60)

@@ -180,7 +180,7 @@ def test_port_in_use_is_exit_2_with_one_line(tmp_path):
     try:
         for argv in ([sys.executable, "-m", "sim_server.service", "--scene", "extruder-surrogate", "--session", "p",
                       "--listen", ep],
-                     [sys.executable, "-m", "shearloop.recorder", "--session", "p", "--out", str(tmp_path / "r.mcap"),
+                     [sys.executable, "-m", "shearloop.recording.recorder", "--session", "p", "--out", str(tmp_path / "r.mcap"),
                       "--listen", ep]):
             r = subprocess.run(argv, capture_output=True, text=True, timeout=60, cwd=ROOT)
             lines = r.stderr.strip().splitlines()

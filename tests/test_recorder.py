@@ -13,14 +13,14 @@ import zenoh
 
 from protocols import wire
 from protocols.zenoh_config import zenoh_config_json5
-from shearloop.recorder import Recorder, RecordingError, read_recording, start_recorder_process
+from shearloop.recording.recorder import Recorder, RecordingError, read_recording, start_recorder_process
 from svc_helpers import ROOT, _spawn, endpoint, log_of, start_server, start_tiny, stop
 
 SID = "test-rec"
 
 
 def _replay(tmp, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "shearloop.replay", *args], cwd=ROOT, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "shearloop.recording.replay", *args], cwd=ROOT, capture_output=True,
                           text=True, timeout=60)
 
 
@@ -51,7 +51,7 @@ def test_record_live_run_then_replay_gives_the_same_bytes_in_order(tmp_path):
     # replay (as fast as possible) into a second recorder on a fresh network
     ep2 = endpoint()
     try:
-        rec2 = _spawn([sys.executable, "-m", "shearloop.recorder", "--session", SID, "--out", str(b),
+        rec2 = _spawn([sys.executable, "-m", "shearloop.recording.recorder", "--session", SID, "--out", str(b),
                        "--listen", ep2, "--ready-line"], tmp_path / "rec2.log")
         deadline = time.monotonic() + 15
         while "recorder ready" not in log_of(rec2) and time.monotonic() < deadline:
@@ -103,7 +103,7 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
     z = zenoh.open(zenoh.Config.from_json5(zenoh_config_json5(listen=[ep])))
     rec = None
     try:
-        rec = _spawn([sys.executable, "-m", "shearloop.recorder", "--session", sid, "--out", str(out),
+        rec = _spawn([sys.executable, "-m", "shearloop.recording.recorder", "--session", sid, "--out", str(out),
                       "--connect", ep, "--chunk-size", "2048", "--flush-s", "0.5", "--ready-line"],
                      tmp_path / "rec.log")
         deadline = time.monotonic() + 15

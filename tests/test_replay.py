@@ -6,7 +6,7 @@ import subprocess
 import sys
 
 from protocols import wire
-from shearloop.recorder import Recorder
+from shearloop.recording.recorder import Recorder
 from svc_helpers import ROOT
 
 SID = "test-replay"
@@ -42,7 +42,7 @@ def test_to_rrd_reads_back_with_rerun(tmp_path):
 
     mcap, rrd = tmp_path / "s.mcap", tmp_path / "s.rrd"
     _write(mcap)
-    r = subprocess.run([sys.executable, "-m", "shearloop.replay", str(mcap), "--to-rrd", str(rrd)], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "shearloop.recording.replay", str(mcap), "--to-rrd", str(rrd)], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     rows: dict[str, int] = {}
@@ -63,7 +63,7 @@ def test_to_rrd_reads_back_with_rerun(tmp_path):
 def test_drive_controller_writes_recorded_and_plugin_omega(tmp_path):
     mcap, out = tmp_path / "s.mcap", tmp_path / "pid.csv"
     _write(mcap)
-    r = subprocess.run([sys.executable, "-m", "shearloop.replay", str(mcap), "--drive-controller", "pid",
+    r = subprocess.run([sys.executable, "-m", "shearloop.recording.replay", str(mcap), "--drive-controller", "pid",
                         "--param", "kp=0.01", "--csv", str(out)], cwd=ROOT, capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 0, r.stderr
@@ -72,7 +72,7 @@ def test_drive_controller_writes_recorded_and_plugin_omega(tmp_path):
     assert [int(x["tick"]) for x in rows] == list(range(N))
     assert [float(x["recorded_omega"]) for x in rows] == [0.5 * i for i in range(N)]  # the command answering sample i
     assert all(float(x["plugin_omega"]) >= 0 for x in rows)
-    bad = subprocess.run([sys.executable, "-m", "shearloop.replay", str(mcap), "--drive-controller", "no-such"],
+    bad = subprocess.run([sys.executable, "-m", "shearloop.recording.replay", str(mcap), "--drive-controller", "no-such"],
                          cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.startswith("shearloop: error: replay:")
     assert bad.stderr.count("\n") == 1
@@ -80,7 +80,7 @@ def test_drive_controller_writes_recorded_and_plugin_omega(tmp_path):
 
 def test_sessions_lists_scene_controller_and_size(tmp_path):
     _write(tmp_path / "s.mcap")
-    r = subprocess.run([sys.executable, "-m", "shearloop.sessions_cmd", "--dir", str(tmp_path)], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "shearloop.recording.sessions", "--dir", str(tmp_path)], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     line = [x for x in r.stdout.splitlines() if x.startswith("s.mcap")][0]

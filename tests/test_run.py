@@ -57,7 +57,7 @@ def test_run_surrogate_loop_writes_summary(tmp_path):
     assert "settling strain" in r.stdout and "W/W_SS" in r.stdout
     assert not _children_of_session(s["session"])
     # recorded by default: a real MCAP file holding every tick's sample and every command
-    from shearloop.recorder import iter_recording
+    from shearloop.recording.recorder import iter_recording
 
     assert s["recording"] == str(rec / f"{s['session']}.mcap") and "session recorded" in r.stdout
     topics = [m.key for m in iter_recording(s["recording"])]
@@ -165,7 +165,7 @@ def test_closed_loop_on_the_real_engine_moves_eta_toward_the_setpoint(tmp_path):
     s = json.loads(out.read_text())
     assert s["commands_rejected"] == 0 and s["failsafe_events"] == 0
     assert s["omega_mean"] > 2.0  # the controller drove the actuator
-    from shearloop.recorder import iter_recording
+    from shearloop.recording.recorder import iter_recording
     from protocols import wire
 
     samples = [wire.decode(m.payload, wire.StressSample) for m in iter_recording(s["recording"])

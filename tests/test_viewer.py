@@ -8,7 +8,7 @@ import zenoh
 
 from protocols import wire
 from protocols.zenoh_config import zenoh_config_json5
-from shearloop.viewer import LatestSlot, contact_colours
+from shearloop.viewer.live import LatestSlot, contact_colours
 from svc_helpers import _spawn, endpoint, log_of, start_server, start_tiny, stop
 
 SID = "test-viewer"
@@ -36,7 +36,7 @@ def test_viewer_saves_particles_and_series_of_a_live_session(tmp_path):
     try:
         srv = start_server(tmp_path, SID, ep, "--duration", "1.0", "--quiet")
         time.sleep(1.0)
-        view = _spawn([sys.executable, "-m", "shearloop.viewer", "--session", SID, "--save", str(rrd),
+        view = _spawn([sys.executable, "-m", "shearloop.viewer.live", "--session", SID, "--save", str(rrd),
                        "--connect", ep, "--until-finished", "--ready-line"], tmp_path / "viewer.log")
         deadline = time.monotonic() + 20
         while "viewer ready" not in log_of(view) and time.monotonic() < deadline:
@@ -74,7 +74,7 @@ def test_viewer_saves_particles_and_series_of_a_live_session(tmp_path):
 def test_bond_segments_reach_the_nearest_lees_edwards_image():
     import numpy as np
 
-    from shearloop.viewer import bond_segments, bond_radii
+    from shearloop.viewer.live import bond_segments, bond_radii
 
     L = np.array([10.0, 10.0, 10.0], dtype=np.float32)
     # 0-1 touch directly; 2 sits at the top, 3 at the bottom, touching across y where the upper

@@ -58,7 +58,7 @@ def cmd_viewer(args: argparse.Namespace) -> int:
     from protocols.zenoh_config import loopback_endpoint
 
     from shearloop.run import _Watch, _spawn, _stop
-    from shearloop.viewer import _memory_limit
+    from shearloop.viewer.live import _memory_limit
 
     try:
         if not (0 < args.minutes <= 24 * 60 and args.every > 0 and args.rtf > 0):
@@ -74,7 +74,7 @@ def cmd_viewer(args: argparse.Namespace) -> int:
     server = [py, "-m", "sim_server.service", "--scene", args.scene, "--session", session, "--mode", "realtime",
               "--rtf", str(args.rtf), "--listen", ep, "--duration", "1e9", "--quiet",
               *[a for s in args.overrides for a in ("--set", s)]]
-    viewer = [py, "-m", "shearloop.viewer", "--session", session, "--connect", ep, "--serve-web",
+    viewer = [py, "-m", "shearloop.viewer.live", "--session", session, "--connect", ep, "--serve-web",
               "--web-port", str(_free_port()), "--grpc-port", str(_free_port()), "--memory-limit", args.memory_limit,
               "--ready-line"]
     ctl = [py, "-m", "shearloop.cli", "controller", "--plugin", "pid", "--session", session, "--connect", ep, "--quiet"]

@@ -15,7 +15,7 @@
   the keys to ``shearloop/NEWID/...`` and rewrites the ``session`` member of each payload
   (re-encoded canonically, as :func:`protocols.wire.encode` writes it). Before the first message
   the replayer waits up to ``--wait`` s (default 10) for a subscriber to match.
-* ``--to-rrd``: the same logging functions as the live viewer (:mod:`shearloop.viewer`), no Zenoh.
+* ``--to-rrd``: the same logging functions as the live viewer (:mod:`shearloop.viewer.live`), no Zenoh.
 * ``--drive-controller``: the recorded StressSamples are fed, in order, to the plugin
   (``controller.registry.load(NAME, params)``); the CSV has one row per sample:
   ``tick,recorded_omega,plugin_omega,eta_r,setpoint`` (``recorded_omega``: the recorded command for
@@ -39,7 +39,7 @@ from typing import Any, Iterable, Sequence
 
 from protocols import wire
 
-from .peer_args import add_zenoh_arguments, check_peer_arguments, error
+from shearloop.peer_args import add_zenoh_arguments, check_peer_arguments, error
 
 from .recorder import RecordedMessage, Recording, RecordingError, read_recording
 
@@ -185,7 +185,7 @@ def publish(msgs: list[RecordedMessage], *, rate: float | None = 1.0, loop: bool
 
 def to_rrd(msgs: Iterable[RecordedMessage], out: str | Path, recording_id: str | None = None) -> dict[str, int]:
     """Log ``msgs`` into an ``.rrd`` file with the viewer's functions; returns counts per message type."""
-    from .viewer import blueprint, log_message, new_recording
+    from shearloop.viewer.live import blueprint, log_message, new_recording
 
     rec = new_recording(recording_id)
     rec.save(str(out), default_blueprint=blueprint())
@@ -353,5 +353,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     return a.func(a)
 
 
-if __name__ == "__main__":  # python -m shearloop.replay ...
+if __name__ == "__main__":  # python -m shearloop.recording.replay ...
     sys.exit(main())

@@ -45,7 +45,7 @@ from typing import Any, Iterator, Optional, Sequence, Union, get_args, get_origi
 from protocols import wire
 from protocols.status_query import status_replies
 
-from .peer_args import add_zenoh_arguments, check_peer_arguments, error
+from shearloop.peer_args import add_zenoh_arguments, check_peer_arguments, error
 
 __all__ = [
     "Recorder",
@@ -482,7 +482,7 @@ def start_recorder_process(session: str, out_path: str | Path, connect_endpoints
     """
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    argv = [sys.executable, "-m", "shearloop.recorder", "--session", session, "--out", str(out_path), "--ready-line"]
+    argv = [sys.executable, "-m", "shearloop.recording.recorder", "--session", session, "--out", str(out_path), "--ready-line"]
     for ep in connect_endpoints:
         argv += ["--connect", ep]
     if until_finished:
@@ -584,5 +584,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     return a.func(a)
 
 
-if __name__ == "__main__":  # python -m shearloop.recorder ...
+if __name__ == "__main__":  # python -m shearloop.recording.recorder ...
     sys.exit(main())

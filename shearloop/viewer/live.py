@@ -43,7 +43,7 @@ import numpy as np
 
 from protocols import wire
 
-from .peer_args import add_zenoh_arguments, check_peer_arguments, error
+from shearloop.peer_args import add_zenoh_arguments, check_peer_arguments, error
 
 __all__ = [
     "APP_ID",
@@ -497,5 +497,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     return a.func(a)
 
 
-if __name__ == "__main__":  # python -m shearloop.viewer ...
+if __name__ == "__main__":  # python -m shearloop.viewer.live ...
     sys.exit(main())

@@ -170,7 +170,7 @@ def _saturated(rgb) -> "Any":
 
 
 def viewer_drawn(png: bytes) -> tuple[bool, dict[str, float]]:
-    """Check a screenshot of the shearloop viewer's layout (:func:`shearloop.viewer.blueprint`).
+    """Check a screenshot of the shearloop viewer's layout (:func:`shearloop.viewer.live.blueprint`).
 
     The 3D view fills the left 3/5 of the page, the time series the right 2/5, under a ~40 px
     top bar. ``particles``: the fraction of coloured pixels in the 3D view (the spheres are

@@ -1,15 +1,28 @@
-"""argparse value types shared by the commands: checked numbers, one clear message each.
+"""What the commands' parsers share: the parser class, the usage error, and checked number types.
 
-Each raises :class:`argparse.ArgumentTypeError`, which argparse reports as
-``shearloop: error: argument --x: <message>`` (exit status 2).
+A usage problem raises :class:`UsageError`, which :func:`shearloop.cli.main` reports in one line
+``shearloop: error: ...`` with exit status 2. The number types raise
+:class:`argparse.ArgumentTypeError`, which the parser turns into a :class:`UsageError` naming the
+argument (``argument --x: <message>``).
 """
 from __future__ import annotations
 
 import argparse
 import math
 
-__all__ = ["int_list", "float_list", "positive_int", "nonneg_int", "finite_float", "nonneg_float",
+__all__ = ["UsageError", "Parser", "int_list", "float_list", "positive_int", "nonneg_int", "finite_float", "nonneg_float",
            "positive_float"]
+
+
+class UsageError(Exception):
+    """A problem with the command line or its inputs: reported in one line, exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An argparse parser whose errors raise :class:`UsageError` instead of exiting."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f"{message} (see '{self.prog} --help')")
 
 
 def int_list(text: str) -> list[int]:

@@ -36,8 +36,9 @@ from typing import Any, Callable, Sequence, TextIO
 import numpy as np
 
 from protocols import surrogate as sg
+from protocols.peer_cli import CommandError, run_command
 
-from .controllers_cmd import CommandError, float_list, run_command
+from .args import float_list
 
 __all__ = ["FitSettings", "QUICK", "FULL", "GridPoint", "FitResult", "run_fit", "fit_params", "register", "main"]
 

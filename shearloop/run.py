@@ -16,7 +16,7 @@ it shows tick 0) and prints the page's full address; after the run it keeps serv
 ``--view-linger`` seconds (default: until Ctrl-C on a terminal, 0 otherwise). ``--view spawn``
 opens the native Rerun viewer (needs a display).
 
-Starts the sim server (``python -m sim_server.service``) and the controller host
+Starts the sim server (``python -m sim_server.command``) and the controller host
 (``shearloop controller --plugin NAME --session ID --connect EP [--param ...]``) as subprocesses on
 loopback Zenoh: a fresh session id, the server listening on ``tcp/127.0.0.1:<free port>``, the
 controller and this process connecting to it, multicast scouting off. It watches the samples and
@@ -251,7 +251,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     session = f"run-{uuid.uuid4().hex[:8]}"
     ep = loopback_endpoint()
     logdir = Path(tempfile.mkdtemp(prefix=f"shearloop-{session}-"))
-    server_argv = [sys.executable, "-m", "sim_server.service", "--scene", args.scene, "--session", session,
+    server_argv = [sys.executable, "-m", "sim_server.command", "--scene", args.scene, "--session", session,
                    "--mode", args.mode, "--rtf", str(args.rtf), "--listen", ep, "--duration", str(duration),
                    *[a for s in sets for a in ("--set", s)]]
     template = args.controller_cmd or DEFAULT_CONTROLLER_CMD

@@ -30,8 +30,7 @@ from typing import Any, Sequence, TextIO
 import numpy as np
 
 from protocols import surrogate as sg
-
-from .controllers_cmd import CommandError, run_command
+from protocols.peer_cli import CommandError, run_command
 
 __all__ = ["TuneScene", "load_tune_scene", "TuneResult", "run_tune", "format_report", "register", "main"]
 

@@ -45,7 +45,6 @@ is still published).
 """
 from __future__ import annotations
 
-import argparse
 import math
 import queue
 import signal
@@ -62,7 +61,7 @@ from .failsafe import Limits, Supervisor
 from .plant import build_plant
 from .scene import SceneError, load_scene
 
-__all__ = ["ServiceConfig", "main", "register", "Bus"]
+__all__ = ["ServiceConfig", "main", "Bus"]
 
 
 @dataclass(frozen=True)
@@ -499,49 +498,3 @@ def _install_signals(stop: threading.Event) -> dict:
 def _restore_signals(old: dict) -> None:
     for sig, handler in old.items():
         signal.signal(sig, handler)
-
-
-# ---------------------------------------------------------------------------------------------
-# command line
-# ---------------------------------------------------------------------------------------------
-
-def register(subparsers: Any) -> argparse.ArgumentParser:
-    """Add ``sim-server`` to an argparse subparsers object."""
-    p = subparsers.add_parser(
-        "sim-server", help="run the simulation service on Zenoh",
-        description="Run one session of the simulation service: publish stress samples over Zenoh, "
-                    "apply the controller's OCS commands, fail safe when the controller goes.")
-    p.add_argument("--scene", required=True, help="built-in scene name or .toml path (needs [control])")
-    p.add_argument("--session", required=True, help="session id (one key chunk: no / * $ # ? or spaces)")
-    p.add_argument("--mode", choices=wire.MODES, default="lockstep")
-    p.add_argument("--rtf", type=float, default=1.0, help="real-time factor for --mode realtime (default 1)")
-    p.add_argument("--connect", action="append", default=[], metavar="EP", help="Zenoh endpoint to connect to")
-    p.add_argument("--listen", action="append", default=[], metavar="EP", help="Zenoh endpoint to listen on")
-    p.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 config file instead of the embedded default")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
-                   help="scene override, e.g. control.interval=0.1")
-    p.add_argument("--duration", type=float, metavar="STRAIN", help="primary strain to run (default: run.strain)")
-    p.add_argument("--wait-controller", type=float, default=30.0, metavar="S",
-                   help="seconds to wait for a controller token before tick 0 (default 30, 0: none)")
-    p.add_argument("--quiet", action="store_true", help="no event lines on stderr")
-    p.set_defaults(func=_cli)
-    return p
-
-
-def _cli(args: argparse.Namespace) -> int:
-    try:
-        cfg = ServiceConfig(scene=args.scene, session=args.session, mode=args.mode, rtf=args.rtf,
-                            connect=tuple(args.connect), listen=tuple(args.listen),
-                            zenoh_config=args.zenoh_config, overrides=tuple(args.overrides),
-                            duration=args.duration, wait_controller_s=args.wait_controller, quiet=args.quiet)
-    except ValueError as e:
-        print(f"shearloop: error: sim-server: {e}", file=sys.stderr)
-        return 2
-    return main(cfg)
-
-
-if __name__ == "__main__":  # python -m sim_server.service ...
-    _parser = argparse.ArgumentParser(prog="shearloop")
-    register(_parser.add_subparsers())
-    _args = _parser.parse_args(["sim-server", *sys.argv[1:]])
-    sys.exit(_args.func(_args))

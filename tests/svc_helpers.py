@@ -40,7 +40,7 @@ def _spawn(argv: list[str], log: Path) -> subprocess.Popen:
 
 def start_server(tmp: Path, session: str, listen: str, *extra: str, scene: str = "extruder-surrogate",
                  name: str = "server") -> subprocess.Popen:
-    argv = [sys.executable, "-m", "sim_server.service", "--scene", scene, "--session", session,
+    argv = [sys.executable, "-m", "sim_server.command", "--scene", scene, "--session", session,
             "--listen", listen, *extra]
     return _spawn(argv, tmp / f"{name}.log")
 

@@ -110,7 +110,7 @@ def test_summary_agrees_with_simulate(capsys):
     from sim_server.scene import load_scene
     from sim_server.simulation import simulate
 
-    from shearloop.cli import run_scene
+    from shearloop.simulate import run_scene
 
     ovr = ["system.n=30", "run.strain=0.02", "run.preshear=0.01", "run.sample_every=0.005"]
     rows: list[dict] = []

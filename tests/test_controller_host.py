@@ -28,7 +28,7 @@ S = "hosttest"
 
 
 def spawn_host(tmp: Path, name: str, connect: str, *extra: str, session: str = S) -> subprocess.Popen:
-    argv = [sys.executable, "-m", "shearloop.controllers_cmd", "controller", "--session", session,
+    argv = [sys.executable, "-m", "controller.command", "controller", "--session", session,
             "--connect", connect, "--id", name, *extra]
     log = open(tmp / f"{name}.log", "wb")
     p = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT,
@@ -146,7 +146,7 @@ def test_host_exits_on_idle_timeout_and_rejects_bad_arguments(tmp_path):
         assert "idle timeout" in log_of(host)
     finally:
         kill(host)
-    bad = subprocess.run([sys.executable, "-m", "shearloop.controllers_cmd", "controller", "--plugin", "pid",
+    bad = subprocess.run([sys.executable, "-m", "controller.command", "controller", "--plugin", "pid",
                           "--session", "a/b"], capture_output=True, text=True, timeout=30, cwd=ROOT)
     assert bad.returncode == 2 and "session" in bad.stderr and bad.stderr.count("\n") == 1
 
@@ -155,7 +155,7 @@ def test_second_host_takes_over_a_running_session_without_a_bump(tmp_path):
     """Real sim server (scene extruder-surrogate, realtime 50 ms per tick, 8 strain = 160 ticks)."""
     ep = loopback_endpoint()
     session = "swaptest"
-    srv = subprocess.Popen([sys.executable, "-m", "sim_server.service", "--scene", "extruder-surrogate",
+    srv = subprocess.Popen([sys.executable, "-m", "sim_server.command", "--scene", "extruder-surrogate",
                             "--session", session, "--listen", ep, "--mode", "realtime", "--rtf", "0.1",
                             "--duration", "8", "--wait-controller", "20", "--quiet"],
                            stdout=open(tmp_path / "server.log", "wb"), stderr=subprocess.STDOUT, cwd=ROOT,

@@ -69,7 +69,7 @@ def test_thirdparty_plugin_is_discovered_loaded_and_removed(thirdparty):
     with pytest.raises(ValueError, match="'nope'"):
         p.configure({"nope": 1})
     # the listing command shows it too
-    out = subprocess.run([sys.executable, "-m", "shearloop.controllers_cmd", "controllers"], capture_output=True,
+    out = subprocess.run([sys.executable, "-m", "controller.command", "controllers"], capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0 and "tp-relay" in out.stdout and "pid" in out.stdout
 

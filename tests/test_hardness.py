@@ -43,7 +43,7 @@ def test_summary_flags_soft_contacts_only():
 def test_cli_summary_prints_the_warning():
     import io
 
-    from shearloop.cli import print_summary
+    from shearloop.simulate import print_summary
 
     s = {"scene": "so", "n": 40, "phi": 0.56, "effects": ["contacts"], "integrator": "euler", "solver": "cg",
          "strain": 0.05, "preshear": 0.1, "samples": 5, "eta_r_mean": 50.0, "eta_r_sem": float("nan"),

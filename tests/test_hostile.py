@@ -178,7 +178,7 @@ def _busy_port() -> tuple[socket.socket, str]:
 def test_port_in_use_is_exit_2_with_one_line(tmp_path):
     sock, ep = _busy_port()
     try:
-        for argv in ([sys.executable, "-m", "sim_server.service", "--scene", "extruder-surrogate", "--session", "p",
+        for argv in ([sys.executable, "-m", "sim_server.command", "--scene", "extruder-surrogate", "--session", "p",
                       "--listen", ep],
                      [sys.executable, "-m", "shearloop.recording.recorder", "--session", "p", "--out", str(tmp_path / "r.mcap"),
                       "--listen", ep]):

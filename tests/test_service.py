@@ -261,10 +261,10 @@ def test_bad_scene_and_session_exit_2(tmp_path):
     import subprocess
     import sys
 
-    r = subprocess.run([sys.executable, "-m", "sim_server.service", "--scene", "so", "--session", "x"],
+    r = subprocess.run([sys.executable, "-m", "sim_server.command", "--scene", "so", "--session", "x"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "no [control] table" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "sim_server.service", "--scene", "extruder", "--session", "a/b"],
+    r = subprocess.run([sys.executable, "-m", "sim_server.command", "--scene", "extruder", "--session", "a/b"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "forbidden character" in r.stderr
 

@@ -361,7 +361,7 @@ def run(n_per_key: int, *, keys: Iterable[str] = KEYS, seed: int = 0, workdir: P
     session, host_id = "fuzz", "real-pid"
     ep = loopback_endpoint()
     py = sys.executable
-    srv = _spawn([py, "-m", "sim_server.service", "--scene", "extruder-surrogate", "--session", session,
+    srv = _spawn([py, "-m", "sim_server.command", "--scene", "extruder-surrogate", "--session", session,
                   "--listen", ep, "--mode", "realtime", "--rtf", "0.1", "--duration", "100000",
                   "--wait-controller", "60", "--quiet"], workdir / "fuzz-server.log")
     host = obs = None
@@ -369,7 +369,7 @@ def run(n_per_key: int, *, keys: Iterable[str] = KEYS, seed: int = 0, workdir: P
     rng = random.Random(seed)
     try:
         obs = _Observer(session, ep, host_id)
-        host = _spawn([py, "-m", "shearloop.controllers_cmd", "controller", "--session", session, "--connect", ep,
+        host = _spawn([py, "-m", "controller.command", "controller", "--session", session, "--connect", ep,
                        "--id", host_id, "--quiet", *PID], workdir / "fuzz-host.log")
         if not obs.wait_samples(20, 60):
             raise RuntimeError(f"the fuzz session did not start (see {workdir})")

@@ -149,7 +149,7 @@ def _server_run(scene: str, strain: float, sets: list[str], logdir: Path, timeou
     """Run the real server in lockstep with the echo controller; return its ``finished`` detail."""
     session = f"bench-{uuid.uuid4().hex[:8]}"
     ep = loopback_endpoint()
-    argv = [sys.executable, "-m", "sim_server.service", "--scene", scene, "--session", session, "--listen", ep,
+    argv = [sys.executable, "-m", "sim_server.command", "--scene", scene, "--session", session, "--listen", ep,
             "--duration", str(strain), "--quiet", *[a for s in sets for a in ("--set", s)]]
     with open(logdir / f"server-{scene}.log", "wb") as f:
         srv = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, start_new_session=True)

@@ -1,52 +1,32 @@
-"""Performance measurements of the particle engine (``shearloop bench ...``).
+"""``shearloop bench step`` (cost per step against N, optionally against LF_DEM) and ``shearloop bench
+effects`` (cost of each physical effect), on scene steady-shear.
 
-Every figure here comes from timing ``Engine.step()`` calls one by one with
-``time.perf_counter`` after a few untimed warm-up steps (numba compilation, or loading its on-disk
-cache, happens there and is excluded). Derived figures:
+::
 
-* steps per unit strain  = 1 / (rate * median dt)
-* est. wall s per strain = median step time * steps per unit strain
+    shearloop bench step [--n 250,500,1000,2000] [--phi 0.55] [--steps K] [--lfdem] [--plot FILE]
+    shearloop bench effects [--n 500] [--phi 0.55] [--steps K]
 
-They are measured from the state the engine is in while being timed: right after the random
-packing (plus an optional short preshear), which is *not* the sheared steady state. Contacts build
-up with strain and the adaptive step shrinks, so steady-state runs need more steps per strain than
-a freshly packed system; the estimates likely understate the steady-state cost. The LF_DEM
-comparison therefore shears the system first and then measures real wall time over a strain window.
+The timing itself (warm-up, interleaved step timers, the tables' cells) is :mod:`shearloop.bench.timing`.
 """
 from __future__ import annotations
 
+import argparse
 import math
-import os
-import platform
-import resource
 import sys
 import time
 import tracemalloc
-from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from dataclasses import dataclass
+from typing import Callable, Sequence, TextIO
 
 import numpy as np
 
-__all__ = [
-    "EFFECT_CONFIGS",
-    "LFDEM_REFERENCE_S_PER_STRAIN",
-    "StepStats",
-    "machine_lines",
-    "StepTimer",
-    "warm_up",
-    "time_steps",
-    "time_interleaved",
-    "bench_step",
-    "bench_effects",
-    "lfdem_compare",
-    "fit_exponent",
-    "format_table",
-    "step_table",
-    "effects_table",
-    "lfdem_table",
-    "load_note",
-    "plot_scaling",
-]
+from shearloop.args import finite_float, int_list, nonneg_float, nonneg_int, positive_float, positive_int
+
+from .timing import (StepStats, StepTimer, cell, fit_exponent, format_table, load_note, machine_lines,
+                     plot_scaling, rss_peak_mib, time_interleaved, warm_up)
+
+__all__ = ["EFFECT_CONFIGS", "LFDEM_REFERENCE_S_PER_STRAIN", "bench_step", "bench_effects", "lfdem_compare",
+           "step_table", "effects_table", "lfdem_table", "register"]
 
 #: LF_DEM (C++) on one core of this machine class, N = 500, phi = 0.50, mu = 1, kn = 1e4, kt = 5e3
 #: (source: /work/shared/MACHINE-NOTES.md): about 300-350 s per unit strain, 60-90 ms per step,
@@ -66,212 +46,6 @@ EFFECT_CONFIGS: list[tuple[str, list[str]]] = [
     ("no contacts", ["physics.contacts=false"]),
 ]
 
-Progress = Callable[[str], None]
-
-
-# ---------------------------------------------------------------------------------------------
-# machine
-# ---------------------------------------------------------------------------------------------
-
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            for line in fh:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
-def machine_lines() -> list[str]:
-    """Lines describing the machine and the numeric stack (printed at the top of every bench)."""
-    import numba
-
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        usable = os.cpu_count() or 0
-    threads = os.environ.get("NUMBA_NUM_THREADS", str(numba.config.NUMBA_NUM_THREADS))
-    return [
-        f"machine: {platform.platform()} ({platform.machine()}), {_cpu_model()}, "
-        f"{os.cpu_count()} CPUs ({usable} usable by this process)",
-        f"python {platform.python_version()}, numpy {np.__version__}, numba {numba.__version__} "
-        f"(NUMBA_NUM_THREADS={threads}; the engine kernels are serial)",
-    ]
-
-
-def rss_peak_mib() -> float:
-    """``ru_maxrss`` of this process in MiB (KiB on Linux, bytes on macOS)."""
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return peak / (2**20 if sys.platform == "darwin" else 2**10)
-
-
-# ---------------------------------------------------------------------------------------------
-# timing
-# ---------------------------------------------------------------------------------------------
-
-@dataclass
-class StepStats:
-    """Individually timed steps of one engine configuration."""
-
-    label: str
-    n: int
-    phi: float
-    pairs: int
-    rate: float
-    times: np.ndarray  # s per step (wall clock)
-    cpu: np.ndarray  # s of process CPU time per step
-    dts: np.ndarray  # time step (1/rate_ref)
-    iters: np.ndarray  # CG iterations per step (0 without lubrication)
-    warmup_s: float = 0.0
-    overrides: list[str] = field(default_factory=list)
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def steps(self) -> int:
-        return int(self.times.size)
-
-    @property
-    def median_s(self) -> float:
-        return float(np.median(self.times))
-
-    @property
-    def median_ms(self) -> float:
-        return 1e3 * self.median_s
-
-    @property
-    def median_cpu_ms(self) -> float:
-        return 1e3 * float(np.median(self.cpu))
-
-    @property
-    def cpu_share(self) -> float:
-        """Process CPU time / wall time over the timed steps (about 1 on an idle core)."""
-        w = float(np.sum(self.times))
-        return float(np.sum(self.cpu)) / w if w > 0 else math.nan
-
-    @property
-    def mean_ms(self) -> float:
-        return 1e3 * float(np.mean(self.times))
-
-    @property
-    def ns_per_particle_step(self) -> float:
-        return 1e9 * self.median_s / self.n
-
-    @property
-    def median_dt(self) -> float:
-        return float(np.median(self.dts))
-
-    @property
-    def steps_per_strain(self) -> float:
-        d = self.rate * self.median_dt
-        return 1.0 / d if d > 0 else math.inf
-
-    @property
-    def wall_s_per_strain(self) -> float:
-        return self.median_s * self.steps_per_strain
-
-    @property
-    def mean_cg(self) -> float:
-        return float(np.mean(self.iters))
-
-
-def _shear_to(engine, strain: float) -> int:
-    """Step (untimed) until the accumulated strain_xy reaches ``strain``; returns the steps taken."""
-    k = 0
-    while engine.strain_xy < strain:
-        engine.step()
-        k += 1
-    return k
-
-
-def warm_up(engine, warmup: int = 3, preshear: float = 0.0) -> float:
-    """Untimed steps (compilation, first pair list) and an optional preshear; returns seconds spent."""
-    t0 = time.perf_counter()
-    for _ in range(warmup):
-        engine.step()
-    if preshear > 0:
-        _shear_to(engine, engine.strain_xy + preshear)
-    return time.perf_counter() - t0
-
-
-class StepTimer:
-    """Times single ``engine.step()`` calls in blocks and turns them into :class:`StepStats`."""
-
-    def __init__(self, engine, label: str, phi: float = math.nan, overrides: Sequence[str] = ()):
-        self.engine = engine
-        self.label = label
-        self.phi = phi
-        self.overrides = list(overrides)
-        self.times: list[float] = []
-        self.cpu: list[float] = []
-        self.dts: list[float] = []
-        self.iters: list[int] = []
-        self.warmup_s = 0.0
-
-    def run(self, k: int) -> None:
-        engine, clock, cpu = self.engine, time.perf_counter, time.process_time
-        for _ in range(k):
-            c = cpu()
-            a = clock()
-            dt, ev, _ = engine.step()
-            self.times.append(clock() - a)
-            self.cpu.append(cpu() - c)
-            self.dts.append(dt)
-            self.iters.append(ev.iterations)
-
-    def stats(self) -> StepStats:
-        e = self.engine
-        return StepStats(label=self.label, n=e.n, phi=self.phi, pairs=int(e.pairs.pi.size),
-                         rate=float(e.rate_ref), times=np.array(self.times), cpu=np.array(self.cpu),
-                         dts=np.array(self.dts),
-                         iters=np.array(self.iters, dtype=float), warmup_s=self.warmup_s,
-                         overrides=self.overrides)
-
-
-def time_steps(engine, steps: int, warmup: int = 3, label: str = "", phi: float = math.nan,
-               preshear: float = 0.0, overrides: Sequence[str] = ()) -> StepStats:
-    """Warm up (untimed), optionally preshear, then time ``steps`` steps of one engine."""
-    t = StepTimer(engine, label, phi, overrides)
-    t.warmup_s = warm_up(engine, warmup, preshear)
-    t.run(steps)
-    return t.stats()
-
-
-def time_interleaved(timers: Sequence[StepTimer], steps: int, rounds: int | None = None,
-                     on_block: Callable[[StepTimer, float], None] | None = None) -> bool:
-    """Time ``steps`` steps of every timer, split into ``rounds`` round-robin blocks (default: one step each).
-
-    Interleaving spreads slow drifts of the machine (other processes, clock changes) over all
-    configurations alike, so their ratios stay meaningful. ``on_block(timer, fraction)`` is called
-    after each block with the fraction of that timer's steps it covered. Returns False if
-    interrupted (Ctrl-C): the timers keep what they measured so far.
-    """
-    rounds = steps if rounds is None else max(1, min(rounds, steps))
-    sizes = [steps // rounds + (1 if r < steps % rounds else 0) for r in range(rounds)]
-    try:
-        for k in sizes:
-            for t in timers:
-                t.run(k)
-                if on_block:
-                    on_block(t, k / steps)
-    except KeyboardInterrupt:
-        return False
-    return True
-
-
-def fit_exponent(ns: Sequence[float], cost: Sequence[float]) -> float:
-    """Least-squares slope of log(cost) against log(N) (NaN with fewer than two distinct N)."""
-    x = np.log(np.asarray(ns, dtype=float))
-    y = np.log(np.asarray(cost, dtype=float))
-    if x.size < 2 or np.ptp(x) == 0:
-        return math.nan
-    return float(np.polyfit(x, y, 1)[0])
-
-
-# ---------------------------------------------------------------------------------------------
-# bench step
-# ---------------------------------------------------------------------------------------------
 
 @dataclass
 class MemoryReport:
@@ -497,31 +271,15 @@ def lfdem_compare(integrators: Sequence[str] = ("euler", "midpoint"), preshear: 
 
 
 # ---------------------------------------------------------------------------------------------
-# formatting
+# tables
 # ---------------------------------------------------------------------------------------------
-
-def format_table(headers: Sequence[str], rows: Sequence[Sequence[str]], left: int = 1) -> str:
-    """Plain-text table; the first ``left`` columns are left-aligned, the rest right-aligned."""
-    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(headers)]
-
-    def line(cells: Sequence[str]) -> str:
-        return "  ".join(c.ljust(w) if i < left else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
-
-    out = [line(headers), line(["-" * w for w in widths])]
-    out += [line(r) for r in rows]
-    return "\n".join(out)
-
-
-def _g(x: float, fmt: str) -> str:
-    return "n/a" if x is None or not math.isfinite(x) else format(x, fmt)
-
 
 def step_table(stats: Sequence[StepStats]) -> str:
     headers = ["N", "pairs listed", "median ms/step", "mean ms/step", "CPU ms/step", "ns/particle-step",
                "median dt", "steps/strain", "est. wall s/strain", "mean CG it"]
-    rows = [[str(s.n), str(s.pairs), _g(s.median_ms, ".2f"), _g(s.mean_ms, ".2f"), _g(s.median_cpu_ms, ".2f"),
-             _g(s.ns_per_particle_step, ".0f"), _g(s.median_dt, ".3e"), _g(s.steps_per_strain, ".0f"),
-             _g(s.wall_s_per_strain, ".1f"), _g(s.mean_cg, ".1f")] for s in stats]
+    rows = [[str(s.n), str(s.pairs), cell(s.median_ms, ".2f"), cell(s.mean_ms, ".2f"), cell(s.median_cpu_ms, ".2f"),
+             cell(s.ns_per_particle_step, ".0f"), cell(s.median_dt, ".3e"), cell(s.steps_per_strain, ".0f"),
+             cell(s.wall_s_per_strain, ".1f"), cell(s.mean_cg, ".1f")] for s in stats]
     return format_table(headers, rows, left=0)
 
 
@@ -530,11 +288,11 @@ def effects_table(stats: Sequence[StepStats]) -> str:
     base_cpu = float(np.median(stats[0].cpu)) if stats else math.nan
     headers = ["configuration", "override", "pairs", "median ms/step", "ratio to full", "CPU ms/step",
                "CPU ratio", "median dt", "steps/strain", "est. wall s/strain", "mean CG it"]
-    rows = [[s.label, " ".join(s.overrides) or "-", str(s.pairs), _g(s.median_ms, ".2f"),
-             _g(s.median_s / base, ".3f"), _g(s.median_cpu_ms, ".2f"),
-             _g(float(np.median(s.cpu)) / base_cpu if base_cpu > 0 else math.nan, ".3f"),
-             _g(s.median_dt, ".3e"), _g(s.steps_per_strain, ".0f"),
-             _g(s.wall_s_per_strain, ".1f"), _g(s.mean_cg, ".1f")] for s in stats]
+    rows = [[s.label, " ".join(s.overrides) or "-", str(s.pairs), cell(s.median_ms, ".2f"),
+             cell(s.median_s / base, ".3f"), cell(s.median_cpu_ms, ".2f"),
+             cell(float(np.median(s.cpu)) / base_cpu if base_cpu > 0 else math.nan, ".3f"),
+             cell(s.median_dt, ".3e"), cell(s.steps_per_strain, ".0f"),
+             cell(s.wall_s_per_strain, ".1f"), cell(s.mean_cg, ".1f")] for s in stats]
     return format_table(headers, rows, left=2)
 
 
@@ -543,49 +301,188 @@ def lfdem_table(runs: Sequence[WindowRun]) -> str:
     headers = ["integrator", "timed strain", "steps", "wall s", "median ms/step", "steps/strain",
                "CPU s/strain", "wall s/strain", "LF_DEM s/strain", "ratio ours/LF_DEM", "speed-up",
                "CPU ratio"]
-    rows = [[r.integrator, _g(r.strain, ".3f"), str(r.steps), _g(r.wall_s, ".1f"), _g(r.median_ms, ".2f"),
-             _g(r.steps_per_strain, ".0f"), _g(r.cpu_s_per_strain, ".1f"), _g(r.wall_s_per_strain, ".1f"),
+    rows = [[r.integrator, cell(r.strain, ".3f"), str(r.steps), cell(r.wall_s, ".1f"), cell(r.median_ms, ".2f"),
+             cell(r.steps_per_strain, ".0f"), cell(r.cpu_s_per_strain, ".1f"), cell(r.wall_s_per_strain, ".1f"),
              f"~{ref:.0f}",
-             _g(r.wall_s_per_strain / ref, ".3f"), _g(ref / r.wall_s_per_strain, ".1f") + "x",
-             _g(r.cpu_s_per_strain / ref, ".3f")] for r in runs]
+             cell(r.wall_s_per_strain / ref, ".3f"), cell(ref / r.wall_s_per_strain, ".1f") + "x",
+             cell(r.cpu_s_per_strain / ref, ".3f")] for r in runs]
     return format_table(headers, rows, left=1)
 
 
-def load_note(stats: Sequence[StepStats]) -> str:
-    """One line on how much of a core the timed steps got (other processes inflate wall times)."""
-    if not stats:
-        return ""
-    wall = sum(float(np.sum(s.times)) for s in stats)
-    cpu = sum(float(np.sum(s.cpu)) for s in stats)
-    share = cpu / wall if wall > 0 else math.nan
-    line = (f"CPU share while timing: {share:.0%} of one core (process CPU time / wall time; "
-            f"CPU ms/step is the same steps in process CPU time)")
-    if share < 0.9:
-        line += ("; WARNING: the machine was busy (other processes competing for the cores), so the wall "
-                 "times above are inflated; CPU ms/step is the better guide")
-    return line
+# ---------------------------------------------------------------------------------------------
+# command line
+# ---------------------------------------------------------------------------------------------
+
+def register(subparsers) -> None:
+    """Add ``step`` and ``effects`` to the ``bench`` subparsers."""
+    bs = subparsers.add_parser("step", help="cost per step against N (scene steady-shear)",
+                         description="Time individual engine steps of scene steady-shear at several N.")
+    bs.add_argument("--n", type=int_list, default=[250, 500, 1000, 2000], metavar="N1,N2,...",
+                    help="particle numbers (default 250,500,1000,2000)")
+    bs.add_argument("--phi", type=finite_float, default=0.55, help="volume fraction (default 0.55)")
+    bs.add_argument("--steps", type=positive_int, default=30, metavar="K",
+                    help="timed steps per configuration (default 30)")
+    bs.add_argument("--warmup", type=nonneg_int, default=3, metavar="W",
+                    help="untimed warm-up steps per configuration (default 3)")
+    bs.add_argument("--preshear", type=nonneg_float, default=0.0, metavar="S",
+                    help="untimed shear strain before timing (default 0: time the freshly packed state)")
+    bs.add_argument("--rounds", type=positive_int, default=None, metavar="R",
+                    help="split the timed steps into R round-robin blocks over all N "
+                         "(default: K, i.e. one step at a time)")
+    bs.add_argument("--lfdem", action="store_true",
+                    help="also run the LF_DEM comparison case (scene lfdem-reference), euler and midpoint")
+    bs.add_argument("--lfdem-preshear", type=nonneg_float, default=0.5, metavar="S",
+                    help="untimed strain before the LF_DEM timing window (default 0.5)")
+    bs.add_argument("--lfdem-strain", type=positive_float, default=0.2, metavar="S",
+                    help="strain of the timed LF_DEM window (default 0.2)")
+    bs.add_argument("--plot", metavar="FILE.png", help="write a PNG of ms/step against N with the fitted exponent")
+    bs.set_defaults(func=cmd_bench_step)
+
+    be = subparsers.add_parser("effects", help="cost of each physical effect (scene steady-shear)",
+                         description="Time full physics, then each effect removed in turn.")
+    be.add_argument("--n", type=positive_int, default=500, help="particle number (default 500)")
+    be.add_argument("--phi", type=finite_float, default=0.55, help="volume fraction (default 0.55)")
+    be.add_argument("--steps", type=positive_int, default=30, metavar="K",
+                    help="timed steps per configuration (default 30)")
+    be.add_argument("--warmup", type=nonneg_int, default=3, metavar="W",
+                    help="untimed warm-up steps per configuration (default 3)")
+    be.add_argument("--preshear", type=nonneg_float, default=0.0, metavar="S",
+                    help="untimed shear strain before timing (default 0)")
+    be.add_argument("--rounds", type=positive_int, default=None, metavar="R",
+                    help="split the timed steps into R round-robin blocks over all configurations "
+                         "(default: K, i.e. one step at a time)")
+    be.set_defaults(func=cmd_bench_effects)
 
 
-def plot_scaling(stats: Sequence[StepStats], exponent: float, path: str, title: str = "") -> None:
-    """PNG of median ms/step against N (log-log) with the fitted power law."""
-    import matplotlib
+def _bar(total: float, desc: str):
+    from tqdm import tqdm
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    return tqdm(total=total, desc=desc, unit="config", file=sys.stderr, disable=None, dynamic_ncols=True,
+                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} configs [{elapsed}<{remaining}{postfix}]")
 
-    ns = np.array([s.n for s in stats], dtype=float)
-    ms = np.array([s.median_ms for s in stats])
-    fig, ax = plt.subplots(figsize=(5.5, 4.0), dpi=120)
-    ax.loglog(ns, ms, "o", label="median ms/step")
-    if math.isfinite(exponent):
-        c = np.polyfit(np.log(ns), np.log(ms), 1)
-        xs = np.geomspace(ns.min(), ns.max(), 50)
-        ax.loglog(xs, np.exp(np.polyval(c, np.log(xs))), "-", label=f"fit: cost ~ N^{exponent:.2f}")
-    ax.set_xlabel("N (particles)")
-    ax.set_ylabel("ms per step (median)")
-    ax.set_title(title or "engine cost per step")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+
+def _timing_note(args: argparse.Namespace, what: str) -> str:
+    pre = (f" and an untimed preshear of {args.preshear}" if args.preshear else " (freshly packed state)")
+    rounds = args.steps if args.rounds is None else max(1, min(args.rounds, args.steps))
+    order = (f"timed round-robin over all {what}s, one step at a time" if rounds == args.steps
+             else f"timed round-robin over all {what}s in {rounds} rounds")
+    return (f"{args.steps} timed steps per {what} after {args.warmup} warm-up steps{pre}; {order}; "
+            "numba compilation excluded")
+
+
+def _block_progress(bar):
+    import numpy as np
+
+    def on_block(timer, fraction: float) -> None:
+        bar.set_postfix_str(f"{timer.label}: {1e3 * float(np.median(timer.times)):.2f} ms/step", refresh=False)
+        bar.update(max(0.0, min(fraction, bar.total - bar.n)))  # float sums may overshoot
+
+    return on_block
+
+
+def cmd_bench_step(args: argparse.Namespace, out: TextIO | None = None) -> int:
+    out = out or sys.stdout
+    if args.plot:
+        from shearloop.output import check_writable
+
+        check_writable(args.plot, "--plot")
+    ns = sorted(set(args.n))
+    for line in machine_lines():
+        print(line, file=out)
+    print(f"\nbench step: scene steady-shear (full physics) at phi = {args.phi}; "
+          + _timing_note(args, "N"), file=out)
+    bar = _bar(len(ns) + (2 if args.lfdem else 0), "bench step")
+    res = bench_step(ns, phi=args.phi, steps=args.steps, warmup=args.warmup, preshear=args.preshear,
+                           rounds=args.rounds or args.steps, on_block=_block_progress(bar))
+    if res.interrupted or not args.lfdem:
+        bar.close()
+    if res.stats:
+        print(step_table(res.stats), file=out)
+        print(load_note(res.stats), file=out)
+    if res.interrupted:
+        print("shearloop: interrupted; the table holds the steps timed so far", file=sys.stderr)
+        return 130
+    exp = res.exponent
+    exp_cpu = fit_exponent([s.n for s in res.stats], [s.median_cpu_ms for s in res.stats])
+    print(f"fitted scaling of median cost per step: ~ N^{exp:.2f} from wall time, ~ N^{exp_cpu:.2f} from CPU "
+          f"time (log-log least squares over N = {', '.join(str(s.n) for s in res.stats)})"
+          if math.isfinite(exp) else "fitted scaling exponent: n/a (needs at least two N)", file=out)
+    print("steps/strain = 1/(rate * median dt) and est. wall s/strain = median step time * steps/strain, "
+          "from the timed state; contacts build up under shear and the adaptive dt shrinks, so the "
+          "sheared steady state likely needs more steps per strain than these (use --preshear, or see the "
+          "LF_DEM section for a measured strain window).", file=out)
+    if res.memory is not None:
+        for line in res.memory.lines():
+            print(line, file=out)
+    if args.plot:
+        plot_scaling(res.stats, exp, args.plot,
+                           title=f"steady-shear, phi = {args.phi}: cost per step ~ N^{exp:.2f}")
+        print(f"plot written: {args.plot}", file=out)
+    if args.lfdem:
+        try:
+            return _lfdem_section(args, out, bar)
+        finally:
+            bar.close()
+    return 0
+
+
+def _lfdem_section(args: argparse.Namespace, out: TextIO, bar) -> int:
+    print("\nLF_DEM comparison: scene lfdem-reference (N = 500, phi = 0.50, kn = 1e4, kt = 5e3, mu = 1, "
+          "lubrication delta = 1e-3, cutoff 0.5, disp_max = 1e-3), from a fresh packing: "
+          f"{args.warmup} warm-up steps and an untimed preshear of {args.lfdem_preshear}, then the wall "
+          f"time of a strain window of {args.lfdem_strain} (engine steps only, no sampling or output)",
+          file=out)
+
+    def progress(what: str, s: float) -> None:
+        bar.set_postfix_str(f"lfdem {what}: strain {s:.3f}")
+
+    res = lfdem_compare(preshear=args.lfdem_preshear, strain=args.lfdem_strain, warmup=args.warmup,
+                              on_progress=progress, on_config=lambda run: bar.update(1))
+    if res.runs:
+        print(lfdem_table(res.runs), file=out)
+    if res.interrupted:
+        print("shearloop: interrupted during the LF_DEM comparison", file=sys.stderr)
+        return 130
+    lo, hi = LFDEM_REFERENCE_RANGE
+    mlo, mhi = LFDEM_REFERENCE_MS_PER_STEP
+    slo, shi = LFDEM_REFERENCE_STEPS_PER_STRAIN
+    print(f"LF_DEM reference (C++, one core of this machine class; /work/shared/MACHINE-NOTES.md): about "
+          f"{lo:.0f}-{hi:.0f} s per unit strain (~{LFDEM_REFERENCE_S_PER_STRAIN:.0f} used for the ratio), "
+          f"{mlo:.0f}-{mhi:.0f} ms per step, {slo:.0f}-{shi:.0f} steps per unit strain in steady state. "
+          "ratio ours/LF_DEM = our wall s/strain / LF_DEM's; CPU ratio uses our process CPU time instead "
+          "(the fairer figure when other processes share the machine).", file=out)
+    for r in res.runs:
+        share = r.cpu_s / r.wall_s if r.wall_s > 0 else math.nan
+        busy = " (machine busy: wall time inflated)" if share < 0.9 else ""
+        print(f"  {r.integrator}: CPU share {share:.0%}{busy}, {r.median_ms:.2f} ms/step (LF_DEM {mlo:.0f}-{mhi:.0f}), "
+              f"{r.steps_per_strain:.0f} steps/strain (LF_DEM {slo:.0f}-{shi:.0f}), "
+              f"max overlap in window {r.max_overlap:.3g} a, mean CG it/step {r.mean_cg:.1f}", file=out)
+    print(f"note: the timed window ends at strain {args.lfdem_preshear + args.lfdem_strain:g}; the steady state "
+          "(strain of order 1 and more) has more contacts and may need smaller steps, so wall s/strain there "
+          "can be higher.", file=out)
+    return 0
+
+
+def cmd_bench_effects(args: argparse.Namespace, out: TextIO | None = None) -> int:
+    out = out or sys.stdout
+    for line in machine_lines():
+        print(line, file=out)
+    print(f"\nbench effects: scene steady-shear at N = {args.n}, phi = {args.phi}, one shared packing; "
+          + _timing_note(args, "configuration"), file=out)
+    bar = _bar(len(EFFECT_CONFIGS), "bench effects")
+    res = bench_effects(n=args.n, phi=args.phi, steps=args.steps, warmup=args.warmup,
+                              preshear=args.preshear, rounds=args.rounds or args.steps,
+                              on_block=_block_progress(bar))
+    bar.close()
+    if res.stats:
+        print(effects_table(res.stats), file=out)
+        print(load_note(res.stats), file=out)
+    if res.interrupted:
+        print("shearloop: interrupted; the table holds the steps timed so far", file=sys.stderr)
+        return 130
+    print("ratio to full = median ms/step of the configuration / median ms/step of full physics, both "
+          "measured in this run; steps/strain and est. wall s/strain as in 'bench step' (from the timed "
+          "state, likely underestimates for the sheared steady state).", file=out)
+    print("stokes drag cannot be removed: the engine requires it (it is the only resistance of an isolated "
+          "particle), so it is present in every configuration.", file=out)
+    return 0

@@ -71,7 +71,7 @@ def cmd_viewer(args: argparse.Namespace) -> int:
     ep = loopback_endpoint()
     logdir = Path(tempfile.mkdtemp(prefix="shearloop-bench-viewer-"))
     py = sys.executable
-    server = [py, "-m", "sim_server.service", "--scene", args.scene, "--session", session, "--mode", "realtime",
+    server = [py, "-m", "sim_server.command", "--scene", args.scene, "--session", session, "--mode", "realtime",
               "--rtf", str(args.rtf), "--listen", ep, "--duration", "1e9", "--quiet",
               *[a for s in args.overrides for a in ("--set", s)]]
     viewer = [py, "-m", "shearloop.viewer.live", "--session", session, "--connect", ep, "--serve-web",

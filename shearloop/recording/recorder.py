@@ -45,7 +45,7 @@ from typing import Any, Iterator, Optional, Sequence, Union, get_args, get_origi
 from protocols import wire
 from protocols.status_query import status_replies
 
-from shearloop.peer_args import add_zenoh_arguments, check_peer_arguments, error
+from protocols.peer_cli import add_zenoh_arguments, check_peer_arguments, error
 
 __all__ = [
     "Recorder",

@@ -39,7 +39,7 @@ from typing import Any, Iterable, Sequence
 
 from protocols import wire
 
-from shearloop.peer_args import add_zenoh_arguments, check_peer_arguments, error
+from protocols.peer_cli import add_zenoh_arguments, check_peer_arguments, error
 
 from .recorder import RecordedMessage, Recording, RecordingError, read_recording
 

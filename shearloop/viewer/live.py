@@ -43,7 +43,7 @@ import numpy as np
 
 from protocols import wire
 
-from shearloop.peer_args import add_zenoh_arguments, check_peer_arguments, error
+from protocols.peer_cli import add_zenoh_arguments, check_peer_arguments, error
 
 __all__ = [
     "APP_ID",

@@ -14,12 +14,9 @@ same session; it takes over bumplessly and the first one exits with status 0
 finished, yielded, --max-ticks reached), 2 (bad arguments, unknown plugin or parameter), 3 (idle
 timeout), 130 (SIGINT), 1 (internal error).
 
-Also the small helpers the other controller-side commands (``tune``, ``fit-surrogate``) share:
-one-line error reporting (``shearloop: error: <cmd>: ...``, exit status 2), comma-separated number
-lists and ``KEY=VALUE`` parameters.
-
-Each command module exposes ``register(subparsers)``; the parser it adds calls
-``set_defaults(func=...)`` with ``func(args) -> int`` (the exit status).
+The controller host's entry, beside the host (:mod:`controller.host`): ``register(subparsers)`` adds the
+two commands to ``shearloop``'s parser (:mod:`shearloop.cli`); ``python -m controller.command
+controller ...`` runs the host alone. Plugin parameters come as ``KEY=VALUE`` (:func:`parse_params`).
 """
 from __future__ import annotations
 
@@ -28,14 +25,13 @@ import json
 import math
 import os
 import sys
-from typing import Any, Callable, Sequence, TextIO
+from typing import Any, Sequence, TextIO
+
+from protocols.peer_cli import CommandError, add_zenoh_arguments, run_command
 
 __all__ = [
-    "CommandError",
-    "float_list",
     "parse_param",
     "parse_params",
-    "run_command",
     "register",
     "register_controller",
     "register_controllers",
@@ -43,21 +39,6 @@ __all__ = [
     "cmd_controllers",
     "main",
 ]
-
-
-class CommandError(ValueError):
-    """A usage or input problem of a command: reported in one line, exit status 2."""
-
-
-def float_list(text: str) -> list[float]:
-    """argparse type: ``"0,0.5,1"`` -> ``[0.0, 0.5, 1.0]`` (finite numbers, at least one)."""
-    try:
-        vals = [float(p) for p in text.replace(" ", "").split(",") if p]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers such as 0,0.5,1, got {text!r}")
-    if not vals or not all(math.isfinite(v) for v in vals):
-        raise argparse.ArgumentTypeError(f"expected finite comma-separated numbers, got {text!r}")
-    return vals
 
 
 def _value(text: str) -> Any:
@@ -104,32 +85,6 @@ def parse_params(items: Sequence[str] | None, json_file: str | None = None) -> d
     return params
 
 
-def run_command(name: str, body: Callable[[], int], stream: TextIO | None = None) -> int:
-    """Run ``body()``; expected problems become one line ``shearloop: error: NAME: ...`` and status 2.
-
-    ``KeyboardInterrupt`` gives 130; anything else is re-raised when ``SHEARLOOP_TRACEBACK`` is set,
-    else reported as an internal error with status 1.
-    """
-    err = stream or sys.stderr
-    try:
-        return int(body())
-    except KeyboardInterrupt:
-        print(f"shearloop {name}: interrupted", file=err)
-        return 130
-    except (ValueError, OSError, RuntimeError, LookupError) as exc:
-        if os.environ.get("SHEARLOOP_TRACEBACK"):
-            raise
-        msg = " ".join(str(exc).split()) or type(exc).__name__
-        print(f"shearloop: error: {name}: {msg}", file=err)
-        return 2
-    except Exception as exc:  # noqa: BLE001 - last resort: one line
-        if os.environ.get("SHEARLOOP_TRACEBACK"):
-            raise
-        print(f"shearloop: error: {name}: internal error: {type(exc).__name__}: {exc} "
-              "(set SHEARLOOP_TRACEBACK=1 for details)", file=err)
-        return 1
-
-
 # ---------------------------------------------------------------------------------------------
 # shearloop controllers / shearloop controller
 # ---------------------------------------------------------------------------------------------
@@ -155,9 +110,7 @@ def register_controller(subparsers: Any) -> argparse.ArgumentParser:
                    help="plugin parameter (repeatable; values as JSON, e.g. kp=0.01, direction=reverse)")
     p.add_argument("--params-json", metavar="FILE", help="plugin parameters from JSON (e.g. 'shearloop tune --out')")
     p.add_argument("--setpoint", type=float, metavar="X", help="eta_r set point (default: the samples' set point)")
-    p.add_argument("--connect", action="append", default=[], metavar="EP", help="Zenoh endpoint to connect to")
-    p.add_argument("--listen", action="append", default=[], metavar="EP", help="Zenoh endpoint to listen on")
-    p.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 config file")
+    add_zenoh_arguments(p)
     p.add_argument("--id", dest="controller_id", metavar="ID", help="controller id (default PLUGIN-PID)")
     p.add_argument("--max-ticks", type=int, metavar="K", help="exit after answering K samples")
     p.add_argument("--idle-timeout", type=float, metavar="S", help="exit (status 3) after S s without a sample")
@@ -214,7 +167,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Stand-alone entry (``python -m shearloop.controllers_cmd controller ...``) until the CLI wires these in."""
+    """Stand-alone entry: ``python -m controller.command controller ...`` (as ``shearloop controller ...``)."""
     parser = argparse.ArgumentParser(prog="shearloop")
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(list(argv) if argv is not None else None)

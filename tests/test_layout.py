@@ -1,0 +1,90 @@
+"""The import graph is one-way: protocols at the bottom; sim_server and controller on top of it and
+never of each other or of the command line; every command imported explicitly.
+
+Read from the sources with :mod:`ast` (every ``import`` statement, module level or inside a
+function), so a lazy import counts as much as a top-level one and nothing is executed.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("protocols", "sim_server", "controller", "shearloop")
+
+#: package -> the project packages it may import
+ALLOWED = {
+    "protocols": {"protocols"},
+    "sim_server": {"sim_server", "protocols"},
+    "controller": {"controller", "protocols"},
+    "shearloop": {"shearloop", "sim_server", "controller", "protocols"},
+}
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def imports_of(path: Path) -> set[str]:
+    """Absolute names of the project modules (or packages) that ``path`` imports."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    here = _module_name(path).split(".")
+    package = here if path.name == "__init__.py" else here[:-1]
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                stem = ".".join(base + ([node.module] if node.module else []))
+            else:
+                stem = node.module or ""
+            found.add(stem)
+            found.update(f"{stem}.{alias.name}" for alias in node.names)
+    return {name for name in found if name.split(".")[0] in PACKAGES}
+
+
+def _sources(package: str) -> list[Path]:
+    return sorted((ROOT / package).rglob("*.py"))
+
+
+def test_the_graph_reader_sees_relative_lazy_and_absolute_imports(tmp_path):
+    # a module written like the project's own: a relative import, a lazy one, an absolute one
+    names = imports_of(ROOT / "sim_server" / "command.py")
+    assert "protocols.wire" in names and "protocols.peer_cli" in names  # top level, absolute
+    assert "sim_server.service" in names  # lazy, relative, inside the command function
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_imports_go_one_way(package):
+    bad = [f"{p.relative_to(ROOT)} imports {name}"
+           for p in _sources(package) for name in sorted(imports_of(p))
+           if name.split(".")[0] not in ALLOWED[package]]
+    assert not bad, "imports against the layout:\n" + "\n".join(bad)
+
+
+def test_every_command_is_imported_explicitly_by_the_command_line():
+    """``shearloop/cli.py`` names each module that has a ``register(subparsers)``, and loads
+    nothing by a module-name string."""
+    cli = ROOT / "shearloop" / "cli.py"
+    source = cli.read_text(encoding="utf-8")
+    assert "importlib" not in source and "__import__" not in source
+    imported = imports_of(cli)
+    registering = [_module_name(p) for pkg in PACKAGES for p in _sources(pkg)
+                   if any(isinstance(n, ast.FunctionDef) and n.name == "register"
+                          for n in ast.parse(p.read_text(encoding="utf-8")).body)]
+    assert len(registering) >= 20  # the reader found the commands
+    missing = [m for m in registering if m not in imported]
+    assert not missing, f"commands the command line does not import: {missing}"
+
+
+def test_zenoh_peer_arguments_are_declared_once():
+    declared = [p.relative_to(ROOT) for pkg in PACKAGES for p in _sources(pkg)
+                if '"--zenoh-config"' in p.read_text(encoding="utf-8")]
+    assert [str(p) for p in declared] == ["protocols/peer_cli.py"]

@@ -11,13 +11,12 @@ strain units of the scene's protocol (default 0), and writes the final configura
 shift included. ``--format`` defaults to ``lfdem`` for a ``.dat`` file and ``shearloop`` otherwise.
 Formats: :mod:`sim_server.config_io`.
 
-For ``shearloop simulate --init FILE`` (wired in ``shearloop/cli.py``): :func:`add_init_option` adds
+For ``shearloop simulate --init FILE`` (wired in ``shearloop/simulate.py``): :func:`add_init_option` adds
 the option and :func:`load_initial_configuration` / :func:`engine_for` load the file.
 """
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 from typing import TextIO
@@ -29,6 +28,8 @@ from sim_server.config_io import (
     load_initial_configuration,
     write_configuration,
 )
+
+from .args import nonneg_float
 
 __all__ = ["register", "cmd_export_config", "add_init_option", "load_initial_configuration", "engine_for",
            "format_for"]
@@ -56,16 +57,6 @@ def add_init_option(parser: argparse.ArgumentParser) -> None:
                              "the scene's")
 
 
-def _nonneg_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-    return v
-
-
 def register(subparsers) -> argparse.ArgumentParser:
     """Add ``export-config`` to an argparse ``subparsers`` object."""
     p = subparsers.add_parser(
@@ -78,7 +69,7 @@ def register(subparsers) -> argparse.ArgumentParser:
                    help="file format (default: lfdem for .dat, shearloop otherwise)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="scene override (repeatable), e.g. --set run.preshear=0 for the bare packing")
-    p.add_argument("--strain", type=_nonneg_float, default=0.0, metavar="S",
+    p.add_argument("--strain", type=nonneg_float, default=0.0, metavar="S",
                    help="protocol strain after the preshear (default 0)")
     p.add_argument("--init", metavar="FILE", help="start from this configuration instead of a packing")
     p.add_argument("--quiet", action="store_true", help="no summary line")

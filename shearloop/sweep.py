@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Sequence, TextIO
 
+from .args import positive_float, positive_int
 from .runner import MEASUREMENT_COLUMNS, RunSpec, format_value
 
 __all__ = ["parse_over", "build_grid", "table_columns", "SweepResult", "run_sweep", "register", "cmd_sweep",
@@ -303,26 +304,6 @@ def run_sweep(specs: Sequence[RunSpec], out: str | os.PathLike[str] | None = Non
 # command line
 # ---------------------------------------------------------------------------------------------
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return v
-
-
 def register(subparsers) -> argparse.ArgumentParser:
     """Add the ``sweep`` subcommand to an argparse ``subparsers`` object."""
     p = subparsers.add_parser(
@@ -335,8 +316,8 @@ def register(subparsers) -> argparse.ArgumentParser:
                    help="swept scene key and its values, e.g. --over protocol.omega=0,1,10 (repeatable: grid)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="fixed scene override for every run (repeatable)")
-    p.add_argument("--strain", type=_positive_float, metavar="S", help="protocol strain of every run (run.strain)")
-    p.add_argument("--jobs", "-j", type=_positive_int, default=max(1, min(2, os.cpu_count() or 1)), metavar="J",
+    p.add_argument("--strain", type=positive_float, metavar="S", help="protocol strain of every run (run.strain)")
+    p.add_argument("--jobs", "-j", type=positive_int, default=max(1, min(2, os.cpu_count() or 1)), metavar="J",
                    help="worker processes of the local Dask cluster (default: 2, or 1 on one core)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="address of an existing Dask scheduler (e.g. tcp://host:8786) instead of a local cluster")

@@ -249,13 +249,7 @@ class Engine:
 
     def peak_rate(self) -> float:
         """Upper bound of |rate| over the protocol, for the time-step cap (at least ``rate_ref``)."""
-        p = self.flow.params()
-        gamma0 = float(p.get("gamma0", 0.0))
-        peak = max(self.rate_ref, gamma0 * float(getattr(self.flow, "angular_frequency", 0.0)))
-        peak = max(peak, float(p.get("rate", 0.0)) + gamma0 * float(getattr(self.flow, "angular_frequency_pri", 0.0)))
-        if "alpha" in p:
-            peak = max(peak, float(getattr(self.flow, "primary_rate", 0.0)))
-        return peak
+        return max(self.rate_ref, self.flow.peak_rate())
 
     def step(self, t_limit: float = math.inf) -> tuple[float, Evaluation, float]:
         """Advance one adaptive step, not past ``t_limit``; return ``(dt, evaluation, sliding energy)``.

@@ -10,6 +10,7 @@ import pytest
 
 from protocols.flows import (
     FLOW_NAMES,
+    FLOW_PARAMS,
     AlternatingOscillatory,
     Biaxial,
     ControlledOscillatory,
@@ -381,3 +382,26 @@ def test_make_flow_accepts_valid_and_integral_n():
     f = make_flow("AO", n=2.0, alpha=0.25)
     assert isinstance(f, AlternatingOscillatory) and f.n == 2 and isinstance(f.n, int)
     assert make_flow("so", omega=0.0).rates(1.0) == (1.0, 0.0)
+
+
+@pytest.mark.parametrize("key", list(FLOWS))
+def test_peak_rate_bounds_the_sampled_rates_and_is_reached(key):
+    """Each protocol answers its own peak rate: no sampled |rate| exceeds it, and the sampled
+    maximum comes within 1 % of it (the bound is tight, so the engine's dt cap is not loose)."""
+    f = FLOWS[key]()
+    ts = np.linspace(0.0, 0.3, 30001)
+    sampled = max(max(abs(r) for r in f.rates(t)) for t in ts)
+    if key == "controlled":  # the bound is the current command's: sample after the last command
+        ts = np.linspace(f.last_command_time, f.last_command_time + 20.0, 30001)
+        sampled = max(max(abs(r) for r in f.rates(t)) for t in ts)
+    assert sampled <= f.peak_rate() * (1 + 1e-12)
+    assert sampled >= 0.99 * f.peak_rate()
+
+
+@pytest.mark.parametrize("key", list(FLOWS))
+def test_parameter_table_is_each_protocols_own(key):
+    f = FLOWS[key]()
+    assert FLOW_PARAMS[key] == type(f).param_names() == tuple(f.params())
+    rebuilt = make_flow(key, **{k: f.params()[k] for k in FLOW_PARAMS[key]})
+    assert rebuilt.params() == f.params()
+

@@ -19,7 +19,7 @@ Public API
 ``load_scene(name_or_path, overrides=())``   built-in name or .toml path -> Scene
 ``scene_from_dict(data, name, overrides=())`` validate an in-memory scene table
 ``parse_override("a.b=1")``           -> (["a", "b"], 1)
-``dumps_toml(table)``                 minimal TOML writer (used by Scene.to_toml)
+``dumps_toml(table)``                 minimal TOML writer (used by Scene.to_toml; :mod:`sim_server.scene_toml`)
 ``Scene.to_dict()`` / ``Scene.to_toml()`` / ``Scene.effects()``
 
 Physics effects (``lubrication``, ``stokes_drag``, ``contacts``, ``rotation``)
@@ -29,30 +29,41 @@ are present only when the scene says so: a missing table, a table with
 Keys in a table whose ``present = false`` are still checked, so typos are
 caught and re-enabling it (``--set physics.lubrication.present=true``) uses
 them.
+
+Where the parts are: the validated values (:class:`Scene` and its tables, each field's bounds) in
+:mod:`sim_server.scene_model`, the messages in :mod:`sim_server.scene_messages`, the TOML writer
+in :mod:`sim_server.scene_toml`; this module reads files and overrides and validates them.
 """
 from __future__ import annotations
 
-import difflib
-import math
 import os
-import re
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal, Mapping, Optional, Sequence, Union
+from typing import Annotated, Any, Mapping, Optional, Sequence
 
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    PlainValidator,
-    StrictBool,
-    StrictInt,
-    StrictStr,
-    ValidationError,
-    field_validator,
-    model_validator,
+from pydantic import BaseModel, Field, StrictBool, StrictStr, ValidationError
+
+from .scene_messages import SceneError, describe, fmt_got, quote_list, raise_problems, suggest
+from .scene_model import (
+    EFFECTS,
+    PROTOCOL_PARAMS,
+    ContactsConfig,
+    ControlConfig,
+    LubricationConfig,
+    PlantConfig,
+    ProtocolConfig,
+    ProtocolName,
+    RunConfig,
+    Scene,
+    StokesDragConfig,
+    SystemConfig,
+    max_particles,
+    StrictModel,
+    integer,
+    number,
 )
+from .scene_toml import BARE_KEY, dumps_toml
 
 __all__ = [
     "SceneError",
@@ -67,381 +78,13 @@ __all__ = [
     "PlantConfig",
     "PROTOCOL_PARAMS",
     "EFFECTS",
+    "max_particles",
     "list_scenes",
     "load_scene",
     "scene_from_dict",
     "parse_override",
     "dumps_toml",
 ]
-
-
-class SceneError(ValueError):
-    """A scene could not be loaded.
-
-    ``str(err)`` is the user-facing message.  ``err.scene`` is the scene label
-    (e.g. ``"scene 'steady-shear'"``) and ``err.problems`` a list of
-    ``(dotted_key, problem)`` pairs (empty for file-level errors).
-    """
-
-    def __init__(self, message: str, *, scene: str = "", problems: Sequence[tuple[str, str]] = ()):
-        super().__init__(message)
-        self.scene = scene
-        self.problems = list(problems)
-
-
-# ---------------------------------------------------------------------------
-# field types
-# ---------------------------------------------------------------------------
-
-def _num(**constraints: Any) -> Any:
-    """A finite float (ints accepted and converted; bools and strings rejected)."""
-    return Annotated[float, Field(allow_inf_nan=False, **constraints)]
-
-
-def _int(**constraints: Any) -> Any:
-    return Annotated[StrictInt, Field(**constraints)]
-
-
-def _stiffness(value: Any) -> float | str:
-    """A contact stiffness: a finite number > 0, or "auto" (:mod:`sim_server.stiffness`)."""
-    if value == "auto":
-        return "auto"
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"must be a number > 0 or 'auto', got {_fmt_got(value)}")
-    if not math.isfinite(value):
-        raise ValueError(f"must be a finite number, got {_fmt_value(value)}")
-    if value <= 0:
-        raise ValueError(f"must be > 0 (or 'auto'), got {_fmt_value(value)}")
-    return float(value)
-
-
-_STRICT = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-
-class _Model(BaseModel):
-    model_config = _STRICT
-
-
-# ---------------------------------------------------------------------------
-# validated value types
-# ---------------------------------------------------------------------------
-
-BYTES_PER_PARTICLE = 16 * 1024
-"""Generous estimate of the engine's memory per particle (bytes): positions, velocities, springs,
-neighbour lists, the block-sparse resistance matrix (6x6 blocks for ~20 pairs) and solver vectors."""
-
-
-def total_memory_bytes() -> int:
-    """Physical memory of this machine, or the cgroup limit if that is lower (bytes)."""
-    try:
-        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
-        total = 8 << 30
-    for f in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
-        try:
-            text = Path(f).read_text().strip()
-        except OSError:
-            continue
-        if text.isdigit() and 0 < int(text) < total:
-            total = int(text)
-    return int(total)
-
-
-def max_particles() -> int:
-    """Largest ``system.n`` accepted: half this machine's memory at :data:`BYTES_PER_PARTICLE` each."""
-    return max(2, total_memory_bytes() // 2 // BYTES_PER_PARTICLE)
-
-
-class SystemConfig(_Model):
-    """Particles: n spheres, bidisperse with radii 1 and size_ratio; n at most :func:`max_particles`."""
-
-    n: _int(ge=2) = 500
-
-    @field_validator("n")
-    @classmethod
-    def _fits_in_memory(cls, v: int) -> int:
-        limit = max_particles()
-        if v > limit:
-            raise ValueError(f"must be <= {limit} on this machine ({total_memory_bytes() / 2**30:.1f} GiB of "
-                             f"memory, about {BYTES_PER_PARTICLE // 1024} KiB per particle), got {v}")
-        return v
-
-    phi: _num(gt=0, le=0.64) = 0.55
-    size_ratio: _num(ge=1) = 1.4
-    mixture: Literal["equal-volume", "equal-number"] = "equal-volume"
-    seed: _int(ge=0) = 1
-
-
-class LubricationConfig(_Model):
-    """Pairwise hydrodynamic lubrication (regularised 1/(gap+delta)).
-
-    ``form``: "jeffrey-onishi" (default) equals JO's leading-order resistance and stresslet at every
-    gap (LF_DEM's), with a rigid rotation of a pair costing ``O(h^2 log h)``; "rigid" scales the
-    lever arms to the centre distance so that rigid rotations cost nothing, and drifts from JO by
-    O(h) away from contact (:mod:`sim_server.kernels.lubrication`).
-    """
-
-    model: Literal["full", "squeeze"] = "full"
-    delta: _num(gt=0) = 1e-3
-    cutoff: _num(gt=0) = 0.5
-    form: Literal["jeffrey-onishi", "rigid"] = "jeffrey-onishi"
-
-
-class StokesDragConfig(_Model):
-    """One-body Stokes drag on each particle, scaled by ``weight``."""
-
-    weight: _num(gt=0) = 1.0
-
-
-class ContactsConfig(_Model):
-    """Linear spring contacts; stiffness in units of 6 pi eta a rate_ref.
-
-    ``kt`` defaults to ``kn / 2``; ``mu = 0`` means frictionless (no
-    tangential springs). ``kn = "auto"`` lets the preshear choose kn so that
-    the largest overlap is ``target_overlap`` (units of a), then freezes it
-    (:mod:`sim_server.stiffness`); kt then follows kn / 2 and must not be set.
-
-    ``stiffness``: "overlap" (default) — normal force ``kn x overlap`` and tangential ``kt x u``
-    (lengths in units of the small radius a); "lfdem" — LF_DEM's convention, ``kn (a_i + a_j)/2 x
-    overlap`` = ``kn ((a_i + a_j)/2)^2 x reduced overlap`` and ``kt (a_i + a_j)/2 x u``, so LF_DEM's
-    parameter values run unchanged (1.2x / 1.4x stiffer small-large / large-large springs at size
-    ratio 1.4).
-
-    ``damping``: the normal resistance of a pair in contact. "lubrication" (default, the paper's
-    Methods): the regularised lubrication 1/delta stays. "dashpot" (LF_DEM's default): the squeeze
-    lubrication of an overlapping pair is replaced by a dashpot, its 1/(h + delta) by
-    ``4 kn relaxation_time`` (LF_DEM's ``contact_relaxation_time``, units 1/rate_ref); with
-    ``relaxation_time_tan > 0`` the tangential log(1/delta) gets ``+ 6 kt relaxation_time_tan``
-    (LF_DEM's ``contact_relaxation_time_tan``; 0 = none, its default). Needs lubrication.
-    """
-
-    kn: Annotated[Union[float, str], PlainValidator(_stiffness)] = 1e6
-    kt: Optional[_num(ge=0)] = 5e5  # None (only with kn = "auto"): kn / 2
-    mu: _num(ge=0) = 1.0
-    target_overlap: _num(gt=0, le=0.1) = 0.02
-    stiffness: Literal["overlap", "lfdem"] = "overlap"
-    damping: Literal["lubrication", "dashpot"] = "lubrication"
-    relaxation_time: _num(gt=0) = 1e-3
-    relaxation_time_tan: _num(ge=0) = 0.0
-
-    @model_validator(mode="before")
-    @classmethod
-    def _default_kt(cls, data: Any) -> Any:
-        if isinstance(data, Mapping) and "kt" not in data:
-            kn = data.get("kn", 1e6)
-            if kn == "auto":
-                data = {**data, "kt": None}
-            elif isinstance(kn, (int, float)) and not isinstance(kn, bool) and math.isfinite(kn):
-                data = {**data, "kt": float(kn) / 2}
-        elif isinstance(data, Mapping) and data.get("kn") == "auto" and data.get("kt") is not None:
-            raise ValueError("kt follows kn / 2 when kn = 'auto'; remove kt")
-        return data
-
-    @property
-    def auto(self) -> bool:
-        return self.kn == "auto"
-
-    @property
-    def frictional(self) -> bool:
-        """Tangential springs exist: mu > 0 and kt > 0 (the engine's rule)."""
-        return self.mu > 0 and (self.kt is None or self.kt > 0)
-
-
-class RunConfig(_Model):
-    """Run length, step control, sampling and velocity-solver settings."""
-
-    strain: _num(gt=0) = 5.0
-    preshear: _num(ge=0) = 1.0
-    disp_max: _num(gt=0) = 1e-3
-    sample_every: _num(gt=0) = 0.01
-    integrator: Literal["euler", "midpoint"] = "euler"
-    solver: Literal["cg", "direct"] = "cg"
-    tol: _num(gt=0) = 1e-6
-    max_iter: _int(ge=1) = 2000
-    friction_passes: _int(ge=1) = 8
-    friction_tolerance: _num(ge=0, le=1) = 0.02
-    #: LF_DEM's stress split by velocity source at each sample window's end (one more solve per
-    #: window; :mod:`sim_server.stress_split`); needs lubrication
-    stress_split: StrictBool = False
-
-
-class ControlConfig(_Model):
-    """Closed-loop control settings (``[control]``; only with ``protocol.name = "controlled"``).
-
-    Strains are primary strain since the controlled protocol started (preshear
-    excluded); frequencies are reduced frequencies ``omega gamma0 / rate``.
-
-    * ``interval``: strain per control tick (one StressSample per tick).
-    * ``setpoint``: the eta_r set point, or ``setpoint_schedule``:
-      ``[[strain, value], ...]`` with non-decreasing strains, piecewise
-      constant (the value of the last entry whose strain is <= the current
-      strain; the first value before the first entry).  At most one of the two.
-    * ``omega_min`` / ``omega_max``: actuator limits; ``max_step``: largest
-      change of omega per tick.  Commands outside them are rejected.
-    * ``initial_omega``: omega before the first command (default: the
-      protocol's ``omega``).
-    * ``failsafe``: ``"hold"`` (keep the last omega) or ``"ramp"`` (move towards
-      ``safe_omega`` by at most ``max_step`` per tick) when the controller is lost.
-    * ``command_timeout_s``: wall seconds without a command (lockstep: waiting
-      for one tick's command) after which the controller counts as lost.
-    * ``physical_rate``: the primary shear rate of the real device, 1/s (maps
-      simulation time to wall time in ``realtime`` mode).
-    * ``snapshot_every``: publish a StateSnapshot every this many ticks (0: never).
-    * ``steady_shear_eta``: the steady-shear eta_r (= dissipation per strain W_SS) at this
-      phi, if known, to compare the controlled run's dissipation with (the surrogate plant
-      knows its own).
-    """
-
-    interval: _num(gt=0) = 0.05
-    setpoint: Optional[_num(gt=0)] = None
-    setpoint_schedule: Optional[list[Annotated[list[_num()], Field(min_length=2, max_length=2)]]] = None
-    omega_min: _num(ge=0) = 0.0
-    omega_max: _num(gt=0) = 20.0
-    max_step: _num(gt=0) = 2.0
-    initial_omega: Optional[_num(ge=0)] = None
-    failsafe: Literal["hold", "ramp"] = "hold"
-    safe_omega: _num(ge=0) = 0.0
-    command_timeout_s: _num(gt=0) = 5.0
-    physical_rate: _num(gt=0) = 1.0
-    snapshot_every: _int(ge=0) = 10
-    steady_shear_eta: Optional[_num(gt=0)] = None
-
-    @model_validator(mode="after")
-    def _consistent(self) -> "ControlConfig":
-        if self.setpoint is not None and self.setpoint_schedule is not None:
-            raise ValueError("give either setpoint or setpoint_schedule, not both")
-        if self.omega_min > self.omega_max:
-            raise ValueError(f"omega_min ({self.omega_min}) must be <= omega_max ({self.omega_max})")
-        if not self.omega_min <= self.safe_omega <= self.omega_max:
-            raise ValueError(f"safe_omega ({self.safe_omega}) must lie in [omega_min, omega_max]")
-        if self.initial_omega is not None and not self.omega_min <= self.initial_omega <= self.omega_max:
-            raise ValueError(f"initial_omega ({self.initial_omega}) must lie in [omega_min, omega_max]")
-        if self.setpoint_schedule is not None:
-            sched = self.setpoint_schedule
-            if not sched:
-                raise ValueError("setpoint_schedule must not be empty")
-            for i, (strain, value) in enumerate(sched):
-                if strain < 0 or value <= 0:
-                    raise ValueError(f"setpoint_schedule[{i}]: need strain >= 0 and value > 0")
-                if i and strain < sched[i - 1][0]:
-                    raise ValueError("setpoint_schedule strains must be non-decreasing")
-        return self
-
-    def setpoint_at(self, strain: float) -> float | None:
-        """The set point (eta_r) in force at ``strain`` (None if the scene has none)."""
-        if self.setpoint_schedule is None:
-            return self.setpoint
-        value = self.setpoint_schedule[0][1]
-        for s0, v in self.setpoint_schedule:
-            if s0 <= strain + 1e-12:
-                value = v
-            else:
-                break
-        return value
-
-
-class PlantConfig(_Model):
-    """What the server steps (``[plant]``): ``model = "engine"`` (the particle engine, default)
-    or ``"surrogate"`` (the reduced model of ``protocols.surrogate``), with its parameters
-    inline (``params``) and/or from a TOML/JSON file (``file``; inline values win)."""
-
-    model: Literal["engine", "surrogate"] = "engine"
-    file: Optional[StrictStr] = None
-    params: dict[str, Any] = Field(default_factory=dict)
-
-
-ProtocolName = Literal["SS", "SO", "biaxial", "AO", "oscillation", "controlled"]
-
-#: Parameters each protocol takes (``make_flow(name, **params)``), in order.
-PROTOCOL_PARAMS: dict[str, tuple[str, ...]] = {
-    "SS": ("rate",),
-    "SO": ("rate", "gamma0", "omega"),
-    "biaxial": ("rate", "gamma0", "omega", "omega_pri", "delta"),
-    "AO": ("rate", "gamma0", "Gamma", "n", "alpha"),
-    "oscillation": ("rate", "gamma0", "omega"),
-    "controlled": ("rate", "gamma0", "omega"),
-}
-
-#: Effect names in the order ``Scene.effects()`` reports them.
-EFFECTS = ("lubrication", "stokes_drag", "contacts", "friction", "rotation")
-
-
-class ProtocolConfig(_Model):
-    """Deformation protocol: ``name`` plus only the parameters it uses.
-
-    ``params`` is meant to be passed on as ``make_flow(name, **params)``;
-    treat it as read-only.
-    """
-
-    name: ProtocolName = "SS"
-    params: dict[str, float | int] = Field(default_factory=lambda: {"rate": 1.0})
-
-    def __hash__(self) -> int:
-        return hash((self.name, tuple(sorted(self.params.items()))))
-
-
-class Scene(_Model):
-    """A fully validated scene.  Absent effects are ``None`` (rotation: False)."""
-
-    name: StrictStr
-    description: StrictStr = ""
-    system: SystemConfig
-    lubrication: Optional[LubricationConfig] = None
-    stokes_drag: Optional[StokesDragConfig] = None
-    contacts: Optional[ContactsConfig] = None
-    rotation: StrictBool = False
-    protocol: ProtocolConfig
-    run: RunConfig
-    control: Optional[ControlConfig] = None
-    plant: PlantConfig = PlantConfig()
-    source: StrictStr = ""
-
-    def __hash__(self) -> int:
-        return hash(dumps_toml(self.to_dict()))
-
-    def effects(self) -> list[str]:
-        """Names of the present effects, e.g. ["lubrication", "contacts", "friction"]."""
-        out = []
-        if self.lubrication is not None:
-            out.append("lubrication")
-        if self.stokes_drag is not None:
-            out.append("stokes_drag")
-        if self.contacts is not None:
-            out.append("contacts")
-            if self.contacts.mu > 0:
-                out.append("friction")
-        if self.rotation:
-            out.append("rotation")
-        return out
-
-    def to_dict(self) -> dict[str, Any]:
-        """The fully resolved scene as a plain, TOML-serialisable dict.
-
-        Every key is written out (defaults filled); absent effects are
-        ``False``.  Loading it again gives an equal scene.
-        """
-        physics: dict[str, Any] = {}
-        for key in ("lubrication", "stokes_drag", "contacts"):
-            cfg = getattr(self, key)
-            physics[key] = cfg.model_dump(exclude_none=True) if cfg is not None else False
-        physics["rotation"] = {"present": True} if self.rotation else False
-        out = {
-            "name": self.name,
-            "description": self.description,
-            "system": self.system.model_dump(),
-            "physics": physics,
-            "protocol": {"name": self.protocol.name, **self.protocol.params},
-            "run": self.run.model_dump(),
-        }
-        if self.control is not None:
-            out["control"] = self.control.model_dump(exclude_none=True)
-        if self.plant != PlantConfig():
-            out["plant"] = self.plant.model_dump(exclude_none=True)
-        return out
-
-    def to_toml(self) -> str:
-        """``to_dict()`` written as TOML text (loadable by ``load_scene``)."""
-        return dumps_toml(self.to_dict())
 
 
 # ---------------------------------------------------------------------------
@@ -460,30 +103,30 @@ class _ContactsTable(ContactsConfig):
     present: StrictBool = True
 
 
-class _RotationTable(_Model):
+class _RotationTable(StrictModel):
     present: StrictBool = True
 
 
-class _PhysicsTable(_Model):
+class _PhysicsTable(StrictModel):
     lubrication: Optional[_LubricationTable] = None
     stokes_drag: Optional[_StokesDragTable] = None
     contacts: Optional[_ContactsTable] = None
     rotation: Optional[_RotationTable] = None
 
 
-class _ProtocolTable(_Model):
+class _ProtocolTable(StrictModel):
     name: ProtocolName = "SS"
-    rate: _num(gt=0) = 1.0
-    gamma0: _num(ge=0) = 0.01
-    omega: _num(ge=0) = 1.0  # reduced frequency omega * gamma0 / rate
-    omega_pri: _num(ge=0) = 0.0  # biaxial: reduced frequency of the primary axis
-    delta: _num() = 0.0  # biaxial: phase (rad)
-    n: _int(ge=1) = 1  # AO
-    alpha: _num(gt=0, lt=1) = 0.5  # AO
-    Gamma: _num(gt=0) = 0.01  # AO
+    rate: number(gt=0) = 1.0
+    gamma0: number(ge=0) = 0.01
+    omega: number(ge=0) = 1.0  # reduced frequency omega * gamma0 / rate
+    omega_pri: number(ge=0) = 0.0  # biaxial: reduced frequency of the primary axis
+    delta: number() = 0.0  # biaxial: phase (rad)
+    n: integer(ge=1) = 1  # AO
+    alpha: number(gt=0, lt=1) = 0.5  # AO
+    Gamma: number(gt=0) = 0.01  # AO
 
 
-class _SceneFile(_Model):
+class _SceneFile(StrictModel):
     name: Annotated[StrictStr, Field(min_length=1)]
     description: StrictStr = ""
     system: SystemConfig = SystemConfig()
@@ -513,134 +156,13 @@ _KEYS: dict[tuple[str, ...], tuple[str, ...]] = {
 }
 
 
-# ---------------------------------------------------------------------------
-# error messages
-# ---------------------------------------------------------------------------
-
-def _fmt_value(v: Any) -> str:
-    """A value as the user wrote it (TOML-ish)."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return repr(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, Mapping):
-        return "a table"
-    if isinstance(v, list):
-        return "an array"
-    return repr(v)
-
-
-def _fmt_got(v: Any) -> str:
-    if isinstance(v, bool):
-        return f"boolean {_fmt_value(v)}"
-    if isinstance(v, str):
-        return f"string {_fmt_value(v)}"
-    return _fmt_value(v)
-
-
-def _fmt_bound(x: Any) -> str:
-    if isinstance(x, float) and x.is_integer():
-        return str(int(x))
-    return str(x)
-
-
-def _suggest(word: str, options: Sequence[str]) -> str | None:
-    match = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
-    if match:
-        return match[0]
-    lowered = {o.lower(): o for o in options}
-    match = difflib.get_close_matches(word.lower(), list(lowered), n=1, cutoff=0.6)
-    return lowered[match[0]] if match else None
-
-
 def _only_used_by(param: str) -> list[str]:
     return [p for p, names in PROTOCOL_PARAMS.items() if param in names]
-
-
-def _quote_list(items: Sequence[str]) -> str:
-    q = [f"'{i}'" for i in items]
-    return q[0] if len(q) == 1 else ", ".join(q[:-1]) + " and " + q[-1]
-
-
-def _describe(err: Mapping[str, Any]) -> str:
-    """One pydantic error in plain words (without the key)."""
-    kind = err["type"]
-    loc = tuple(str(p) for p in err["loc"])
-    got = err.get("input")
-    ctx = err.get("ctx") or {}
-    if kind == "extra_forbidden":
-        options = _KEYS.get(loc[:-1], ())
-        hint = _suggest(loc[-1], options)
-        if hint:
-            return f"unknown key (did you mean '{hint}'?)"
-        if options:
-            return f"unknown key (allowed: {', '.join(options)})"
-        return "unknown key"
-    if kind == "missing":
-        return "required key is missing"
-    if kind == "value_error":
-        return str(ctx.get("error", err.get("msg", "")))
-    if kind in ("float_type", "float_parsing"):
-        return f"must be a number, got {_fmt_got(got)}"
-    if kind in ("int_type", "int_parsing", "int_from_float"):
-        return f"must be an integer, got {_fmt_got(got)}"
-    if kind in ("bool_type", "bool_parsing"):
-        return f"must be true or false, got {_fmt_got(got)}"
-    if kind == "string_type":
-        return f"must be a string, got {_fmt_got(got)}"
-    if kind == "string_too_short":
-        return "must not be empty"
-    if kind == "finite_number":
-        return f"must be a finite number, got {_fmt_value(got)}"
-    if kind in ("model_type", "dict_type", "model_attributes_type"):
-        if len(loc) == 2 and loc[0] == "physics":
-            return f"must be a table or true/false, got {_fmt_got(got)}"
-        return f"must be a table, got {_fmt_got(got)}"
-    if kind == "literal_error":
-        expected = ctx.get("expected", "")
-        msg = f"must be {expected}, got {_fmt_got(got)}"
-        if isinstance(got, str):
-            hint = _suggest(got, re.findall(r"'([^']*)'", expected))
-            if hint:
-                msg += f" (did you mean '{hint}'?)"
-        return msg
-    bounds = {
-        "greater_than": (">", "gt"),
-        "greater_than_equal": (">=", "ge"),
-        "less_than": ("<", "lt"),
-        "less_than_equal": ("<=", "le"),
-    }
-    if kind in bounds:
-        op, name = bounds[kind]
-        return f"must be {op} {_fmt_bound(ctx.get(name))}, got {_fmt_value(got)}"
-    msg = str(err.get("msg", kind))
-    return msg[:1].lower() + msg[1:]
-
-
-def _raise(label: str, problems: list[tuple[str, str]]) -> None:
-    if len(problems) == 1:
-        key, msg = problems[0]
-        text = f"{label}: {key}: {msg}" if key else f"{label}: {msg}"
-    else:
-        lines = [f"{key}: {msg}" if key else msg for key, msg in problems]
-        text = f"{label}: {len(problems)} problems:\n  " + "\n  ".join(lines)
-    raise SceneError(text, scene=label, problems=problems)
 
 
 # ---------------------------------------------------------------------------
 # overrides
 # ---------------------------------------------------------------------------
-
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
-
 
 def parse_override(text: str) -> tuple[list[str], object]:
     """Parse ``"physics.contacts.mu=0.5"`` into ``(["physics", "contacts", "mu"], 0.5)``.
@@ -659,7 +181,7 @@ def parse_override(text: str) -> tuple[list[str], object]:
     parts = [p.strip() for p in key.split(".")]
     if not key or any(not p for p in parts):
         raise SceneError(f"override {text!r}: the key has an empty part (write e.g. physics.contacts.mu=0.5)")
-    bad = [p for p in parts if not _BARE_KEY.match(p)]
+    bad = [p for p in parts if not BARE_KEY.match(p)]
     if bad:
         raise SceneError(f"override {text!r}: {bad[0]!r} is not a valid key (letters, digits, '_' and '-' only)")
     try:
@@ -683,7 +205,7 @@ def _apply_override(data: dict[str, Any], path: list[str], value: Any) -> tuple[
             child = node[part] = {"present": child}
         elif not isinstance(child, dict):
             return (".".join(path[: i + 1]),
-                    f"is {_fmt_got(child)}, not a table (cannot set '{'.'.join(path)}')")
+                    f"is {fmt_got(child)}, not a table (cannot set '{'.'.join(path)}')")
         node = child
     last = path[-1]
     is_effect = len(path) == 2 and path[0] == "physics" and last in _PHYSICS_EFFECTS
@@ -725,7 +247,7 @@ def _prepare(data: dict[str, Any]) -> tuple[dict[str, Any], list[tuple[tuple[str
                 if key != "name" and key not in used and _only_used_by(key):
                     problems.append(
                         (("protocol", key),
-                         f"only used by {_quote_list(_only_used_by(key))}, not by '{name}'")
+                         f"only used by {quote_list(_only_used_by(key))}, not by '{name}'")
                     )
                     del protocol[key]
             data["protocol"] = protocol
@@ -735,7 +257,7 @@ def _prepare(data: dict[str, Any]) -> tuple[dict[str, Any], list[tuple[tuple[str
 def _validate(data: Any, label: str, default_name: str, source: str,
               overridden: Sequence[tuple[str, ...]] = ()) -> Scene:
     if not isinstance(data, dict):
-        _raise(label, [("", "a scene must be a TOML table")])
+        raise_problems(label, [("", "a scene must be a TOML table")])
     data = dict(data)
     data.setdefault("name", default_name)
     data, early = _prepare(data)
@@ -745,7 +267,7 @@ def _validate(data: Any, label: str, default_name: str, source: str,
         parsed = _SceneFile.model_validate(data)
     except ValidationError as exc:
         for err in exc.errors(include_url=False):
-            found.append((tuple(str(p) for p in err["loc"]), _describe(err)))
+            found.append((tuple(str(p) for p in err["loc"]), describe(err, _KEYS)))
     if found:
         def order(item: tuple[tuple[str, ...], str]) -> int:
             head = item[0][0] if item[0] else ""
@@ -756,21 +278,21 @@ def _validate(data: Any, label: str, default_name: str, source: str,
             if any(loc[: len(o)] == o or o[: len(loc)] == loc for o in overridden):
                 msg += " (set by override)"
             problems.append((".".join(loc), msg))
-        _raise(label, problems)
+        raise_problems(label, problems)
     assert parsed is not None
     if parsed.control is not None and parsed.protocol.name != "controlled":
-        _raise(label, [("control", f"needs protocol.name = 'controlled', got '{parsed.protocol.name}'")])
+        raise_problems(label, [("control", f"needs protocol.name = 'controlled', got '{parsed.protocol.name}'")])
     if parsed.plant.model == "surrogate" and parsed.control is None:
-        _raise(label, [("plant.model", "'surrogate' needs a [control] table")])
+        raise_problems(label, [("plant.model", "'surrogate' needs a [control] table")])
     contacts = parsed.physics.contacts
     if contacts is not None and contacts.present and contacts.auto and parsed.run.preshear <= 0:
-        _raise(label, [("physics.contacts.kn", "'auto' is chosen during the preshear: needs run.preshear > 0")])
+        raise_problems(label, [("physics.contacts.kn", "'auto' is chosen during the preshear: needs run.preshear > 0")])
     lubr = parsed.physics.lubrication
     if (contacts is not None and contacts.present and contacts.damping == "dashpot"
             and (lubr is None or not lubr.present)):
-        _raise(label, [("physics.contacts.damping", "'dashpot' replaces the lubrication at contact: needs physics.lubrication")])
+        raise_problems(label, [("physics.contacts.damping", "'dashpot' replaces the lubrication at contact: needs physics.lubrication")])
     if parsed.run.stress_split and (lubr is None or not lubr.present):
-        _raise(label, [("run.stress_split", "the split by velocity source needs a velocity solve: needs physics.lubrication")])
+        raise_problems(label, [("run.stress_split", "the split by velocity source needs a velocity solve: needs physics.lubrication")])
     return _build(parsed, source)
 
 
@@ -810,13 +332,13 @@ def _with_overrides(data: dict[str, Any], overrides: Sequence[str], label: str) 
         try:
             path, value = parse_override(text)
         except SceneError as exc:
-            _raise(label, [("", str(exc))])
+            raise_problems(label, [("", str(exc))])
         problem = _apply_override(data, path, value)
         if problem:
             problems.append((problem[0], f"{problem[1]} (override {text!r})"))
         paths.append(tuple(path))
     if problems:
-        _raise(label, problems)
+        raise_problems(label, problems)
     # Switching the protocol by override (`protocol.name=SS` on the `so`
     # scene) drops the scene's parameters that the new protocol does not use;
     # parameters set by overrides themselves are still checked.
@@ -844,7 +366,7 @@ def scene_from_dict(data: Mapping[str, Any], name: str = "<dict>",
     """Validate an in-memory scene table (e.g. ``Scene.to_dict()`` output)."""
     label = f"scene '{data.get('name', name) if isinstance(data, Mapping) else name}'"
     if not isinstance(data, Mapping):
-        _raise(label, [("", "a scene must be a table")])
+        raise_problems(label, [("", "a scene must be a table")])
     raw, paths = _with_overrides(dict(data), overrides, label)
     return _validate(raw, label, name, source or name, paths)
 
@@ -881,7 +403,7 @@ def _parse_toml(text: str, label: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except (tomllib.TOMLDecodeError, ValueError, RecursionError) as exc:  # ValueError: an integer too long
-        _raise(label, [("", f"invalid TOML: {str(exc)[:200]}")])
+        raise_problems(label, [("", f"invalid TOML: {str(exc)[:200]}")])
     raise AssertionError  # unreachable
 
 
@@ -920,7 +442,7 @@ def load_scene(name_or_path: str | os.PathLike[str], overrides: Sequence[str] = 
         default_name, source = path.stem, str(path)
     else:
         label = f"scene '{text_arg}'"
-        hint = _suggest(text_arg, list(builtins))
+        hint = suggest(text_arg, list(builtins))
         extra = f" (did you mean '{hint}'?)" if hint else ""
         raise SceneError(
             f"{label}: no such built-in scene{extra}; built-in scenes are: {available}"
@@ -930,67 +452,3 @@ def load_scene(name_or_path: str | os.PathLike[str], overrides: Sequence[str] = 
     raw = _parse_toml(text, label)
     raw, paths = _with_overrides(raw, overrides, label)
     return _validate(raw, label, default_name, source, paths)
-
-
-# ---------------------------------------------------------------------------
-# TOML writer (tomllib only reads)
-# ---------------------------------------------------------------------------
-
-def _toml_key(k: str) -> str:
-    return k if _BARE_KEY.match(k) else _toml_str(k)
-
-
-def _toml_str(s: str) -> str:
-    out = []
-    for ch in s:
-        if ch in '"\\':
-            out.append("\\" + ch)
-        elif ch == "\n":
-            out.append("\\n")
-        elif ch == "\t":
-            out.append("\\t")
-        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04x}")
-        else:
-            out.append(ch)
-    return '"' + "".join(out) + '"'
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return _toml_str(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, Mapping):
-        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
-    raise TypeError(f"cannot write {type(v).__name__} as TOML")
-
-
-def dumps_toml(table: Mapping[str, Any]) -> str:
-    """Write a table of scalars and nested tables as TOML text."""
-    lines: list[str] = []
-
-    def emit(tbl: Mapping[str, Any], prefix: tuple[str, ...]) -> None:
-        scalars = [(k, v) for k, v in tbl.items() if not isinstance(v, Mapping)]
-        subs = [(k, v) for k, v in tbl.items() if isinstance(v, Mapping)]
-        if prefix and (scalars or not subs):
-            if lines:
-                lines.append("")
-            lines.append("[" + ".".join(_toml_key(p) for p in prefix) + "]")
-        for k, v in scalars:
-            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
-        for k, v in subs:
-            emit(v, prefix + (k,))
-
-    emit(table, ())
-    return "\n".join(lines) + "\n"

@@ -95,6 +95,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .interrupt import stop_flag
+from .packing_limits import PHI_MAX
 from .packing_fire import (
     _FIRE_ALPHA_START,
     _FIRE_DT_MAX,
@@ -124,8 +125,6 @@ __all__ = [
     "random_packing",
 ]
 
-#: Upper limit (exclusive) on the target volume fraction; see module docstring.
-PHI_MAX = 0.64
 
 #: Volume fraction at which the growth starts (or the target, if lower).
 _PHI_START = 0.3

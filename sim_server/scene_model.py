@@ -25,6 +25,7 @@ from pydantic import (
 
 from protocols.flows import FLOW_NAMES, FLOW_PARAMS
 
+from .packing_limits import PHI_MAX
 from .scene_messages import fmt_got, fmt_value
 from .scene_toml import dumps_toml
 
@@ -122,7 +123,7 @@ class SystemConfig(StrictModel):
                              f"memory, about {BYTES_PER_PARTICLE // 1024} KiB per particle), got {v}")
         return v
 
-    phi: number(gt=0, le=0.64) = 0.55
+    phi: number(gt=0, lt=PHI_MAX) = 0.55  # the packing's limit, exclusive
     size_ratio: number(ge=1) = 1.4
     mixture: Literal["equal-volume", "equal-number"] = "equal-volume"
     seed: integer(ge=0) = 1

@@ -286,7 +286,8 @@ def test_malformed_override_in_load_scene():
     ("[protocol]\nname = 'biaxial'\ndelta = -inf\n", "protocol.delta", "must be a finite number, got -inf"),
     # out of range
     ("[physics.contacts]\nmu = -1\n", "physics.contacts.mu", "must be >= 0, got -1"),
-    ("[system]\nphi = 0.7\n", "system.phi", "must be <= 0.64, got 0.7"),
+    ("[system]\nphi = 0.7\n", "system.phi", "must be < 0.64, got 0.7"),
+    ("[system]\nphi = 0.64\n", "system.phi", "must be < 0.64, got 0.64"),  # the packing's limit, at the edge
     ("[system]\nphi = 0\n", "system.phi", "must be > 0, got 0"),
     ("[system]\nn = 1\n", "system.n", "must be >= 2, got 1"),
     ("[system]\nsize_ratio = 0.5\n", "system.size_ratio", "must be >= 1, got 0.5"),
@@ -323,7 +324,7 @@ def test_several_problems_reported_together(tmp_path):
         load_scene(path)
     msg = str(info.value)
     assert "3 problems" in msg
-    assert "system.phi: must be <= 0.64, got 0.9" in msg
+    assert "system.phi: must be < 0.64, got 0.9" in msg
     assert "system.nn: unknown key (did you mean 'n'?)" in msg
     assert "run.tol: must be > 0, got -1" in msg
     assert [k for k, _ in info.value.problems] == ["system.phi", "system.nn", "run.tol"]

@@ -62,6 +62,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence, TextIO
 
 from protocols import wire
+from protocols.actuator import ActuatorLimits, omega_in_domain
 from protocols.status_query import status_replies
 
 from . import registry
@@ -200,7 +201,7 @@ class ControllerHost:
         self._cmd_seq = 0
         self._tel_seq = 0
         self._started = False
-        self._limits: tuple[float, float, float] | None = None  # (omega_min, omega_max, max_step)
+        self._limits: ActuatorLimits | None = None  # as the server announced them
         self._others: set[str] = set()
         self._others_at_start: set[str] = set()
         self._foreign_tick = -1            # highest tick another controller has commanded
@@ -557,14 +558,14 @@ class ControllerHost:
             if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in vals):
                 raise ValueError("not numbers")
             lo, hi, step, interval = (float(v) for v in vals)
-            if not (all(map(math.isfinite, (lo, hi, step, interval))) and 0 <= lo <= hi and step > 0
-                    and interval > 0):
-                raise ValueError(f"omega in [{lo}, {hi}], step {step}, interval {interval}")
+            if not (math.isfinite(interval) and interval > 0):
+                raise ValueError(f"interval must be a finite number > 0, got {interval}")
+            limits = ActuatorLimits(lo, hi, step)  # checks them
         except (KeyError, TypeError, ValueError, OverflowError) as exc:
             self.untrusted += 1
             self._log(f"ignored the limits of a 'started' event: {wire.safe_text(str(exc), 120)}")
             return
-        self._limits = (lo, hi, step)
+        self._limits = limits
         try:  # a plugin without these parameters rejects them; the host clamp still applies
             self.plugin.configure({"omega_min": lo, "omega_max": hi, "rate_limit": 0.99 * step / interval})
         except ValueError:
@@ -572,11 +573,7 @@ class ControllerHost:
         self._log(f"actuator limits from the server: omega in [{lo:g}, {hi:g}], step <= {step:g} per tick")
 
     def _clamp(self, omega: float, applied: float) -> float:
-        if self._limits is None:
-            return omega
-        lo, hi, step = self._limits
-        omega = min(max(omega, lo), hi)
-        return min(max(omega, applied - step), applied + step)
+        return omega if self._limits is None else self._limits.clamp(omega, applied)
 
     def _take_over(self, sample: wire.StressSample) -> None:
         handover: dict[str, Any] = {"plugin": "host", "omega": sample.omega}
@@ -615,7 +612,7 @@ class ControllerHost:
             act = self.plugin.step(m)
             omega = float(act.omega)
             gamma0 = getattr(act, "gamma0", None)
-            if not (math.isfinite(omega) and omega >= 0):
+            if not omega_in_domain(omega):
                 raise ValueError(f"omega {omega!r}")
             if gamma0 is not None and not (math.isfinite(float(gamma0)) and gamma0 >= 0):
                 raise ValueError(f"gamma0 {gamma0!r}")

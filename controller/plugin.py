@@ -35,6 +35,8 @@ import numbers
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 
+from protocols.actuator import omega_in_domain
+
 __all__ = [
     "Measurement",
     "Actuation",
@@ -110,8 +112,7 @@ class Actuation:
     gamma0: float | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.omega, bool) or not isinstance(self.omega, numbers.Real) or not math.isfinite(self.omega) \
-                or self.omega < 0:
+        if not omega_in_domain(self.omega):
             raise ValueError(f"Actuation: omega must be a finite number >= 0, got {self.omega!r}")
         object.__setattr__(self, "omega", float(self.omega))
         if self.gamma0 is not None:

@@ -18,6 +18,7 @@ import math
 import re
 from typing import Any, Union, get_args, get_origin, get_type_hints
 
+from .actuator import omega_in_domain
 from .wire_messages import MODES, STATES, ActuatorCommand, Event, StateSnapshot, Status, StressSample
 
 __all__ = ["WireError", "validate_session", "validate_id", "clip", "safe_text",
@@ -270,7 +271,7 @@ def _semantic_checks(cls: type, d: dict[str, Any]) -> None:
     if "tick" in d and d["tick"] < 0:
         raise WireError(f"field 'tick': must be >= 0, got {d['tick']}", "tick")
     if cls is ActuatorCommand:
-        if d["omega"] < 0.0:
+        if not omega_in_domain(d["omega"]):
             raise WireError(f"field 'omega': must be >= 0, got {d['omega']!r}", "omega")
         if d["gamma0"] is not None and d["gamma0"] < 0.0:
             raise WireError(f"field 'gamma0': must be >= 0, got {d['gamma0']!r}", "gamma0")

@@ -49,11 +49,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from protocols import wire
+from protocols.actuator import ActuatorLimits
 
 __all__ = ["Limits", "Supervisor", "MAX_AHEAD_TICKS", "MAX_PENDING", "MAX_PENDING_PER_SOURCE",
            "MAX_CONTROLLERS", "REJECT_EVENTS_PER_S"]
-
-_EPS = 1e-12
 
 MAX_AHEAD_TICKS = 3
 """A command may name at most this many ticks after the next one (else ``too_far_ahead``)."""
@@ -68,12 +67,10 @@ REJECT_EVENTS_PER_S = 50.0
 
 
 @dataclass(frozen=True)
-class Limits:
-    """Actuator limits and fail-safe settings (from the scene's ``[control]`` table)."""
+class Limits(ActuatorLimits):
+    """The actuator limits (:class:`protocols.actuator.ActuatorLimits`) and the fail-safe settings,
+    from the scene's ``[control]`` table."""
 
-    omega_min: float = 0.0
-    omega_max: float = 20.0
-    max_step: float = 2.0
     failsafe: str = "hold"  # or "ramp"
     safe_omega: float = 0.0
     command_timeout_s: float = 5.0
@@ -244,14 +241,7 @@ class Supervisor:
 
     # -- helpers -------------------------------------------------------------------------------
     def _limit_problem(self, omega: float) -> tuple[str, str] | None:
-        lim = self.limits
-        if omega < lim.omega_min - _EPS:
-            return "below_min", f"omega {omega} < omega_min {lim.omega_min}"
-        if omega > lim.omega_max + _EPS:
-            return "above_max", f"omega {omega} > omega_max {lim.omega_max}"
-        if abs(omega - self.omega) > lim.max_step + _EPS:
-            return "step_too_large", (f"|omega {omega} - applied {self.omega}| > max_step {lim.max_step}")
-        return None
+        return self.limits.rejection(omega, self.omega)
 
     def _reject(self, reason: str, message: str, field: str | None, cmd: wire.ActuatorCommand | None = None,
                 *, source: str | None = None, tick: int | None = None, answer: bool = True) -> None:

@@ -58,6 +58,7 @@ from protocols import wire
 from protocols.zenoh_config import validate_endpoint, zenoh_config_json5, zenoh_open_problem
 
 from .failsafe import Limits, Supervisor
+from .plant import _controlled_flow as controlled_flow
 from .plant import build_plant
 from .scene import SceneError, load_scene
 
@@ -404,8 +405,8 @@ def main(config: ServiceConfig) -> int:
               f"({zenoh_open_problem(e, config.listen, config.connect)})", file=sys.stderr)
         return 2
     p = scene.protocol.params
-    omega0 = ctl.initial_omega if ctl.initial_omega is not None else float(p["omega"])
-    sup = Supervisor(config.session, Limits.from_control(ctl), omega0, float(p["gamma0"]),
+    start = controlled_flow(scene)  # the plant's initial-omega rule, asked, not repeated
+    sup = Supervisor(config.session, Limits.from_control(ctl), start.omega, start.gamma0,
                      lockstep=config.mode == "lockstep", max_lag_ticks=config.max_lag_ticks,
                      now=time.monotonic())
     run = _Run(config, bus, sup, scene)

@@ -28,13 +28,13 @@ from .filters import MedianEma, clamp, limit_output
 from .plugin import (
     Actuation,
     Measurement,
+    OUTPUT_LIMIT_PARAMS,
     ParamError,
     ParamSpec,
     integer,
     non_negative,
     optional_finite,
     positive,
-    positive_or_inf,
     validate_params,
 )
 
@@ -48,9 +48,7 @@ ES_PARAMS: dict[str, ParamSpec] = {
     "phase": ParamSpec(math.nan, optional_finite, "demodulation phase lag, rad (null: atan(2 pi tau / period))"),
     "hp_strain": ParamSpec(math.nan, optional_finite, "high-pass strain constant (null: the dither period)"),
     "lp_strain": ParamSpec(math.nan, optional_finite, "gradient low-pass strain constant (null: 2 dither periods)"),
-    "omega_min": ParamSpec(0.0, non_negative, "lower output limit"),
-    "omega_max": ParamSpec(20.0, non_negative, "upper output limit"),
-    "rate_limit": ParamSpec(math.inf, positive_or_inf, "max |d omega / d strain| (inf: none)"),
+    **OUTPUT_LIMIT_PARAMS,
     "median_k": ParamSpec(3, integer(1), "running-median length on W (1: off)"),
     "filter_strain": ParamSpec(0.1, non_negative, "EMA strain constant on W (0: off)"),
 }

@@ -42,6 +42,7 @@ from .filters import MedianEma, limit_output
 from .plugin import (
     Actuation,
     Measurement,
+    OUTPUT_LIMIT_PARAMS,
     ParamError,
     ParamSpec,
     choice,
@@ -49,7 +50,6 @@ from .plugin import (
     non_negative,
     optional_finite,
     positive,
-    positive_or_inf,
     probability,
     validate_params,
 )
@@ -92,9 +92,7 @@ GS_PARAMS: dict[str, ParamSpec] = {
     "gain_floor": ParamSpec(0.05, probability, "|K| is floored at this fraction of its maximum over the limits"),
     "schedule_on": ParamSpec("output", choice("output", "setpoint"), "operating point of the schedule"),
     "b": ParamSpec(0.0, probability, "set-point weight of the P term (0: no kick)"),
-    "omega_min": ParamSpec(0.0, non_negative, "lower output limit"),
-    "omega_max": ParamSpec(20.0, non_negative, "upper output limit"),
-    "rate_limit": ParamSpec(math.inf, positive_or_inf, "max |d omega / d strain| (inf: none)"),
+    **OUTPUT_LIMIT_PARAMS,
     "median_k": ParamSpec(3, integer(1), "running-median length (1: off)"),
     "filter_strain": ParamSpec(0.1, non_negative, "EMA strain constant (0: off)"),
     "setpoint": ParamSpec(math.nan, optional_finite, "set point override (null: the measurement's)"),

@@ -35,7 +35,7 @@ import numbers
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 
-from protocols.actuator import omega_in_domain
+from protocols.actuator import ActuatorLimits, omega_in_domain
 
 __all__ = [
     "Measurement",
@@ -43,6 +43,7 @@ __all__ = [
     "ControllerPlugin",
     "ParamSpec",
     "ParamError",
+    "OUTPUT_LIMIT_PARAMS",
     "validate_params",
     "real",
     "non_negative",
@@ -270,3 +271,13 @@ def optional_finite(where: str, v: Any) -> float:
     if not math.isfinite(f):
         raise ParamError(f"{where} must be finite or null, got {v!r}")
     return f
+
+
+#: The output-limit parameters every shipped plugin takes (same keys, defaults and checks; the
+#: defaults are the actuator's, :class:`protocols.actuator.ActuatorLimits`). A plugin spreads
+#: them into its own table: ``{..., **OUTPUT_LIMIT_PARAMS, ...}``.
+OUTPUT_LIMIT_PARAMS: dict[str, ParamSpec] = {
+    "omega_min": ParamSpec(ActuatorLimits.omega_min, non_negative, "lower output limit (reduced frequency)"),
+    "omega_max": ParamSpec(ActuatorLimits.omega_max, non_negative, "upper output limit (reduced frequency)"),
+    "rate_limit": ParamSpec(math.inf, positive_or_inf, "max |d omega / d strain| (inf: none)"),
+}

@@ -23,6 +23,11 @@ is its plain-numpy all-pairs twin used to test it.  Kernels fill
 caller-owned arrays, do not allocate, never raise (``error_model="numpy"``)
 and never draw random numbers; they run serially, so results are
 bit-reproducible.  :func:`max_overlap` is the checked public wrapper.
+
+Shared with the engine: the minimum image (:mod:`sim_server.geometry`, with no Lees-Edwards
+shift). Its own: the cube's cell list (13-neighbour half stencil) and the wrap that puts a
+coordinate rounding to L or below 0 at 0; their visiting and summation order make every packing
+bit-reproducible, so they stay rather than go through the engine's sheared pair search.
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from .geometry import minimum_image, minimum_image_np
 
 __all__ = ["max_overlap"]
 
@@ -79,12 +86,8 @@ def _pair_images(pos, radii, box_length, i, j, forces):
     Returns ``(energy, max_delta)`` of the pair (``max_delta`` is that of the
     nearest image, ``0.0`` if no image overlaps).
     """
-    dx0 = pos[i, 0] - pos[j, 0]
-    dy0 = pos[i, 1] - pos[j, 1]
-    dz0 = pos[i, 2] - pos[j, 2]
-    dx0 -= box_length * math.floor(dx0 / box_length + 0.5)
-    dy0 -= box_length * math.floor(dy0 / box_length + 0.5)
-    dz0 -= box_length * math.floor(dz0 / box_length + 0.5)
+    dx0, dy0, dz0 = minimum_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2],
+                                  box_length, box_length, box_length, 0.0, 0.0)
     contact = radii[i] + radii[j]
     c2 = contact * contact
     energy = 0.0
@@ -218,12 +221,9 @@ def _overlap_forces(pos, radii, box_length, ncell, cell_start, order, forces):
         else:
             for i in range(n):
                 for j in range(i + 1, n):
-                    dx = pos[i, 0] - pos[j, 0]
-                    dy = pos[i, 1] - pos[j, 1]
-                    dz = pos[i, 2] - pos[j, 2]
-                    dx -= box_length * math.floor(dx / box_length + 0.5)
-                    dy -= box_length * math.floor(dy / box_length + 0.5)
-                    dz -= box_length * math.floor(dz / box_length + 0.5)
+                    dx, dy, dz = minimum_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1],
+                                               pos[i, 2] - pos[j, 2], box_length, box_length, box_length,
+                                               0.0, 0.0)
                     d = _pair(pos, radii, i, j, dx, dy, dz, forces)
                     if d > 0.0:
                         energy += 0.5 * d * d
@@ -353,8 +353,8 @@ def _overlap_forces_numpy(
     radii = np.asarray(radii, dtype=np.float64)
     n = pos.shape[0]
     forces = np.zeros((n, 3), dtype=np.float64)
-    d0 = pos[:, None, :] - pos[None, :, :]
-    d0 -= box_length * np.floor(d0 / box_length + 0.5)
+    cube = np.full(3, float(box_length))
+    d0 = minimum_image_np((pos[:, None, :] - pos[None, :, :]).reshape(-1, 3), cube, np.zeros(2)).reshape(n, n, 3)
     contact = radii[:, None] + radii[None, :]
     upper = np.triu(np.ones((n, n), dtype=bool), k=1)
     energy = 0.0

@@ -88,3 +88,29 @@ def test_zenoh_peer_arguments_are_declared_once():
     declared = [p.relative_to(ROOT) for pkg in PACKAGES for p in _sources(pkg)
                 if '"--zenoh-config"' in p.read_text(encoding="utf-8")]
     assert [str(p) for p in declared] == ["protocols/peer_cli.py"]
+
+
+def _readme_layout() -> str:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = text.split("## Layout", 1)[1].split("```", 2)[1]
+    assert block.strip()
+    return block
+
+
+def test_the_readme_layout_is_drawn_from_the_tree():
+    """Every module of the four packages is named in the README's Layout block, and every file and
+    folder the block names exists."""
+    import re
+
+    block = _readme_layout()
+    words = set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", block))
+    unnamed = [str(p.relative_to(ROOT)) for pkg in PACKAGES for p in _sources(pkg)
+               if p.stem != "__init__" and p.stem not in words]
+    assert not unnamed, f"modules missing from the README's Layout block: {unnamed}"
+    tracked = {p.name for pkg in (*PACKAGES, "docker", "tests") for p in (ROOT / pkg).rglob("*.py")}
+    named_files = set(re.findall(r"\b([A-Za-z_][A-Za-z0-9_]*\.py)\b", block))
+    assert named_files and not named_files - tracked, f"the block names missing files: {named_files - tracked}"
+    folders = re.findall(r"^ *([a-z_]+)/ ", block, flags=re.M)
+    assert "bench" in folders and "kernels" in folders
+    for folder in folders:
+        assert (ROOT / folder).is_dir() or any((ROOT / pkg / folder).is_dir() for pkg in PACKAGES), folder

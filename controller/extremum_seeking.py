@@ -31,6 +31,7 @@ from .plugin import (
     OUTPUT_LIMIT_PARAMS,
     ParamError,
     ParamSpec,
+    check_output_limits,
     integer,
     non_negative,
     optional_finite,
@@ -74,9 +75,7 @@ class ExtremumSeeking:
 
     def configure(self, params: Mapping[str, Any]) -> None:
         new = {**self._p, **validate_params("extremum-seeking", ES_PARAMS, params)}
-        if new["omega_max"] < new["omega_min"]:
-            raise ParamError(f"extremum-seeking: omega_max ({new['omega_max']}) must be >= omega_min "
-                             f"({new['omega_min']})")
+        check_output_limits("extremum-seeking", new)
         for k in ("hp_strain", "lp_strain"):
             if math.isfinite(new[k]) and new[k] <= 0:
                 raise ParamError(f"extremum-seeking: parameter {k!r} must be > 0 or null")

@@ -45,6 +45,7 @@ from .plugin import (
     OUTPUT_LIMIT_PARAMS,
     ParamError,
     ParamSpec,
+    check_output_limits,
     choice,
     integer,
     non_negative,
@@ -119,9 +120,7 @@ class GainScheduledPI:
 
     def configure(self, params: Mapping[str, Any]) -> None:
         new = {**self._p, **validate_params("gain-scheduled", GS_PARAMS, params)}
-        if new["omega_max"] < new["omega_min"]:
-            raise ParamError(f"gain-scheduled: omega_max ({new['omega_max']}) must be >= omega_min "
-                             f"({new['omega_min']})")
+        check_output_limits("gain-scheduled", new)
         plant = load_plant(new["plant"]) if "plant" in params else self._plant
         phi = new["phi"]
         if math.isfinite(phi) and not 0.0 < phi < plant.phi_lo:

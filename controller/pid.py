@@ -33,8 +33,8 @@ from .plugin import (
     Actuation,
     Measurement,
     OUTPUT_LIMIT_PARAMS,
-    ParamError,
     ParamSpec,
+    check_output_limits,
     choice,
     integer,
     non_negative,
@@ -84,8 +84,7 @@ class PIDController:
     # -- configuration ---------------------------------------------------------------------
     def configure(self, params: Mapping[str, Any]) -> None:
         new = {**self._p, **validate_params("pid", PID_PARAMS, params)}
-        if new["omega_max"] < new["omega_min"]:
-            raise ParamError(f"pid: omega_max ({new['omega_max']}) must be >= omega_min ({new['omega_min']})")
+        check_output_limits("pid", new)
         self._p = new
         self._filter.reconfigure(new["median_k"], new["filter_strain"])
         self._needs_init = True  # re-seat the integrator so the next output equals the last one

@@ -44,6 +44,7 @@ __all__ = [
     "ParamSpec",
     "ParamError",
     "OUTPUT_LIMIT_PARAMS",
+    "check_output_limits",
     "validate_params",
     "real",
     "non_negative",
@@ -281,3 +282,10 @@ OUTPUT_LIMIT_PARAMS: dict[str, ParamSpec] = {
     "omega_max": ParamSpec(ActuatorLimits.omega_max, non_negative, "upper output limit (reduced frequency)"),
     "rate_limit": ParamSpec(math.inf, positive_or_inf, "max |d omega / d strain| (inf: none)"),
 }
+
+
+def check_output_limits(owner: str, params: Mapping[str, Any]) -> None:
+    """Raise :class:`ParamError` unless ``params["omega_min"] <= params["omega_max"]``."""
+    if params["omega_max"] < params["omega_min"]:
+        raise ParamError(f"{owner}: omega_max ({params['omega_max']}) must be >= omega_min "
+                         f"({params['omega_min']})")

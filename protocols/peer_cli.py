@@ -10,9 +10,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Callable, Sequence, TextIO
+from typing import Any, Callable, Sequence, TextIO
 
-__all__ = ["add_zenoh_arguments", "check_peer_arguments", "error", "CommandError", "run_command"]
+__all__ = ["add_zenoh_arguments", "check_peer_arguments", "error", "CommandError", "run_command", "run_alone"]
 
 
 def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
@@ -67,3 +67,13 @@ def run_command(name: str, body: Callable[[], int], stream: TextIO | None = None
         print(f"shearloop: error: {name}: internal error: {type(exc).__name__}: {exc} "
               "(set SHEARLOOP_TRACEBACK=1 for details)", file=err)
         return 1
+
+
+def run_alone(register: Callable[[Any], Any], command: str, argv: Sequence[str] | None = None) -> int:
+    """Run one process's command without the rest of the command line (``python -m MODULE ...``):
+    ``register`` adds ``command`` to a fresh parser, ``argv`` (default ``sys.argv[1:]``) are its
+    arguments; returns the command's exit status."""
+    parser = argparse.ArgumentParser(prog="shearloop")
+    register(parser.add_subparsers())
+    args = parser.parse_args([command, *(sys.argv[1:] if argv is None else argv)])
+    return args.func(args)

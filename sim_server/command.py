@@ -11,7 +11,7 @@ import sys
 from typing import Any
 
 from protocols import wire
-from protocols.peer_cli import add_zenoh_arguments
+from protocols.peer_cli import add_zenoh_arguments, run_alone
 
 __all__ = ["register"]
 
@@ -52,7 +52,4 @@ def _cli(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # python -m sim_server.command ...
-    _parser = argparse.ArgumentParser(prog="shearloop")
-    register(_parser.add_subparsers())
-    _args = _parser.parse_args(["sim-server", *sys.argv[1:]])
-    sys.exit(_args.func(_args))
+    sys.exit(run_alone(register, "sim-server"))

@@ -45,7 +45,7 @@ from typing import Any, Iterator, Optional, Sequence, Union, get_args, get_origi
 from protocols import wire
 from protocols.status_query import status_replies
 
-from protocols.peer_cli import add_zenoh_arguments, check_peer_arguments, error
+from protocols.peer_cli import add_zenoh_arguments, check_peer_arguments, error, run_alone
 
 __all__ = [
     "Recorder",
@@ -578,10 +578,8 @@ def _cli(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="shearloop")
-    register(ap.add_subparsers())
-    a = ap.parse_args(["record", *(sys.argv[1:] if argv is None else argv)])
-    return a.func(a)
+    """``shearloop record ...`` alone (``argv``: its arguments)."""
+    return run_alone(register, "record", argv)
 
 
 if __name__ == "__main__":  # python -m shearloop.recording.recorder ...

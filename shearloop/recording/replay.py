@@ -39,7 +39,7 @@ from typing import Any, Iterable, Sequence
 
 from protocols import wire
 
-from protocols.peer_cli import add_zenoh_arguments, check_peer_arguments, error
+from protocols.peer_cli import add_zenoh_arguments, check_peer_arguments, error, run_alone
 
 from .recorder import RecordedMessage, Recording, RecordingError, read_recording
 
@@ -347,10 +347,8 @@ def _cli(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="shearloop")
-    register(ap.add_subparsers())
-    a = ap.parse_args(["replay", *(sys.argv[1:] if argv is None else argv)])
-    return a.func(a)
+    """``shearloop replay ...`` alone (``argv``: its arguments)."""
+    return run_alone(register, "replay", argv)
 
 
 if __name__ == "__main__":  # python -m shearloop.recording.replay ...

@@ -43,7 +43,7 @@ import numpy as np
 
 from protocols import wire
 
-from protocols.peer_cli import add_zenoh_arguments, check_peer_arguments, error
+from protocols.peer_cli import add_zenoh_arguments, check_peer_arguments, error, run_alone
 
 __all__ = [
     "APP_ID",
@@ -491,10 +491,8 @@ def _cli(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="shearloop")
-    register(ap.add_subparsers())
-    a = ap.parse_args(["viewer", *(sys.argv[1:] if argv is None else argv)])
-    return a.func(a)
+    """``shearloop viewer ...`` alone (``argv``: its arguments)."""
+    return run_alone(register, "viewer", argv)
 
 
 if __name__ == "__main__":  # python -m shearloop.viewer.live ...

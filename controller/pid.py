@@ -32,13 +32,13 @@ from .filters import MedianEma, limit_output
 from .plugin import (
     Actuation,
     Measurement,
-    ParamError,
+    OUTPUT_LIMIT_PARAMS,
     ParamSpec,
+    check_output_limits,
     choice,
     integer,
     non_negative,
     optional_finite,
-    positive_or_inf,
     probability,
     validate_params,
 )
@@ -53,9 +53,7 @@ PID_PARAMS: dict[str, ParamSpec] = {
     "b": ParamSpec(0.0, probability, "set-point weight of the P term (0: no kick, 1: classic PID)"),
     "direction": ParamSpec("reverse", choice("reverse", "direct"),
                            "reverse: raising omega lowers eta_r (the OCS plant); direct: the opposite"),
-    "omega_min": ParamSpec(0.0, non_negative, "lower output limit (reduced frequency)"),
-    "omega_max": ParamSpec(20.0, non_negative, "upper output limit (reduced frequency)"),
-    "rate_limit": ParamSpec(math.inf, positive_or_inf, "max |d omega / d strain| (inf: none)"),
+    **OUTPUT_LIMIT_PARAMS,
     "anti_windup": ParamSpec("back-calculation", choice("back-calculation", "clamping", "none"),
                              "integrator protection when the output saturates"),
     "tt": ParamSpec(0.0, non_negative, "back-calculation tracking strain (0: sqrt(Ti*Td), or Ti without D)"),
@@ -86,8 +84,7 @@ class PIDController:
     # -- configuration ---------------------------------------------------------------------
     def configure(self, params: Mapping[str, Any]) -> None:
         new = {**self._p, **validate_params("pid", PID_PARAMS, params)}
-        if new["omega_max"] < new["omega_min"]:
-            raise ParamError(f"pid: omega_max ({new['omega_max']}) must be >= omega_min ({new['omega_min']})")
+        check_output_limits("pid", new)
         self._p = new
         self._filter.reconfigure(new["median_k"], new["filter_strain"])
         self._needs_init = True  # re-seat the integrator so the next output equals the last one

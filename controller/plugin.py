@@ -35,12 +35,16 @@ import numbers
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 
+from protocols.actuator import ActuatorLimits, omega_in_domain
+
 __all__ = [
     "Measurement",
     "Actuation",
     "ControllerPlugin",
     "ParamSpec",
     "ParamError",
+    "OUTPUT_LIMIT_PARAMS",
+    "check_output_limits",
     "validate_params",
     "real",
     "non_negative",
@@ -110,8 +114,7 @@ class Actuation:
     gamma0: float | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.omega, bool) or not isinstance(self.omega, numbers.Real) or not math.isfinite(self.omega) \
-                or self.omega < 0:
+        if not omega_in_domain(self.omega):
             raise ValueError(f"Actuation: omega must be a finite number >= 0, got {self.omega!r}")
         object.__setattr__(self, "omega", float(self.omega))
         if self.gamma0 is not None:
@@ -269,3 +272,20 @@ def optional_finite(where: str, v: Any) -> float:
     if not math.isfinite(f):
         raise ParamError(f"{where} must be finite or null, got {v!r}")
     return f
+
+
+#: The output-limit parameters every shipped plugin takes (same keys, defaults and checks; the
+#: defaults are the actuator's, :class:`protocols.actuator.ActuatorLimits`). A plugin spreads
+#: them into its own table: ``{..., **OUTPUT_LIMIT_PARAMS, ...}``.
+OUTPUT_LIMIT_PARAMS: dict[str, ParamSpec] = {
+    "omega_min": ParamSpec(ActuatorLimits.omega_min, non_negative, "lower output limit (reduced frequency)"),
+    "omega_max": ParamSpec(ActuatorLimits.omega_max, non_negative, "upper output limit (reduced frequency)"),
+    "rate_limit": ParamSpec(math.inf, positive_or_inf, "max |d omega / d strain| (inf: none)"),
+}
+
+
+def check_output_limits(owner: str, params: Mapping[str, Any]) -> None:
+    """Raise :class:`ParamError` unless ``params["omega_min"] <= params["omega_max"]``."""
+    if params["omega_max"] < params["omega_min"]:
+        raise ParamError(f"{owner}: omega_max ({params['omega_max']}) must be >= omega_min "
+                         f"({params['omega_min']})")

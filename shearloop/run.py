@@ -16,7 +16,7 @@ it shows tick 0) and prints the page's full address; after the run it keeps serv
 ``--view-linger`` seconds (default: until Ctrl-C on a terminal, 0 otherwise). ``--view spawn``
 opens the native Rerun viewer (needs a display).
 
-Starts the sim server (``python -m sim_server.service``) and the controller host
+Starts the sim server (``python -m sim_server.command``) and the controller host
 (``shearloop controller --plugin NAME --session ID --connect EP [--param ...]``) as subprocesses on
 loopback Zenoh: a fresh session id, the server listening on ``tcp/127.0.0.1:<free port>``, the
 controller and this process connecting to it, multicast scouting off. It watches the samples and
@@ -61,8 +61,8 @@ from protocols import wire
 from protocols.zenoh_config import loopback_endpoint, zenoh_config_json5
 
 from .procs import stop_processes
-from .recorder import start_recorder_process
-from .viewer import GRPC_PORT, WEB_PORT, grpc_url, web_url
+from .recording.recorder import start_recorder_process
+from .viewer.live import GRPC_PORT, WEB_PORT, grpc_url, web_url
 
 __all__ = ["register", "cmd_run", "summarize", "SETTLE_WINDOW"]
 
@@ -251,7 +251,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     session = f"run-{uuid.uuid4().hex[:8]}"
     ep = loopback_endpoint()
     logdir = Path(tempfile.mkdtemp(prefix=f"shearloop-{session}-"))
-    server_argv = [sys.executable, "-m", "sim_server.service", "--scene", args.scene, "--session", session,
+    server_argv = [sys.executable, "-m", "sim_server.command", "--scene", args.scene, "--session", session,
                    "--mode", args.mode, "--rtf", str(args.rtf), "--listen", ep, "--duration", str(duration),
                    *[a for s in sets for a in ("--set", s)]]
     template = args.controller_cmd or DEFAULT_CONTROLLER_CMD
@@ -324,7 +324,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _start_viewer(args, session: str, ep: str, logdir: Path, stop: threading.Event):
     """Start ``shearloop viewer`` on the session; (process, 0) once it is subscribed, else (None, rc)."""
-    argv = [sys.executable, "-m", "shearloop.viewer", "--session", session, "--connect", ep, "--ready-line"]
+    argv = [sys.executable, "-m", "shearloop.viewer.live", "--session", session, "--connect", ep, "--ready-line"]
     if args.view == "web":
         argv += ["--serve-web", "--web-port", str(args.web_port), "--grpc-port", str(args.grpc_port)]
     else:
@@ -414,7 +414,7 @@ def _follow(watch: _Watch, procs, total: int, args, stop: threading.Event) -> in
 
 
 def _viewer_port(text: str) -> int:
-    from .viewer import _port
+    from .viewer.live import _port
 
     return _port(text)
 

@@ -9,8 +9,9 @@ FILE and prints, beside the reference values given with ``--reference``:
   the full setting is blocks >= 0.5 over >= 5 strain units (``--strain 6.5`` with the default skip
   1.5); shorter runs are flagged as such;
 * its split by force type (lubrication, contact incl. the dashpot; solvent 1) and, with
-  ``run.stress_split`` (on in the scene), LF_DEM's split by velocity source (hydro, contact;
-  :mod:`sim_server.stress_split`), means of the window-end values;
+  ``run.stress_split`` (on in the scene), LF_DEM's split by velocity source (its columns
+  ``Viscosity(hydro)`` incl. the solvent, ``(dashpot)``, ``(contact)``, which sum to eta_r;
+  :mod:`sim_server.stress_split`), means of the window-end values over the window and per block;
 * contacts per particle (time mean), the per-window largest overlap (median, 90 %, max, units of
   a) and the distribution of every contact's reduced overlap ``overlap / ((a_i + a_j)/2)`` (LF_DEM's
   reduced gap) in the final configuration;
@@ -37,7 +38,10 @@ PROG = "shearloop"
 #: the full setting: blocks of at least this much strain, over at least this much strain
 FULL_BLOCK, FULL_SPAN = 0.5, 5.0
 _REFERENCE_KEYS = {"eta": "eta_r", "z": "contacts per particle", "overlap": "largest reduced overlap",
-                   "hydro": "LF_DEM's hydro part", "contact": "LF_DEM's contact part"}
+                   "hydro": "LF_DEM's hydro part (incl. solvent)", "dashpot": "LF_DEM's dashpot part",
+                   "contact": "LF_DEM's contact part"}
+#: LF_DEM's split columns (``run.stress_split``), in the order LF_DEM's groups are printed
+SPLIT_KEYS = ("hydro", "dashpot", "contact")
 
 
 def parse_reference(text: str) -> dict[str, float]:
@@ -72,6 +76,23 @@ def blocks(rows: list[dict], skip: float, block: float) -> list[float]:
             s_sum = g_sum = 0.0
     if g_sum >= 0.5 * block:
         out.append(s_sum / g_sum)
+    return out
+
+
+def split_blocks(rows: list[dict], key: str, skip: float, block: float) -> list[float]:
+    """Mean of the window-end values ``row[key] / rate_xy`` per block of ``block`` strain after
+    ``skip`` (same blocks as :func:`blocks`)."""
+    out, vals, g_sum = [], [], 0.0
+    for r in rows:
+        if r["strain_xy"] <= skip + 1e-9:
+            continue
+        vals.append(r[key] / r["rate_xy"])
+        g_sum += r["rate_xy"] * r["duration"]
+        if g_sum >= block * (1 - 1e-9):
+            out.append(float(np.mean(vals)))
+            vals, g_sum = [], 0.0
+    if g_sum >= 0.5 * block:
+        out.append(float(np.mean(vals)))
     return out
 
 
@@ -137,8 +158,10 @@ def measure(scene, init: str, skip: float, block: float, progress=None, forms: b
         "forms": fe,
         "eta": eta, "eta_err": err, "eta_blocks": eta_blocks, "eta_window": sum(r["sigma_xy"] * r["duration"] for r in rows) / strain,
         "hydro": tmean("sigma_xy_hydro"), "contact": tmean("sigma_xy_contact"),
-        "lf_hydro": float(np.nanmean([r["sigma_xy_hydro_lfdem"] for r in rows])) if scene.run.stress_split else math.nan,
-        "lf_contact": float(np.nanmean([r["sigma_xy_contact_lfdem"] for r in rows])) if scene.run.stress_split else math.nan,
+        "split": {k: float(np.mean([r[f"sigma_xy_{k}_lfdem"] / r["rate_xy"] for r in rows])) if scene.run.stress_split
+                  else math.nan for k in SPLIT_KEYS},
+        "split_blocks": {k: split_blocks(res.rows, f"sigma_xy_{k}_lfdem", skip, block) for k in SPLIT_KEYS}
+        if scene.run.stress_split else None,
         "z": tmean("contacts_per_particle"), "win_overlap": (float(np.median(win)), float(np.quantile(win, 0.9)), float(win.max())),
         "reduced": red, "cpu_per_strain": cpu / max(total_strain, 1e-300), "span": strain,
         "ledger": res.summary.get("energy"), "n": engine.n, "strain": total_strain,
@@ -160,8 +183,8 @@ def report(m: dict, ref: dict[str, float], skip: float, block: float, scene_labe
 
     lines = [("eta_r (block mean +- s.e.)", f"{m['eta']:.2f} +- {m['eta_err']:.2f}", ref_cell("eta", m["eta"])),
              ("  by force: lubrication", f"{m['hydro']:.2f}", "-"), ("  by force: contact (incl. dashpot)", f"{m['contact']:.2f}", "-"),
-             ("  by velocity source (LF_DEM): hydro", f"{m['lf_hydro']:.2f}", ref_cell("hydro", m["lf_hydro"])),
-             ("  by velocity source (LF_DEM): contact", f"{m['lf_contact']:.2f}", ref_cell("contact", m["lf_contact"])),
+             *((f"  by velocity source (LF_DEM): {k}" + (" incl. solvent" if k == "hydro" else ""),
+                f"{m['split'][k]:.2f}", ref_cell(k, m["split"][k])) for k in SPLIT_KEYS),
              ("contacts per particle", f"{m['z']:.3f}", ref_cell("z", m["z"]))]
     red = m["reduced"]
     lmax = float(red.max()) if red.size else 0.0
@@ -177,6 +200,8 @@ def report(m: dict, ref: dict[str, float], skip: float, block: float, scene_labe
     for a, b, c in lines:
         print(f"{a:<{wd}}  {b:>24}  {c:>18}", file=out)
     print("blocks: " + " ".join(f"{x:.1f}" for x in m["eta_blocks"]), file=out)
+    for k, v in (m.get("split_blocks") or {}).items():
+        print(f"  LF_DEM's {k} (window-end values): " + " ".join(f"{x:.2f}" for x in v), file=out)
     fe = m.get("forms")
     if fe:
         a, b = fe["jeffrey-onishi"], fe["rigid"]
@@ -221,7 +246,7 @@ def register(subparsers) -> None:
     p.add_argument("--init", required=True, metavar="FILE", help="configuration file (LF_DEM's .dat or shearloop's)")
     p.add_argument("--reference", default="", metavar="eta=..,z=..,overlap=..",
                    help="reference values printed beside (eta_r, contacts per particle, largest reduced overlap, "
-                        "hydro and contact parts by velocity source)")
+                        "LF_DEM's hydro, dashpot and contact parts by velocity source)")
     p.add_argument("--strain", type=float, default=6.5, help="total strain (default 6.5: 5 units after the skip)")
     p.add_argument("--skip", type=float, default=1.5, help="strain discarded before measuring (default 1.5)")
     p.add_argument("--block", type=float, default=0.5, help="block length in strain for the error (default 0.5)")

@@ -19,10 +19,14 @@ diss_contact           the spring energy they gained), and the numerical damping
                        backward-Euler springs (``diss_contact``, ``k (v dt)^2 / 2`` per step; it
                        vanishes as dt -> 0)
 diss_solvent           the solvent's dissipation 2 eta E:E, window mean of rate_xy^2 + rate_zy^2
-sigma_xy_hydro_lfdem,  LF_DEM's split of the particle shear stress by velocity source (``run.stress_split``;
-sigma_xy_contact_lfdem NaN otherwise), instantaneous at the window's end, eta rate_ref: ``_contact`` the
-                       springs' dipoles plus every resistance's stresslet at the velocities the springs
-                       drive, ``_hydro`` the rest (solvent excluded), :mod:`sim_server.stress_split`
+sigma_xy_hydro_lfdem,  LF_DEM's split of the shear stress by velocity source (``run.stress_split``; NaN
+sigma_xy_dashpot_lfdem, otherwise), instantaneous at the window's end, eta rate_ref; the three sum to
+sigma_xy_contact_lfdem the total incl. solvent, and /rate_xy they are LF_DEM's Viscosity(hydro, dashpot,
+                       contact): ``_hydro`` the solvent plus the open pairs' lubrication stresslet at the
+                       velocities the strain drives through them; ``_dashpot`` the open pairs' stresslet
+                       at the velocities the touching pairs' affine resistance drives; ``_contact`` the
+                       rest (springs, every touching pair's resistance, the open pairs' response to
+                       the springs); :mod:`sim_server.stress_split`
 diss_dashpot           dissipated power per volume of LF_DEM's contact dashpot
                        (``physics.contacts.damping = "dashpot"``; 0 otherwise); its stress is in the
                        ``_contact`` columns, a contact force
@@ -202,7 +206,7 @@ def _row(engine: Engine, w: _Window, start_strains: tuple[float, float], last: E
         "eta_r_primary": w.s_pri / w.strain_pri if abs(w.strain_pri) > 1e-300 else math.nan,
         "diss_solvent": w.d_solvent / t, "solver_passes": w.passes,
         "diss_dashpot": w.d_dashpot / t,
-        "sigma_xy_hydro_lfdem": math.nan, "sigma_xy_contact_lfdem": math.nan,
+        "sigma_xy_hydro_lfdem": math.nan, "sigma_xy_dashpot_lfdem": math.nan, "sigma_xy_contact_lfdem": math.nan,
     }
 
 
@@ -226,8 +230,9 @@ def run_windows(engine: Engine, duration: float, sample_every: float,
             continue
         row = _row(engine, w, start, last, engine.volume)
         if split:
-            hydro, contact = split_by_velocity_source(engine)
-            row["sigma_xy_hydro_lfdem"], row["sigma_xy_contact_lfdem"] = hydro[0, 1], contact[0, 1]
+            sp = split_by_velocity_source(engine)
+            row["sigma_xy_hydro_lfdem"], row["sigma_xy_dashpot_lfdem"] = sp.hydro[0, 1], sp.dashpot[0, 1]
+            row["sigma_xy_contact_lfdem"] = sp.contact[0, 1]
         rows.append(row)
         if on_sample is not None:
             on_sample(row)

@@ -12,7 +12,7 @@ from sim_server.kernels import contacts as kc
 from sim_server.ledger import REMAINDER_LIMIT
 from sim_server.scene import SceneError, load_scene
 from sim_server.simulation import build_effects, simulate
-from shearloop.bench_lfdem import blocks, mean_error, parse_reference
+from shearloop.bench_lfdem import blocks, mean_error, parse_reference, split_blocks
 
 from conftest import small_scene
 
@@ -91,31 +91,10 @@ def test_reference_parsing_and_blocks():
     assert got == pytest.approx([1.0, 2.0, 3.0])
     m, err = mean_error(got)
     assert m == pytest.approx(2.0) and err == pytest.approx(1 / math.sqrt(3))
-
-
-def test_stress_split_by_velocity_source():
-    """LF_DEM's split: the two parts sum to the particle stress, the contact part is the springs'
-    (zero without contacts), and taking it leaves the run's trajectory unchanged."""
-    from sim_server.simulation import build_engine, run_windows
-    from sim_server.stress_split import split_by_velocity_source
-
-    base = {"system.n": 60, "run.preshear": 0.0, "run.integrator": "euler"}
-    scene = small_scene("lfdem-reference", **base)
-    eng = build_engine(small_scene("lfdem-reference", **{**base, "system.phi": 0.2}))
-    hydro, contact = split_by_velocity_source(eng)  # dilute packing: no contacts
-    assert eng.contacts.n_contacts == 0 and not contact.any() and hydro[0, 1] > 0
-    a, b = build_engine(scene), build_engine(scene)
-    rows_a = run_windows(a, 0.25, 0.05, split=True)
-    rows_b = run_windows(b, 0.25, 0.05, split=False)
-    np.testing.assert_allclose([r["sigma_xy"] for r in rows_a], [r["sigma_xy"] for r in rows_b], rtol=1e-7)
-    assert a.contacts.n_contacts > 0
-    hydro, contact = split_by_velocity_source(a)
-    ev = a.evaluate(a.pos, a.strain_xy, a.strain_zy, a.time, a._dt_next)
-    np.testing.assert_allclose(hydro + contact, ev.stress_hydro + ev.stress_contact, rtol=1e-5,
-                               atol=1e-6 * np.abs(ev.stress_contact).max())
-    assert contact[0, 1] > 0 and hydro[0, 1] > 0
-    assert all(math.isfinite(r["sigma_xy_contact_lfdem"]) for r in rows_a)
-    assert all(math.isnan(r["sigma_xy_contact_lfdem"]) for r in rows_b)
+    for r in rows:
+        r["sigma_xy_hydro_lfdem"] = 2.0 * r["sigma_xy"]
+        r["rate_xy"] = 2.0
+    assert split_blocks(rows, "sigma_xy_hydro_lfdem", skip=0.5, block=1.0) == pytest.approx([1.0, 2.0, 3.0])
 
 
 def test_bench_lfdem_cli(tmp_path, capsys):

@@ -134,7 +134,28 @@ def form_effect(engine) -> dict[str, float]:
     return out
 
 
-def measure(scene, init: str, skip: float, block: float, progress=None, forms: bool = False) -> dict:
+def dt_effect(engine) -> dict[str, float]:
+    """Instantaneous eta_r of the engine's current configuration solved with the next step's dt and
+    with dt -> 0 (1e-6 of it: the backward-Euler springs' ``K dt`` leaves the matrix, as in LF_DEM's
+    explicit springs); same positions, springs and states, the state restored after."""
+    out = {}
+    engine._update_pairs()
+    dt = engine._dt_next
+    c = engine.contacts
+    for label, d in (("dt", dt), ("dt -> 0", 1e-6 * dt)):
+        state = c.state() if c is not None else None
+        vel = engine.vel.copy()
+        ev = engine.evaluate(engine.pos, engine.strain_xy, engine.strain_zy, engine.time, d)
+        engine.vel = vel
+        if state is not None:
+            c.restore(state)
+        out[label] = (ev.stress_hydro[0, 1] + ev.stress_contact[0, 1] + ev.rate_xy) / ev.rate_xy
+    out["dt value"] = dt
+    return out
+
+
+def measure(scene, init: str, skip: float, block: float, progress=None, forms: bool = False,
+            dt0: bool = False) -> dict:
     engine = engine_from_file(scene, init)
     c0 = time.process_time()
     res = simulate(scene, engine=engine, progress=progress)
@@ -155,7 +176,7 @@ def measure(scene, init: str, skip: float, block: float, progress=None, forms: b
     total_strain = res.rows[-1]["strain_xy"] if res.rows else 0.0
     fe = form_effect(engine) if forms and engine.lub is not None else None
     return {
-        "forms": fe,
+        "forms": fe, "dt_effect": dt_effect(engine) if dt0 and engine.implicit else None,
         "eta": eta, "eta_err": err, "eta_blocks": eta_blocks, "eta_window": sum(r["sigma_xy"] * r["duration"] for r in rows) / strain,
         "hydro": tmean("sigma_xy_hydro"), "contact": tmean("sigma_xy_contact"),
         "split": {k: float(np.mean([r[f"sigma_xy_{k}_lfdem"] / r["rate_xy"] for r in rows])) if scene.run.stress_split
@@ -208,6 +229,10 @@ def report(m: dict, ref: dict[str, float], skip: float, block: float, scene_labe
         print(f"final configuration, one evaluation per lubrication form: eta_r JO {a:.3f} (lubrication part "
               f"{fe['jeffrey-onishi hydro']:.3f}), rigid {b:.3f} (lubrication part {fe['rigid hydro']:.3f}): "
               f"rigid / JO - 1 = {b / a - 1:+.2%}", file=out)
+    de = m.get("dt_effect")
+    if de:
+        print(f"final configuration, one evaluation each: eta_r with the step's dt ({de['dt value']:.3g}) {de['dt']:.3f}, "
+              f"with dt -> 0 (no implicit spring damping) {de['dt -> 0']:.3f}: {de['dt'] / de['dt -> 0'] - 1:+.2%}", file=out)
     e = m["ledger"]
     if e and e.get("power"):
         print(f"energy ledger: remainder {e['remainder'] / e['power']:+.2%} of P, dashpot {e.get('diss_dashpot', 0) / e['power']:.2%} of P",
@@ -232,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
         with tqdm(total=scene.run.preshear + scene.run.strain, unit="strain", desc="bench lfdem", file=sys.stderr,
                   disable=None) as bar:
             m = measure(scene, args.init, args.skip, args.block, lambda d: bar.update(min(d, max(bar.total - bar.n, 0.0))),
-                        forms=args.forms)
+                        forms=args.forms, dt0=args.dt_effect)
     except (OSError, ValueError) as exc:
         print(f"{PROG}: error: bench lfdem: {exc}", file=sys.stderr)
         return 2
@@ -252,6 +277,8 @@ def register(subparsers) -> None:
     p.add_argument("--block", type=float, default=0.5, help="block length in strain for the error (default 0.5)")
     p.add_argument("--forms", action="store_true",
                    help="also evaluate the final configuration with both lubrication forms (JO, rigid)")
+    p.add_argument("--dt-effect", action="store_true",
+                   help="also evaluate the final configuration with dt -> 0 (the implicit springs' damping off)")
     p.add_argument("--scene", default="lfdem-reference")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="scene override (repeatable), e.g. physics.contacts.damping=lubrication")

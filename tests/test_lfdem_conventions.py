@@ -99,7 +99,8 @@ def test_reference_parsing_and_blocks():
 
 def test_bench_lfdem_cli(tmp_path, capsys):
     """`bench lfdem` end to end on a tiny LF_DEM-format file: the table with the reference beside,
-    the short-run flag; a missing file and a bad --reference are one-line errors (exit 2)."""
+    the short-run flag, LF_DEM's split per block, the dt -> 0 evaluation; a missing file and a bad
+    --reference are one-line errors (exit 2)."""
     from shearloop.cli import main
 
     conf = tmp_path / "n40.dat"
@@ -107,10 +108,12 @@ def test_bench_lfdem_cli(tmp_path, capsys):
                  "--strain", "0", "--out", str(conf), "--quiet"]) == 0
     capsys.readouterr()
     rc = main(["bench", "lfdem", "--init", str(conf), "--strain", "0.02", "--skip", "0", "--block", "0.01",
-               "--set", "run.integrator=euler", "--reference", "eta=10,z=1"])
+               "--set", "run.integrator=euler", "--reference", "eta=10,z=1", "--dt-effect"])
     out = capsys.readouterr().out
     assert rc == 0
     assert "SHORT" in out and "eta_r (block mean +- s.e.)" in out and "by velocity source (LF_DEM): hydro" in out
+    assert "by velocity source (LF_DEM): dashpot" in out and "LF_DEM's contact (window-end values)" in out
+    assert "with dt -> 0 (no implicit spring damping)" in out
     eta_line = next(line for line in out.splitlines() if line.startswith("eta_r"))
     assert "10 (" in eta_line  # the reference and the relative difference beside it
     for argv in (["--init", str(tmp_path / "none.dat")], ["--init", str(conf), "--reference", "eta=abc"]):

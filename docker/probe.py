@@ -74,6 +74,7 @@ def cmd_watch(a: argparse.Namespace) -> int:
                 z.declare_subscriber(wire.actuator_key(a.session), grab(cmds)),
                 z.declare_subscriber(wire.events_key(a.session), grab(events)),
                 z.declare_subscriber(wire.snapshot_key(a.session), grab(snaps))]
+        print("watch: subscribed", file=sys.stderr, flush=True)  # docker/test.sh waits for this line
         time.sleep(a.seconds)
         for s in subs:
             s.undeclare()

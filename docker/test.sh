@@ -91,9 +91,12 @@ echo "  controller (positive control, other session): $r"
 step "controller crash (SIGKILL) -> fail-safe -> restart -> recovery"
 ctl="$(cid controller)"
 restarts0="$(docker inspect -f '{{.RestartCount}}' "$ctl")"
-probe recorder watch --session "$SESSION" --seconds 12 --config /run/secrets/zenoh_recorder > "$here/.build/crash-watch.json" &
+probe recorder watch --session "$SESSION" --seconds 12 --config /run/secrets/zenoh_recorder \
+  > "$here/.build/crash-watch.json" 2> "$here/.build/crash-watch.err" &
 wpid=$!
-sleep 1.5
+# kill only once the watcher listens (under load docker exec takes seconds to get there)
+for _ in $(seq 200); do grep -q "watch: subscribed" "$here/.build/crash-watch.err" 2>/dev/null && break; sleep 0.1; done
+sleep 0.5
 init_pid="$(docker inspect -f '{{.State.Pid}}' "$ctl")"
 child="$(ps -o pid= --ppid "$init_pid" | head -1 | tr -d ' ')"
 kill -9 "${child:-$init_pid}"

@@ -328,7 +328,8 @@ def summarize(scene: Scene, engine: Engine, rows: list[dict], strain: float, pre
     total_strain = strain + preshear
     ledger = energy_ledger(rows)
     return {
-        "scene": scene.name, "n": engine.n, "phi": scene.system.phi,
+        "scene": scene.name, "n": engine.n,
+        "phi": float(4.0 / 3.0 * math.pi * np.sum(engine.radii**3) / engine.volume),  # as simulated
         "strain": strain, "preshear": preshear,
         "eta_r_mean": float(half.mean()) if half.size else math.nan,
         "eta_r_sem": _block_sem(half),

@@ -30,7 +30,7 @@ from protocols.wire_messages import SAMPLE_FIELDS
 
 from .scene import Scene
 
-__all__ = ["Plant", "EnginePlant", "SurrogatePlant", "build_plant", "surrogate_params"]
+__all__ = ["Plant", "EnginePlant", "SurrogatePlant", "build_plant", "controlled_flow", "surrogate_params"]
 
 
 class Plant(Protocol):
@@ -55,7 +55,9 @@ class Plant(Protocol):
         ...
 
 
-def _controlled_flow(scene: Scene) -> ControlledOscillatory:
+def controlled_flow(scene: Scene) -> ControlledOscillatory:
+    """The scene's controlled protocol, starting at ``control.initial_omega`` when the scene sets it,
+    else at ``protocol.omega`` (the one owner of the initial-omega rule)."""
     p = scene.protocol.params
     omega = scene.control.initial_omega if scene.control and scene.control.initial_omega is not None \
         else float(p["omega"])
@@ -71,7 +73,7 @@ class EnginePlant:
         self._run_windows = run_windows
         self.engine = build_engine(scene)
         self.rate = float(scene.protocol.params["rate"])
-        self.flow = _controlled_flow(scene)
+        self.flow = controlled_flow(scene)
         self.steady_shear_dissipation = (
             scene.control.steady_shear_eta if scene.control is not None else None
         )
@@ -170,7 +172,7 @@ class SurrogatePlant:
         self.params = surrogate_params(scene).for_n(scene.system.n)
         self.phi = scene.system.phi
         self.rate = float(scene.protocol.params["rate"])
-        self.flow = _controlled_flow(scene)
+        self.flow = controlled_flow(scene)
         self.state = sg.initial_state(self.flow.omega, self.phi, self.params)
         self.rng = np.random.default_rng(scene.system.seed)
         self.time = 0.0

@@ -58,7 +58,7 @@ from protocols import wire
 from protocols.zenoh_config import validate_endpoint, zenoh_config_json5, zenoh_open_problem
 
 from .failsafe import Limits, Supervisor
-from .plant import _controlled_flow as controlled_flow
+from .plant import controlled_flow
 from .plant import build_plant
 from .scene import SceneError, load_scene
 

@@ -1,81 +1,135 @@
 """``shearloop bench solver``: the velocity solve, measured several ways on the same matrices.
 
-For each N, a presheared steady-shear state at phi is built; then the same sequence of resistance
-matrices is solved by the engine's block-Jacobi PCG with a warm start (the shipped default), by PCG
-from a cold start, and by scipy's sparse direct solver (SuperLU, the only direct solver in our
-dependencies). Each method is timed on identical matrices; the table gives medians and the
-residual reached, so the choice of solver rests on a measurement.
+For each N, a presheared steady-shear state at phi is built (the shipped ``steady-shear`` scene);
+then the same sequence of resistance matrices (the system each step was finally solved with) is
+solved by every method below, each timed on identical matrices, in one run:
+
+* ``cg-jacobi warm``: block-Jacobi PCG from the previous step's velocities (the solve before issue 14)
+* ``cg-jacobi cold``: the same from zero
+* ``cg-jacobi extrap``: the same from the previous two steps' velocities extrapolated in time
+* ``cg warm`` / ``cold`` / ``extrap``: PCG preconditioned by block D-ILU(0) in reverse
+  Cuthill-McKee order (:mod:`sim_server.kernels.dilu`, the engine's default since issue 14)
+* ``cg-natural warm``: the same in the particles' own order (what the ordering is worth)
+* ``ldl reuse``: qdldl sparse LDL^T, symbolic analysis once per pair list, numbers refactorised
+  each solve (its median hides the analyses; the mean counts them)
+* ``direct``: scipy's SuperLU, factorised from scratch (``run.solver = "direct"``)
+
+The timings include everything the engine's ``_solve`` does for that method (pair selection,
+preconditioner / factorisation, solve). The table gives the median and mean ms per solve, the
+median iterations, the worst relative residual ``|b - A x| / |b|`` and the ratio to the median of
+``cg-jacobi warm`` measured in the same run.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
 import numpy as np
 
-from sim_server.kernels.blocks import block_inverse, block_matvec, pcg, to_csc
+from sim_server.kernels.blocks import block_matvec
+from sim_server.kernels.solve import PcgDilu, ReusedLDL, direct_solve, pcg_jacobi
 from sim_server.scene import load_scene
 from sim_server.simulation import build_engine
 
+METHODS = ("cg-jacobi warm", "cg-jacobi cold", "cg-jacobi extrap", "cg warm", "cg cold", "cg extrap",
+           "cg-natural warm", "ldl reuse", "direct")
+REFERENCE = "cg-jacobi warm"
+DIRECT = ("ldl reuse", "direct")
 
-def _residual(f, x, act) -> float:
+
+def _residual(f, x) -> float:
+    act = np.flatnonzero(f.coupled)
     y = np.empty_like(x)
     block_matvec(f.diag, f.off[act], f.pi[act], f.pj[act], x, y)
     return float(np.linalg.norm(f.rhs - y) / np.linalg.norm(f.rhs))
 
 
-def measure(n: int, phi: float, snapshots: int, tol: float) -> list[dict]:
-    """Time the solvers on ``snapshots`` consecutive resistance matrices of one run."""
-    from scipy.sparse.linalg import spsolve
+def extrapolate(v1: np.ndarray, v0: np.ndarray, t: float, t1: float, t0: float) -> np.ndarray:
+    """Linear extrapolation to time ``t`` of the velocities ``v1`` at ``t1`` and ``v0`` at ``t0``."""
+    return v1 + (t - t1) / (t1 - t0) * (v1 - v0) if t1 > t0 else v1.copy()
 
+
+def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS) -> list[dict]:
+    """Time ``methods`` on ``snapshots`` consecutive resistance matrices of one run."""
     scene = load_scene("steady-shear", [f"system.n={n}", f"system.phi={phi}"])
     eng = build_engine(scene)
-    for _ in range(200):  # leave the isotropic start and compile
+    for _ in range(199):  # leave the isotropic start and compile
         eng.step()
-    times = {"pcg-warm": [], "pcg-cold": [], "direct": []}
-    iters = {"pcg-warm": [], "pcg-cold": [], "direct": []}
-    resid = {"pcg-warm": [], "pcg-cold": [], "direct": []}
+    t_last = eng.time
+    eng.step()
+    ldl, dilu, natural = ReusedLDL(), PcgDilu(), PcgDilu(order=False)
+    rec = {k: {"t": [], "it": [], "res": []} for k in methods}
+    hist = [(t_last, eng.vel.reshape(-1).copy())]  # (step start time, velocities solved there)
     for _ in range(snapshots):
-        prev = eng.vel.reshape(-1).copy()
-        eng.step()  # advances the state and leaves the frame assembled at the step's start
+        t_now = eng.time
+        eng.step()  # advances the state and leaves the frame assembled as finally solved
         f = eng.frame
-        act = np.flatnonzero(f.coupled)
-        dinv = np.empty_like(f.diag)
-        for name, x0 in (("pcg-warm", prev), ("pcg-cold", np.zeros_like(prev))):
-            x = x0.copy()
+        (t1, v1) = hist[-1]
+        guess = {"warm": v1, "cold": np.zeros_like(v1)}
+        if len(hist) > 1:
+            guess["extrap"] = extrapolate(v1, hist[-2][1], t_now, t1, hist[-2][0])
+        for name in methods:
+            kind, _, start = name.partition(" ")
+            if start == "extrap" and "extrap" not in guess:
+                continue
             t0 = time.perf_counter()
-            block_inverse(f.diag, dinv)
-            it, _ = pcg(f.diag, f.off[act], f.pi[act], f.pj[act], dinv, f.rhs, x, tol, 20000)
-            times[name].append(time.perf_counter() - t0)
-            iters[name].append(abs(it))
-            resid[name].append(_residual(f, x, act))
-        t0 = time.perf_counter()
-        x = spsolve(to_csc(f.diag, f.off, f.pi, f.pj), f.rhs)
-        times["direct"].append(time.perf_counter() - t0)
-        iters["direct"].append(1)
-        resid["direct"].append(_residual(f, x, act))
-    return [{"n": n, "method": k, "median_ms": 1e3 * statistics.median(v),
-             "iterations": statistics.median(iters[k]), "residual": max(resid[k])} for k, v in times.items()]
+            if kind.startswith("cg"):
+                x = guess[start].copy()
+                if kind == "cg-jacobi":
+                    it, _ = pcg_jacobi(f, x, tol, 20000)
+                else:
+                    it, _ = (dilu if kind == "cg" else natural).solve(f, x, tol, 20000)
+                it = abs(it)
+            elif kind == "ldl":
+                x, it = ldl.solve(f), 1
+            else:
+                x, it = direct_solve(f), 1
+            rec[name]["t"].append(time.perf_counter() - t0)
+            rec[name]["it"].append(it)
+            rec[name]["res"].append(_residual(f, x))
+        hist = [hist[-1], (t_now, eng.vel.reshape(-1).copy())]
+    rows = [{"n": n, "method": k, "median_ms": 1e3 * statistics.median(v["t"]),
+             "mean_ms": 1e3 * statistics.fmean(v["t"]), "iterations": statistics.median(v["it"]),
+             "residual": max(v["res"])} for k, v in rec.items() if v["t"]]
+    ref = next(r["median_ms"] for r in rows if r["method"] == REFERENCE)
+    for r in rows:
+        r["ratio"] = r["median_ms"] / ref
+    rows.append({"n": n, "method": "(info)", "analyses": ldl.analyses, "orderings": dilu.orderings,
+                 "fallbacks": dilu.fallbacks, "pairs": int(eng.frame.pi.size),
+                 "coupled": int(eng.frame.coupled.sum()), "dof": int(eng.frame.rhs.size)})
+    return rows
 
 
 def run(args: argparse.Namespace) -> int:
     sizes = [int(s) for s in str(args.n).split(",")]
-    print(f"velocity solve, steady shear phi={args.phi}, tol={args.tol}, {args.snapshots} matrices per N")
-    print(f"{'N':>6} {'method':>10} {'median ms':>10} {'iters':>6} {'max resid':>10} {'x default':>10}")
+    load = os.getloadavg()[0]
+    print(f"velocity solve, steady shear phi={args.phi}, tol={args.tol}, {args.snapshots} matrices per N; "
+          f"{os.cpu_count()} cores, load average {load:.1f} at start")
+    print(f"{'N':>6} {'method':>17} {'median ms':>10} {'mean ms':>9} {'iters':>6} {'max resid':>10} "
+          f"{'x ' + REFERENCE:>16}")
     for n in sizes:
-        rows = measure(n, args.phi, args.snapshots, args.tol)
-        ref = next(r for r in rows if r["method"] == "pcg-warm")["median_ms"]
-        for r in rows:
-            print(f"{r['n']:>6} {r['method']:>10} {r['median_ms']:>10.2f} {r['iterations']:>6.0f} "
-                  f"{r['residual']:>10.1e} {r['median_ms'] / ref:>10.2f}")
+        methods = [m for m in METHODS if n <= args.direct_max_n or m not in DIRECT]
+        for r in measure(n, args.phi, args.snapshots, args.tol, methods):
+            if r["method"] == "(info)":
+                print(f"{r['n']:>6} {r['dof']} unknowns, {r['pairs']} pairs listed, {r['coupled']} coupled; "
+                      f"orderings {r['orderings']}, ldl analyses {r['analyses']}, D-ILU fallbacks {r['fallbacks']}"
+                      + ("" if n <= args.direct_max_n else f"; direct solves skipped (N > {args.direct_max_n})"))
+                continue
+            print(f"{r['n']:>6} {r['method']:>17} {r['median_ms']:>10.2f} {r['mean_ms']:>9.2f} "
+                  f"{r['iterations']:>6.0f} {r['residual']:>10.1e} {r['ratio']:>16.2f}")
+    print(f"load average {os.getloadavg()[0]:.1f} at end")
     return 0
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("solver", help="time the velocity solve: warm PCG vs cold PCG vs sparse direct")
-    p.add_argument("--n", default="250,500,1000", help="comma-separated particle numbers")
+    p = subparsers.add_parser("solver", help="time the velocity solve: PCG (D-ILU, Jacobi; warm, cold, "
+                                             "extrapolated) vs reused sparse LDL^T vs SuperLU")
+    p.add_argument("--n", default="500,4000", help="comma-separated particle numbers")
     p.add_argument("--phi", type=float, default=0.55)
     p.add_argument("--snapshots", type=int, default=10)
     p.add_argument("--tol", type=float, default=1e-6)
+    p.add_argument("--direct-max-n", type=int, default=1000,
+                   help="skip the direct solves above this N (their fill makes them seconds to minutes)")
     p.set_defaults(func=run)

@@ -1,0 +1,137 @@
+"""The velocity solve of one assembled :class:`~sim_server.effects.base.Frame`, by each method the
+engine offers (``run.solver``) — one place, so ``shearloop bench solver`` times what the engine runs.
+
+* ``"cg"`` (default): PCG preconditioned by the block D-ILU(0) of :mod:`.dilu` over the coupled
+  pairs, the particles in reverse Cuthill-McKee order of the pair graph (computed once per pair
+  list; it makes the incomplete factor stronger and the sweeps cache-friendly); block Jacobi if a
+  pivot is not positive definite.
+* ``"cg-jacobi"``: PCG preconditioned by block Jacobi (the engine's solver before issue 14).
+* ``"ldl"``: exact sparse LDL^T (qdldl) over all listed pairs; its ordering and elimination tree
+  are kept while the pair list is unchanged and only the numbers are refactorised each solve.
+* ``"direct"``: scipy's sparse direct solve (SuperLU), factorised from scratch each time.
+
+Each returns the solution (n * dof,) and an iteration count (1 for the direct solves).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .blocks import block_inverse, pcg, to_csc
+from .dilu import dilu_factor, pair_csr, pcg_dilu
+
+#: the methods, as the scene key ``run.solver`` names them
+SOLVERS = ("cg", "cg-jacobi", "ldl", "direct")
+
+
+def pcg_jacobi(f, x: np.ndarray, tol: float, max_iter: int, dinv: np.ndarray | None = None) -> tuple[int, float]:
+    """Block-Jacobi PCG on the coupled pairs of ``f`` in place from the initial guess ``x``;
+    ``(iterations, relative residual)``, negative iterations when not converged (:func:`.blocks.pcg`)."""
+    act = np.flatnonzero(f.coupled)  # only these pairs' blocks are in use
+    dinv = np.empty_like(f.diag) if dinv is None else dinv
+    block_inverse(f.diag, dinv)
+    return pcg(f.diag, f.off[act], f.pi[act], f.pj[act], dinv, f.rhs, x, tol, max_iter)
+
+
+def _same_pairs(cache, f) -> bool:
+    """Whether ``f``'s pair list is the one ``cache`` (with ``_pi``, ``_pj``) was built for; if not,
+    remember it."""
+    same = (cache._pi is not None and cache._pi.shape == f.pi.shape
+            and np.array_equal(cache._pi, f.pi) and np.array_equal(cache._pj, f.pj))
+    if not same:
+        cache._pi, cache._pj = f.pi.copy(), f.pj.copy()
+    return same
+
+
+class PcgDilu:
+    """PCG with the D-ILU(0) preconditioner, in the reverse Cuthill-McKee order of the listed pairs'
+    graph (kept while the pair list is unchanged; ``orderings`` counts them). ``order=False``
+    keeps the particles' own order (for the benchmark)."""
+
+    def __init__(self, order: bool = True):
+        self._pi = self._pj = None
+        self._perm = self._inv = None
+        self.order = order
+        self.orderings = 0
+        self.fallbacks = 0  # solves where a pivot was not positive definite (block Jacobi used)
+
+    def _ordering(self, f) -> None:
+        if _same_pairs(self, f) and self._perm is not None:
+            return
+        n = f.diag.shape[0]
+        if self.order:
+            import scipy.sparse as sp
+            from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+            g = sp.csr_matrix((np.ones(f.pi.size, np.int8), (f.pi, f.pj)), shape=(n, n))
+            self._perm = np.asarray(reverse_cuthill_mckee(g + g.T, symmetric_mode=True), np.int64)
+        else:
+            self._perm = np.arange(n, dtype=np.int64)
+        self._inv = np.empty(n, np.int64)
+        self._inv[self._perm] = np.arange(n)
+        self.orderings += 1
+
+    def solve(self, f, x: np.ndarray, tol: float, max_iter: int) -> tuple[int, float]:
+        """Solve in place from the initial guess ``x``; as :func:`pcg_jacobi`."""
+        self._ordering(f)
+        n, d = f.diag.shape[0], f.diag.shape[1]
+        perm, inv = self._perm, self._inv
+        act = np.flatnonzero(f.coupled)
+        diag = f.diag[perm]
+        csr = pair_csr(f.off[act], inv[f.pi[act]], inv[f.pj[act]], n)
+        piv = np.empty_like(diag)
+        pinv = np.empty_like(diag)
+        if dilu_factor(diag, csr[0], csr[1], csr[2], piv, pinv) >= 0:
+            self.fallbacks += 1
+            return pcg_jacobi(f, x, tol, max_iter)
+        xp = x.reshape(n, d)[perm].ravel()
+        it, res = pcg_dilu(diag, *csr, piv, pinv, f.rhs.reshape(n, d)[perm].ravel(), xp, tol, max_iter)
+        x.reshape(n, d)[perm] = xp.reshape(n, d)
+        return it, res
+
+
+def direct_solve(f) -> np.ndarray:
+    """scipy's sparse direct solve of the whole system (SuperLU, fresh factorisation)."""
+    from scipy.sparse.linalg import spsolve
+
+    return spsolve(to_csc(f.diag, f.off, f.pi, f.pj), f.rhs)
+
+
+class ReusedLDL:
+    """Sparse LDL^T (qdldl) of the system over all listed pairs, whose fill-reducing ordering and
+    symbolic factorisation are computed once per pair list; each solve refills the numbers and
+    refactorises (``qdldl.Solver.update``). ``analyses`` counts the symbolic analyses."""
+
+    def __init__(self):
+        self._pi = self._pj = None
+        self._solver = None
+        self._perm = self._indices = self._indptr = None
+        self.analyses = 0
+
+    def _upper(self, f):
+        """The upper triangle of the system as CSC, with the pattern cached per pair list."""
+        import scipy.sparse as sp
+
+        vals = np.concatenate([f.diag.ravel(), f.off.ravel()])
+        same = _same_pairs(self, f) and self._perm is not None
+        if not same:
+            # tag each entry with 1 + its index in ``vals`` (both copies of an off block share it)
+            tag = np.arange(1, vals.shape[0] + 1, dtype=np.float64)
+            nd = f.diag.size
+            tag = to_csc(tag[:nd].reshape(f.diag.shape), tag[nd:].reshape(f.off.shape), f.pi, f.pj)
+            upper = sp.triu(tag, format="csc")
+            upper.sort_indices()
+            self._perm = upper.data.astype(np.int64) - 1
+            self._indices, self._indptr = upper.indices.copy(), upper.indptr.copy()
+            self._solver = None
+        return same, sp.csc_matrix((vals[self._perm], self._indices, self._indptr), shape=(f.rhs.size,) * 2)
+
+    def solve(self, f) -> np.ndarray:
+        import qdldl
+
+        same, upper = self._upper(f)
+        if same and self._solver is not None:
+            self._solver.update(upper, upper=True)
+        else:
+            self._solver = qdldl.Solver(upper, upper=True)
+            self.analyses += 1
+        return self._solver.solve(f.rhs)

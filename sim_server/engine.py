@@ -34,7 +34,8 @@ from protocols.flows import Flow
 from .effects.base import Effect, Frame
 from .evaluation import Evaluation, average, merge
 from .geometry import le_shift, pair_geometry, wrap_positions
-from .kernels.blocks import block_apply, block_inverse, pcg, to_csc
+from .kernels.blocks import block_apply, block_inverse
+from .kernels.solve import SOLVERS, PcgDilu, ReusedLDL, direct_solve, pcg_jacobi
 from .neighbours import PairList
 
 #: a step is redone when its solved speeds move something farther than REJECT x disp_max
@@ -197,8 +198,10 @@ class Engine:
 
     def _solve(self, f: Frame) -> tuple[np.ndarray, int]:
         """The non-affine velocities (n, dof) of the assembled system and the solver iterations:
-        block-diagonal inversion when no effect couples particles, else PCG warm-started from the
-        last velocities (exact sparse solve with ``solver = "direct"`` or when PCG fails)."""
+        block-diagonal inversion when no effect couples particles, else the ``solver`` of the
+        settings (:mod:`.kernels.solve`): ``"cg"`` D-ILU(0) PCG, ``"cg-jacobi"`` block-Jacobi PCG,
+        both warm-started from the last velocities; ``"ldl"`` reused sparse LDL^T; ``"direct"``
+        SuperLU (also the fallback when PCG does not converge)."""
         x = np.empty(self.n * self.dof)
         if not self.implicit:
             block_inverse(f.diag, self._dinv)
@@ -206,16 +209,26 @@ class Engine:
             return x.reshape(self.n, self.dof), 0
         s = self.settings
         if s.solver == "direct":
-            x[:] = _direct(f)
+            x[:] = direct_solve(f)
+            return x.reshape(self.n, self.dof), 1
+        if s.solver == "ldl":  # the factorisation's symbolic part lives as long as the pair list
+            if getattr(self, "_ldl", None) is None:
+                self._ldl = ReusedLDL()
+            x[:] = self._ldl.solve(f)
             return x.reshape(self.n, self.dof), 1
         x[:] = self.vel.reshape(-1)
-        block_inverse(f.diag, self._dinv)
-        act = np.flatnonzero(f.coupled)  # only these pairs' blocks are in use
-        it, _ = pcg(f.diag, f.off[act], f.pi[act], f.pj[act], self._dinv, f.rhs, x, s.tol, s.max_iter)
+        if s.solver == "cg-jacobi":
+            it, _ = pcg_jacobi(f, x, s.tol, s.max_iter, self._dinv)
+        elif s.solver == "cg":  # the ordering lives as long as the pair list
+            if getattr(self, "_pcg", None) is None:
+                self._pcg = PcgDilu()
+            it, _ = self._pcg.solve(f, x, s.tol, s.max_iter)
+        else:
+            raise ValueError(f"unknown solver {s.solver!r}: one of {', '.join(SOLVERS)}")
         if it < 0:
             # Not converged: fall back to the exact solve rather than move on a wrong velocity.
             self.solver_failures += 1
-            x[:] = _direct(f)
+            x[:] = direct_solve(f)
             it = -it
         return x.reshape(self.n, self.dof), it
 
@@ -310,8 +323,3 @@ class Engine:
         self.steps += 1
         return dt, ev, slid
 
-
-def _direct(f: Frame) -> np.ndarray:
-    from scipy.sparse.linalg import spsolve
-
-    return spsolve(to_csc(f.diag, f.off, f.pi, f.pj), f.rhs)

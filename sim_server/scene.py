@@ -255,7 +255,7 @@ class RunConfig(_Model):
     disp_max: _num(gt=0) = 1e-3
     sample_every: _num(gt=0) = 0.01
     integrator: Literal["euler", "midpoint"] = "euler"
-    solver: Literal["cg", "direct"] = "cg"
+    solver: Literal["cg", "cg-jacobi", "ldl", "direct"] = "cg"
     tol: _num(gt=0) = 1e-6
     max_iter: _int(ge=1) = 2000
     friction_passes: _int(ge=1) = 8

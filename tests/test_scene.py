@@ -278,7 +278,7 @@ def test_malformed_override_in_load_scene():
     ("[system]\nphi = true\n", "system.phi", "must be a number, got boolean true"),
     ("[system]\nn = true\n", "system.n", "must be an integer, got boolean true"),
     ("[system]\nn = 500.0\n", "system.n", "must be an integer, got 500.0"),
-    ("[run]\nsolver = 1\n", "run.solver", "must be 'cg' or 'direct', got 1"),
+    ("[run]\nsolver = 1\n", "run.solver", "must be 'cg', 'cg-jacobi', 'ldl' or 'direct', got 1"),
     ("system = 3\n", "system", "must be a table, got 3"),
     ("[physics]\ncontacts = 1.0\n", "physics.contacts", "must be a table or true/false, got 1.0"),
     ("[physics.contacts]\npresent = 'yes'\n", "physics.contacts.present", "must be true or false, got string 'yes'"),

@@ -1,0 +1,182 @@
+"""The velocity solvers (``run.solver``): D-ILU(0) kernels against their numpy twin, every solver
+against the exact solve on a real sheared packing, and a short run unchanged in its statistics."""
+from __future__ import annotations
+
+import dataclasses
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from sim_server.kernels.blocks import block_matvec, to_dense_np
+from sim_server.kernels.dilu import (backward_sweep, csr_matvec, dilu_dense_np, dilu_factor, forward_sweep,
+                                     pair_csr, pcg_dilu)
+from sim_server.kernels.solve import SOLVERS, PcgDilu, ReusedLDL, direct_solve
+from sim_server.simulation import build_engine, simulate
+
+from conftest import small_scene
+
+
+def _sheared(n: int | None = None, steps: int = 40):
+    """The shipped steady-shear scene (N = 500 unless ``n``), stepped from its start."""
+    eng = build_engine(small_scene(**({} if n is None else {"system.n": n})))
+    for _ in range(steps):
+        eng.step()
+    return eng
+
+
+def _residual(f, x) -> float:
+    act = np.flatnonzero(f.coupled)
+    y = np.empty_like(x)
+    block_matvec(f.diag, f.off[act], f.pi[act], f.pj[act], x, y)
+    return float(np.linalg.norm(f.rhs - y) / np.linalg.norm(f.rhs))
+
+
+@pytest.fixture(scope="module")
+def small_frame():
+    """A real sheared packing small enough for dense twins (n = 80: the dense M is (480, 480))."""
+    eng = _sheared(80)
+    f = eng.frame
+    act = np.flatnonzero(f.coupled)
+    assert act.size > 80  # the matrix couples particles
+    return f, act
+
+
+def test_dilu_factor_and_sweeps_match_the_numpy_twin(small_frame):
+    f, act = small_frame
+    n = f.diag.shape[0]
+    off, pi, pj = f.off[act], f.pi[act], f.pj[act]
+    csr = pair_csr(off, pi, pj, n)
+    piv, pinv = np.empty_like(f.diag), np.empty_like(f.diag)
+    assert dilu_factor(f.diag, *csr, piv, pinv) == -1
+    piv_np, m = dilu_dense_np(f.diag, off, pi, pj)
+    scale = np.abs(f.diag).max()
+    assert np.abs(piv - piv_np).max() <= 1e-12 * scale
+    assert np.abs(np.einsum("nab,nbc->nac", piv, pinv) - np.eye(f.dof)).max() <= 1e-9
+    a = to_dense_np(f.diag, off, pi, pj)
+    d = f.dof
+    for i in range(n):  # D-ILU keeps A's diagonal blocks
+        blk = np.s_[i * d:(i + 1) * d]
+        assert np.abs(m[blk, blk] - a[blk, blk]).max() <= 1e-10 * scale
+    r = np.random.default_rng(3).normal(size=n * d)
+    y, z = np.empty_like(r), np.empty_like(r)
+    forward_sweep(pinv, *csr, r, y)
+    backward_sweep(pinv, *csr, np.einsum("nab,nb->na", piv, y.reshape(n, d)).ravel(), z)
+    ref = np.linalg.solve(m, r)
+    assert np.abs(z - ref).max() <= 1e-8 * np.abs(ref).max()
+    csr_matvec(f.diag, *csr, r, y)
+    assert np.abs(y - a @ r).max() <= 1e-12 * np.abs(a @ r).max()
+
+
+def test_pcg_dilu_solves_the_dense_system(small_frame):
+    f, act = small_frame
+    n = f.diag.shape[0]
+    csr = pair_csr(f.off[act], f.pi[act], f.pj[act], n)
+    piv, pinv = np.empty_like(f.diag), np.empty_like(f.diag)
+    dilu_factor(f.diag, *csr, piv, pinv)
+    x = np.zeros(f.rhs.size)
+    it, res = pcg_dilu(f.diag, *csr, piv, pinv, f.rhs, x, 1e-10, 2000)
+    assert it > 0 and res <= 1e-10
+    assert _residual(f, x) <= 1e-10
+    exact = np.linalg.solve(to_dense_np(f.diag, f.off[act], f.pi[act], f.pj[act]), f.rhs)
+    assert np.abs(x - exact).max() <= 1e-6 * np.abs(exact).max()
+
+
+def test_broken_pivot_is_reported_and_falls_back_to_block_jacobi():
+    """A symmetric positive definite triangle whose D-ILU pivot is negative: 1 x 1 blocks,
+    ``A = [[1, a, a], [a, 1, a], [a, a, 1]]`` with ``a = 0.7`` gives ``D_3 = 1 - a^2 - a^2 / (1 - a^2) < 0``."""
+    a = 0.7
+    f = SimpleNamespace(diag=np.ones((3, 1, 1)), off=np.full((3, 1, 1), a), pi=np.array([0, 0, 1]),
+                        pj=np.array([1, 2, 2]), coupled=np.ones(3, np.int8), rhs=np.array([1.0, -2.0, 0.5]))
+    assert np.linalg.eigvalsh(to_dense_np(f.diag, f.off, f.pi, f.pj)).min() > 0
+    csr = pair_csr(f.off, f.pi, f.pj, 3)
+    assert dilu_factor(f.diag, *csr, np.empty((3, 1, 1)), np.empty((3, 1, 1))) == 2
+    solver = PcgDilu()
+    x = np.zeros(3)
+    it, res = solver.solve(f, x, 1e-12, 100)
+    assert it > 0 and res <= 1e-12 and solver.fallbacks == 1
+    assert np.allclose(x, np.linalg.solve(to_dense_np(f.diag, f.off, f.pi, f.pj), f.rhs), rtol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def sheared():
+    """The shipped steady-shear scene (N = 500, phi = 0.55, friction, rotation) after 40 steps."""
+    return _sheared()
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_each_solver_gives_the_direct_velocities(sheared, solver):
+    """Cold-started (the warm start would already be this frame's solution), each solver reaches
+    the tolerance ``tol`` in the residual, and its velocities differ from the exact ones by no more
+    than that residual allows: ``|dx| <= |r| / lambda_min(A) <= tol |b| / lambda_min(R_one-body)``
+    (the pair resistances add positive semi-definite blocks to the one-body drag)."""
+    eng = sheared
+    f = eng.frame
+    exact = direct_solve(f)
+    saved = eng.settings, eng.vel.copy()
+    try:
+        eng.settings = dataclasses.replace(eng.settings, solver=solver)
+        eng.vel[:] = 0.0
+        v, it = eng._solve(f)
+    finally:
+        eng.settings, eng.vel[:] = saved[0], saved[1]
+    tol = eng.settings.tol
+    assert it >= 1
+    assert _residual(f, v.ravel()) <= (tol if solver.startswith("cg") else 1e-12)
+    lam = np.linalg.eigvalsh(eng._one_body_diagonal()).min()
+    assert np.linalg.norm(v.ravel() - exact) <= tol * np.linalg.norm(f.rhs) / lam
+    if solver.startswith("cg"):
+        assert np.linalg.norm(v.ravel() - exact) > 0  # an iterative answer, not the exact one
+
+
+def test_dilu_needs_fewer_iterations_than_block_jacobi(sheared):
+    eng = sheared
+    counts = {}
+    for solver in ("cg", "cg-jacobi"):
+        saved = eng.settings, eng.vel.copy()
+        eng.settings = dataclasses.replace(eng.settings, solver=solver)
+        eng.vel[:] = 0.0
+        counts[solver] = eng._solve(eng.frame)[1]
+        eng.settings, eng.vel[:] = saved[0], saved[1]
+    assert 0 < counts["cg"] < 0.6 * counts["cg-jacobi"]
+
+
+def test_reused_ldl_keeps_its_analysis_while_the_pair_list_holds(sheared):
+    f = sheared.frame
+    ldl = ReusedLDL()
+    x1 = ldl.solve(f)
+    f2 = SimpleNamespace(diag=f.diag * 2.0, off=f.off * 2.0, pi=f.pi, pj=f.pj, rhs=f.rhs)
+    x2 = ldl.solve(f2)
+    assert ldl.analyses == 1
+    assert np.allclose(x2, 0.5 * x1, rtol=1e-10, atol=1e-12 * np.abs(x1).max())
+    f3 = SimpleNamespace(diag=f.diag, off=f.off[1:], pi=f.pi[1:], pj=f.pj[1:], rhs=f.rhs)
+    ldl.solve(f3)
+    assert ldl.analyses == 2
+
+
+def test_unknown_solver_is_refused_by_the_engine(sheared):
+    eng = sheared
+    saved = eng.settings
+    eng.settings = dataclasses.replace(saved, solver="gmres")
+    try:
+        with pytest.raises(ValueError, match="unknown solver 'gmres'"):
+            eng._solve(eng.frame)
+    finally:
+        eng.settings = saved
+
+
+def test_short_run_is_statistically_unchanged():
+    """The same short run with D-ILU PCG and with block-Jacobi PCG: their sample means of eta_r
+    agree within three combined standard errors (trajectories part at the tolerance's level, so
+    only statistics can agree). n = 100 and strain 0.3 keep it to a minute; the shipped N = 500
+    costs several."""
+    sets = {"system.n": 100, "run.preshear": 0.05, "run.strain": 0.3, "run.sample_every": 0.01}
+    eta = {}
+    for solver in ("cg", "cg-jacobi"):
+        rows = simulate(small_scene(**sets, **{"run.solver": solver})).rows
+        eta[solver] = np.array([r["eta_r"] for r in rows])
+    a, b = eta["cg"], eta["cg-jacobi"]
+    assert a.size == b.size == 30
+    assert not np.array_equal(a, b)
+    sem = np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+    assert abs(a.mean() - b.mean()) <= 3 * sem

@@ -15,8 +15,11 @@ solved by every method below, each timed on identical matrices, in one run:
 * ``direct``: scipy's SuperLU, factorised from scratch (``run.solver = "direct"``)
 
 The timings include everything the engine's ``_solve`` does for that method (pair selection,
-preconditioner / factorisation, solve). The table gives the median and mean ms per solve, the
-median iterations, the worst relative residual ``|b - A x| / |b|`` and the ratio to the median of
+preconditioner / factorisation, solve). The methods run in a rotating order and each matrix is
+solved ``--repeat`` times per method. The table gives the median over matrices of the fastest
+repeat (the machine is shared with other work: the fastest repeat is the least disturbed), the
+mean of the first repeats (which carries the once-per-pair-list work: ordering, symbolic analysis),
+the median iterations, the worst relative residual ``|b - A x| / |b|`` and the ratio of medians to
 ``cg-jacobi warm`` measured in the same run.
 """
 from __future__ import annotations
@@ -51,8 +54,10 @@ def extrapolate(v1: np.ndarray, v0: np.ndarray, t: float, t1: float, t0: float) 
     return v1 + (t - t1) / (t1 - t0) * (v1 - v0) if t1 > t0 else v1.copy()
 
 
-def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS) -> list[dict]:
-    """Time ``methods`` on ``snapshots`` consecutive resistance matrices of one run."""
+def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS, repeat: int = 3) -> list[dict]:
+    """Time ``methods`` on ``snapshots`` consecutive resistance matrices of one run, each solve
+    ``repeat`` times (the machine is shared: the fastest repeat is the solve's cost, the first one
+    carries what a solver does once per pair list)."""
     scene = load_scene("steady-shear", [f"system.n={n}", f"system.phi={phi}"])
     eng = build_engine(scene)
     for _ in range(199):  # leave the isotropic start and compile
@@ -60,7 +65,7 @@ def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS) -> 
     t_last = eng.time
     eng.step()
     ldl, dilu, natural = ReusedLDL(), PcgDilu(), PcgDilu(order=False)
-    rec = {k: {"t": [], "it": [], "res": []} for k in methods}
+    rec = {k: {"t": [], "first": [], "it": [], "res": []} for k in methods}
     hist = [(t_last, eng.vel.reshape(-1).copy())]  # (step start time, velocities solved there)
     for _ in range(snapshots):
         t_now = eng.time
@@ -70,28 +75,33 @@ def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS) -> 
         guess = {"warm": v1, "cold": np.zeros_like(v1)}
         if len(hist) > 1:
             guess["extrap"] = extrapolate(v1, hist[-2][1], t_now, t1, hist[-2][0])
-        for name in methods:
+        k = len(rec[methods[0]]["t"]) % len(methods)
+        for name in methods[k:] + methods[:k]:  # a rotating order: no method always runs first
             kind, _, start = name.partition(" ")
             if start == "extrap" and "extrap" not in guess:
                 continue
-            t0 = time.perf_counter()
-            if kind.startswith("cg"):
-                x = guess[start].copy()
-                if kind == "cg-jacobi":
-                    it, _ = pcg_jacobi(f, x, tol, 20000)
+            times = []
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                if kind.startswith("cg"):
+                    x = guess[start].copy()
+                    if kind == "cg-jacobi":
+                        it, _ = pcg_jacobi(f, x, tol, 20000)
+                    else:
+                        it, _ = (dilu if kind == "cg" else natural).solve(f, x, tol, 20000)
+                    it = abs(it)
+                elif kind == "ldl":
+                    x, it = ldl.solve(f), 1
                 else:
-                    it, _ = (dilu if kind == "cg" else natural).solve(f, x, tol, 20000)
-                it = abs(it)
-            elif kind == "ldl":
-                x, it = ldl.solve(f), 1
-            else:
-                x, it = direct_solve(f), 1
-            rec[name]["t"].append(time.perf_counter() - t0)
+                    x, it = direct_solve(f), 1
+                times.append(time.perf_counter() - t0)
+            rec[name]["t"].append(min(times))
+            rec[name]["first"].append(times[0])
             rec[name]["it"].append(it)
             rec[name]["res"].append(_residual(f, x))
         hist = [hist[-1], (t_now, eng.vel.reshape(-1).copy())]
     rows = [{"n": n, "method": k, "median_ms": 1e3 * statistics.median(v["t"]),
-             "mean_ms": 1e3 * statistics.fmean(v["t"]), "iterations": statistics.median(v["it"]),
+             "mean_ms": 1e3 * statistics.fmean(v["first"]), "iterations": statistics.median(v["it"]),
              "residual": max(v["res"])} for k, v in rec.items() if v["t"]]
     ref = next(r["median_ms"] for r in rows if r["method"] == REFERENCE)
     for r in rows:
@@ -105,13 +115,14 @@ def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS) -> 
 def run(args: argparse.Namespace) -> int:
     sizes = [int(s) for s in str(args.n).split(",")]
     load = os.getloadavg()[0]
-    print(f"velocity solve, steady shear phi={args.phi}, tol={args.tol}, {args.snapshots} matrices per N; "
+    print(f"velocity solve, steady shear phi={args.phi}, tol={args.tol}, {args.snapshots} matrices per N, "
+          f"fastest of {args.repeat} solves each; "
           f"{os.cpu_count()} cores, load average {load:.1f} at start")
-    print(f"{'N':>6} {'method':>17} {'median ms':>10} {'mean ms':>9} {'iters':>6} {'max resid':>10} "
+    print(f"{'N':>6} {'method':>17} {'median ms':>10} {'mean 1st':>9} {'iters':>6} {'max resid':>10} "
           f"{'x ' + REFERENCE:>16}")
     for n in sizes:
         methods = [m for m in METHODS if n <= args.direct_max_n or m not in DIRECT]
-        for r in measure(n, args.phi, args.snapshots, args.tol, methods):
+        for r in measure(n, args.phi, args.snapshots, args.tol, methods, args.repeat):
             if r["method"] == "(info)":
                 print(f"{r['n']:>6} {r['dof']} unknowns, {r['pairs']} pairs listed, {r['coupled']} coupled; "
                       f"orderings {r['orderings']}, ldl analyses {r['analyses']}, D-ILU fallbacks {r['fallbacks']}"
@@ -130,6 +141,7 @@ def register(subparsers) -> None:
     p.add_argument("--phi", type=float, default=0.55)
     p.add_argument("--snapshots", type=int, default=10)
     p.add_argument("--tol", type=float, default=1e-6)
+    p.add_argument("--repeat", type=int, default=3, help="solves of each matrix per method (fastest kept)")
     p.add_argument("--direct-max-n", type=int, default=1000,
                    help="skip the direct solves above this N (their fill makes them seconds to minutes)")
     p.set_defaults(func=run)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from sim_server.kernels.blocks import block_matvec, to_dense_np
-from sim_server.kernels.dilu import (backward_sweep, csr_matvec, dilu_dense_np, dilu_factor, forward_sweep,
-                                     pair_csr, pcg_dilu)
+from sim_server.kernels.dilu import (csr_matvec, dilu_dense_np, dilu_factor, pair_csr, pcg_dilu, unit_backward,
+                                     unit_forward, unit_scaled)
 from sim_server.kernels.solve import SOLVERS, PcgDilu, ReusedLDL, direct_solve
 from sim_server.simulation import build_engine, simulate
 
@@ -58,10 +58,19 @@ def test_dilu_factor_and_sweeps_match_the_numpy_twin(small_frame):
     for i in range(n):  # D-ILU keeps A's diagonal blocks
         blk = np.s_[i * d:(i + 1) * d]
         assert np.abs(m[blk, blk] - a[blk, blk]).max() <= 1e-10 * scale
+    # unit-pivot form: D_i = C_i C_i^T, M^-1 = S^-T Phat^-T Phat^-1 S^-1
+    chol, cinv, khat = (np.empty_like(f.diag) for _ in range(3))
+    lhat = np.empty_like(csr[2])
+    unit_scaled(f.diag, piv, *csr, chol, cinv, lhat, khat)
+    assert np.abs(np.einsum("nab,ncb->nac", chol, chol) - piv).max() <= 1e-12 * scale
+    assert np.abs(np.einsum("nab,nbc->nac", cinv, chol) - np.eye(d)).max() <= 1e-10
+    s_inv_diag = np.einsum("nab,nbc,ndc->nad", cinv, f.diag, cinv)
+    assert np.abs(khat - (2.0 * np.eye(d) - s_inv_diag)).max() <= 1e-10
     r = np.random.default_rng(3).normal(size=n * d)
     y, z = np.empty_like(r), np.empty_like(r)
-    forward_sweep(pinv, *csr, r, y)
-    backward_sweep(pinv, *csr, np.einsum("nab,nb->na", piv, y.reshape(n, d)).ravel(), z)
+    unit_forward(csr[0], csr[1], lhat, np.einsum("nab,nb->na", cinv, r.reshape(n, d)).ravel(), y)
+    unit_backward(csr[0], csr[1], lhat, y, z)
+    z = np.einsum("nba,nb->na", cinv, z.reshape(n, d)).ravel()
     ref = np.linalg.solve(m, r)
     assert np.abs(z - ref).max() <= 1e-8 * np.abs(ref).max()
     csr_matvec(f.diag, *csr, r, y)
@@ -75,7 +84,7 @@ def test_pcg_dilu_solves_the_dense_system(small_frame):
     piv, pinv = np.empty_like(f.diag), np.empty_like(f.diag)
     dilu_factor(f.diag, *csr, piv, pinv)
     x = np.zeros(f.rhs.size)
-    it, res = pcg_dilu(f.diag, *csr, piv, pinv, f.rhs, x, 1e-10, 2000)
+    it, res = pcg_dilu(f.diag, *csr, piv, f.rhs, x, 1e-10, 2000)
     assert it > 0 and res <= 1e-10
     assert _residual(f, x) <= 1e-10
     exact = np.linalg.solve(to_dense_np(f.diag, f.off[act], f.pi[act], f.pj[act]), f.rhs)

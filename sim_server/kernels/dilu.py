@@ -12,10 +12,12 @@ The pivots ``D_i`` stay symmetric positive definite for block diagonally dominan
 drag plus lubrication / springs, whose pair blocks subtract what they add to the diagonal); if one
 is not, :func:`dilu_factor` says so and the caller falls back to block Jacobi.
 
-Because ``P`` keeps ``A``'s off-diagonal blocks, the PCG runs with Eisenstat's trick: CG on
-``A' = P^-1 A P^-T`` (preconditioned by ``D``), where ``A' v = P^-T v + P^-1 (v - K P^-T v)`` with
-``K = 2 D - D_A``: one forward and one backward sweep per iteration, about the cost of one mat-vec,
-instead of a mat-vec plus two sweeps.
+Because ``P`` keeps ``A``'s off-diagonal blocks, the PCG runs with Eisenstat's trick, on the
+system scaled to unit pivots (``D_i = C_i C_i^T``, ``S = blockdiag(C)``, ``Phat = I + Lhat`` with
+``Lhat = S^-1 L S^-T``): plain CG on ``A' = Phat^-1 S^-1 A S^-T Phat^-T``, where
+``A' v = t + Phat^-1 (v - Khat t)``, ``t = Phat^-T v``, ``Khat = 2 I - S^-1 D_A S^-T``. An
+iteration is one forward and one backward sweep over the pairs plus one block-diagonal product —
+about the cost of one mat-vec — instead of a mat-vec plus two sweeps.
 
 Storage: the pairs are regrouped by row (:func:`pair_csr`): row ``i``'s lower blocks ``A_ik``
 (``k < i``) in ``lo_blk[lo_ptr[i]:lo_ptr[i+1]]`` with columns ``lo_col``; the upper blocks are
@@ -117,55 +119,6 @@ def dilu_factor(diag, lo_ptr, lo_col, lo_blk, piv, pinv):
 
 
 @njit(cache=True)
-def forward_sweep(pinv, lo_ptr, lo_col, lo_blk, r, y):
-    """Solve ``(D + L) y = r`` (rows ascending)."""
-    n, d = pinv.shape[0], pinv.shape[1]
-    w = np.empty(d)
-    for i in range(n):
-        for a in range(d):
-            w[a] = r[i * d + a]
-        for q in range(lo_ptr[i], lo_ptr[i + 1]):
-            blk = lo_blk[q]
-            k = lo_col[q] * d
-            for a in range(d):
-                acc = 0.0
-                for b in range(d):
-                    acc += blk[a, b] * y[k + b]
-                w[a] -= acc
-        di = pinv[i]
-        for a in range(d):
-            acc = 0.0
-            for b in range(d):
-                acc += di[a, b] * w[b]
-            y[i * d + a] = acc
-
-
-@njit(cache=True)
-def backward_sweep(pinv, lo_ptr, lo_col, lo_blk, r, y):
-    """Solve ``(D + L^T) y = r`` (rows descending; ``L^T`` applied column by column)."""
-    n, d = pinv.shape[0], pinv.shape[1]
-    w = np.empty(d)
-    y[:] = r
-    for i in range(n - 1, -1, -1):
-        di = pinv[i]
-        for a in range(d):
-            acc = 0.0
-            for b in range(d):
-                acc += di[a, b] * y[i * d + b]
-            w[a] = acc
-        for a in range(d):
-            y[i * d + a] = w[a]
-        for q in range(lo_ptr[i], lo_ptr[i + 1]):
-            blk = lo_blk[q]  # A_ik; y_k -= A_ki y_i = A_ik^T y_i
-            k = lo_col[q] * d
-            for b in range(d):
-                acc = 0.0
-                for a in range(d):
-                    acc += blk[a, b] * w[a]
-                y[k + b] -= acc
-
-
-@njit(cache=True)
 def csr_matvec(diag, lo_ptr, lo_col, lo_blk, x, y):
     """``y = A x`` from the row-grouped lower blocks (a fixed summation order)."""
     n, d = diag.shape[0], diag.shape[1]
@@ -191,30 +144,6 @@ def csr_matvec(diag, lo_ptr, lo_col, lo_blk, x, y):
 
 
 @njit(cache=True)
-def lower_mul(piv, lo_ptr, lo_col, lo_blk, v, out):
-    """``out = P v = (D + L) v``."""
-    n, d = piv.shape[0], piv.shape[1]
-    w = np.empty(d)
-    for i in range(n):
-        di = piv[i]
-        for a in range(d):
-            acc = 0.0
-            for b in range(d):
-                acc += di[a, b] * v[i * d + b]
-            w[a] = acc
-        for q in range(lo_ptr[i], lo_ptr[i + 1]):
-            blk = lo_blk[q]
-            k = lo_col[q] * d
-            for a in range(d):
-                acc = 0.0
-                for b in range(d):
-                    acc += blk[a, b] * v[k + b]
-                w[a] += acc
-        for a in range(d):
-            out[i * d + a] = w[a]
-
-
-@njit(cache=True)
 def _dot(a, b):
     acc = 0.0
     for k in range(a.shape[0]):
@@ -234,31 +163,156 @@ def _block_mul(blocks, x, y):
 
 
 @njit(cache=True)
-def _eisenstat(piv, pinv, kdiag, lo_ptr, lo_col, lo_blk, v, t, u, out):
-    """``out = A' v = t + P^-1 (v - K t)`` with ``t = P^-T v``; ``u`` is scratch."""
-    backward_sweep(pinv, lo_ptr, lo_col, lo_blk, v, t)
-    _block_mul(kdiag, t, u)
-    for k in range(v.shape[0]):
-        u[k] = v[k] - u[k]
-    forward_sweep(pinv, lo_ptr, lo_col, lo_blk, u, out)
-    for k in range(v.shape[0]):
-        out[k] += t[k]
+def unit_scaled(diag, piv, lo_ptr, lo_col, lo_blk, chol, cinv, lhat, khat):
+    """The system scaled to unit pivots: with ``D_i = C_i C_i^T`` (``chol``; ``cinv = C^-1``),
+    ``lhat[q] = C_i^-1 A_ik C_k^-T`` and ``khat[i] = 2 I - C_i^-1 A_ii C_i^-T``. The D-ILU of
+    ``S^-1 A S^-T`` (``S = blockdiag(C)``) then has unit pivots and lower part ``lhat``."""
+    n, d = diag.shape[0], diag.shape[1]
+    t = np.empty((d, d))
+    for i in range(n):
+        s = piv[i]
+        lch = chol[i]
+        lch[:, :] = 0.0
+        for a in range(d):
+            acc = s[a, a]
+            for c in range(a):
+                acc -= lch[a, c] * lch[a, c]
+            lch[a, a] = np.sqrt(acc)
+            for b in range(a + 1, d):
+                acc2 = s[b, a]
+                for c in range(a):
+                    acc2 -= lch[b, c] * lch[a, c]
+                lch[b, a] = acc2 / lch[a, a]
+        li = cinv[i]
+        li[:, :] = 0.0
+        for a in range(d):
+            li[a, a] = 1.0 / lch[a, a]
+            for b in range(a + 1, d):
+                acc = 0.0
+                for c in range(a, b):
+                    acc -= lch[b, c] * li[c, a]
+                li[b, a] = acc / lch[b, b]
+    for i in range(n):
+        li = cinv[i]
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            blk = lo_blk[q]
+            lk = cinv[lo_col[q]]
+            for a in range(d):  # t = C_i^-1 A_ik (C_i^-1 lower triangular)
+                for b in range(d):
+                    acc = 0.0
+                    for c in range(a + 1):
+                        acc += li[a, c] * blk[c, b]
+                    t[a, b] = acc
+            for a in range(d):  # lhat = t C_k^-T
+                for b in range(d):
+                    acc = 0.0
+                    for c in range(b + 1):
+                        acc += t[a, c] * lk[b, c]
+                    lhat[q, a, b] = acc
+        di = diag[i]
+        for a in range(d):
+            for b in range(d):
+                acc = 0.0
+                for c in range(a + 1):
+                    acc += li[a, c] * di[c, b]
+                t[a, b] = acc
+        for a in range(d):
+            for b in range(d):
+                acc = 0.0
+                for c in range(b + 1):
+                    acc += t[a, c] * li[b, c]
+                khat[i, a, b] = (2.0 if a == b else 0.0) - acc
 
 
 @njit(cache=True)
-def pcg_dilu(diag, lo_ptr, lo_col, lo_blk, piv, pinv, b, x, tol, max_iter):
-    """Solve ``A x = b`` in place from the initial guess ``x``, preconditioned by ``M`` (pivots from
-    :func:`dilu_factor`), by CG on ``A' y = P^-1 b``, ``x = P^-T y`` (module docstring).
+def unit_forward(lo_ptr, lo_col, lhat, r, y):
+    """Solve ``(I + Lhat) y = r`` (rows ascending)."""
+    n, d = lo_ptr.shape[0] - 1, lhat.shape[1]
+    w = np.empty(d)
+    for i in range(n):
+        for a in range(d):
+            w[a] = r[i * d + a]
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            blk = lhat[q]
+            k = lo_col[q] * d
+            for a in range(d):
+                acc = 0.0
+                for b in range(d):
+                    acc += blk[a, b] * y[k + b]
+                w[a] -= acc
+        for a in range(d):
+            y[i * d + a] = w[a]
 
-    Stops when the true residual ``|b - A x| <= tol |b|`` (tracked as ``|P r'|`` from CG's own
-    residual ``r'``, and recomputed from ``x`` at the end; CG restarts if rounding left it short).
-    Returns ``(iterations, relative residual)``, a negative count meaning no convergence within
-    ``max_iter``."""
+
+@njit(cache=True)
+def unit_backward(lo_ptr, lo_col, lhat, r, y):
+    """Solve ``(I + Lhat^T) y = r`` (rows descending, ``Lhat^T`` column by column)."""
+    n, d = lo_ptr.shape[0] - 1, lhat.shape[1]
+    y[:] = r
+    for i in range(n - 1, -1, -1):
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            blk = lhat[q]
+            k = lo_col[q] * d
+            for b in range(d):
+                acc = 0.0
+                for a in range(d):
+                    acc += blk[a, b] * y[i * d + a]
+                y[k + b] -= acc
+
+
+@njit(cache=True)
+def _unit_lower_mul(lo_ptr, lo_col, lhat, v, out):
+    """``out = (I + Lhat) v``."""
+    n, d = lo_ptr.shape[0] - 1, lhat.shape[1]
+    for i in range(n):
+        for a in range(d):
+            acc = v[i * d + a]
+            for q in range(lo_ptr[i], lo_ptr[i + 1]):
+                k = lo_col[q] * d
+                for b in range(d):
+                    acc += lhat[q, a, b] * v[k + b]
+            out[i * d + a] = acc
+
+
+@njit(cache=True)
+def _lower_tri_mul(blocks, x, y, transpose):
+    """``y_i = T_i x_i`` (or ``T_i^T x_i``) for lower triangular blocks ``T_i``."""
+    n, d = blocks.shape[0], blocks.shape[1]
+    for i in range(n):
+        for a in range(d):
+            acc = 0.0
+            if transpose:
+                for b in range(a, d):
+                    acc += blocks[i, b, a] * x[i * d + b]
+            else:
+                for b in range(a + 1):
+                    acc += blocks[i, a, b] * x[i * d + b]
+            y[i * d + a] = acc
+
+
+@njit(cache=True)
+def pcg_dilu(diag, lo_ptr, lo_col, lo_blk, piv, b, x, tol, max_iter):
+    """Solve ``A x = b`` in place from the initial guess ``x``, preconditioned by ``M`` (pivots
+    ``piv`` from :func:`dilu_factor`), by CG with Eisenstat's trick on the unit-pivot system of
+    :func:`unit_scaled` (module docstring): for the correction of the residual ``r``, CG on
+    ``A' y = Phat^-1 S^-1 r`` with ``A' v = t + Phat^-1 (v - Khat t)``, ``t = Phat^-T v``, and
+    ``dx = S^-T Phat^-T y``.
+
+    Stops when the true residual ``|b - A x| <= tol |b|``: it equals ``|S Phat r'|`` for CG's own
+    residual ``r'``, computed (a half mat-vec) once ``|r'|`` is as small as twice (then once) the
+    ratio of the two norms last seen predicts the target needs, and recomputed from ``x`` at the
+    end (CG restarts if rounding left it short). Returns ``(iterations, relative residual)``, a
+    negative count meaning no convergence within ``max_iter``."""
     size = b.shape[0]
-    kdiag = 2.0 * piv - diag
+    n, d = diag.shape[0], diag.shape[1]
+    m = lo_blk.shape[0]
+    chol = np.empty((n, d, d))
+    cinv = np.empty((n, d, d))
+    lhat = np.empty((m, d, d))
+    khat = np.empty((n, d, d))
+    unit_scaled(diag, piv, lo_ptr, lo_col, lo_blk, chol, cinv, lhat, khat)
     r = np.empty(size)
     rp = np.empty(size)
-    z = np.empty(size)
     p = np.empty(size)
     q = np.empty(size)
     t = np.empty(size)
@@ -269,7 +323,6 @@ def pcg_dilu(diag, lo_ptr, lo_col, lo_blk, piv, pinv, b, x, tol, max_iter):
         x[:] = 0.0
         return 0, 0.0
     target = tol * bnorm
-    # y from x: x = P^-T y  <=>  y = P^T x = (D + L^T) x
     it = 0
     while True:
         csr_matvec(diag, lo_ptr, lo_col, lo_blk, x, q)
@@ -278,40 +331,42 @@ def pcg_dilu(diag, lo_ptr, lo_col, lo_blk, piv, pinv, b, x, tol, max_iter):
         rnorm = np.sqrt(_dot(r, r))
         if rnorm <= target or it >= max_iter:
             break
-        # the transformed problem for the correction: A' dy = P^-1 r, x += P^-T dy
-        forward_sweep(pinv, lo_ptr, lo_col, lo_blk, r, rp)
-        rpnorm = np.sqrt(_dot(rp, rp))
-        # |b - A (x + P^-T y)| = |P rp|: checked (a half mat-vec) once CG's own residual is as small
-        # as twice (then once) the ratio of the two norms last seen predicts the target needs
-        guard = 2.0 * target * rpnorm / rnorm
+        _lower_tri_mul(cinv, r, u, False)
+        unit_forward(lo_ptr, lo_col, lhat, u, rp)
+        rr = _dot(rp, rp)
+        guard = 2.0 * target * np.sqrt(rr) / rnorm
         y[:] = 0.0
-        _block_mul(piv, rp, z)
-        p[:] = z
-        rz = _dot(rp, z)
+        p[:] = rp
         while it < max_iter:
             it += 1
-            _eisenstat(piv, pinv, kdiag, lo_ptr, lo_col, lo_blk, p, t, u, q)
-            alpha = rz / _dot(p, q)
-            rr = 0.0
+            unit_backward(lo_ptr, lo_col, lhat, p, t)
+            _block_mul(khat, t, u)
+            for k in range(size):
+                u[k] = p[k] - u[k]
+            unit_forward(lo_ptr, lo_col, lhat, u, q)
+            for k in range(size):
+                q[k] += t[k]
+            alpha = rr / _dot(p, q)
+            rr_new = 0.0
             for k in range(size):
                 y[k] += alpha * p[k]
                 rp[k] -= alpha * q[k]
-                rr += rp[k] * rp[k]
-            if np.sqrt(rr) <= guard:
-                lower_mul(piv, lo_ptr, lo_col, lo_blk, rp, u)
-                true = np.sqrt(_dot(u, u))
+                rr_new += rp[k] * rp[k]
+            if np.sqrt(rr_new) <= guard:
+                _unit_lower_mul(lo_ptr, lo_col, lhat, rp, u)
+                _lower_tri_mul(chol, u, t, False)
+                true = np.sqrt(_dot(t, t))
                 if true <= target:
                     break
-                guard = np.sqrt(rr) * target / true
-            _block_mul(piv, rp, z)
-            rz_new = _dot(rp, z)
-            beta = rz_new / rz
-            rz = rz_new
+                guard = np.sqrt(rr_new) * target / true
+            beta = rr_new / rr
+            rr = rr_new
             for k in range(size):
-                p[k] = z[k] + beta * p[k]
-        backward_sweep(pinv, lo_ptr, lo_col, lo_blk, y, t)
+                p[k] = rp[k] + beta * p[k]
+        unit_backward(lo_ptr, lo_col, lhat, y, t)
+        _lower_tri_mul(cinv, t, u, True)
         for k in range(size):
-            x[k] += t[k]
+            x[k] += u[k]
     if rnorm <= target:
         return it, rnorm / bnorm
     return -max(it, 1), rnorm / bnorm

@@ -84,7 +84,7 @@ class PcgDilu:
             self.fallbacks += 1
             return pcg_jacobi(f, x, tol, max_iter)
         xp = x.reshape(n, d)[perm].ravel()
-        it, res = pcg_dilu(diag, *csr, piv, pinv, f.rhs.reshape(n, d)[perm].ravel(), xp, tol, max_iter)
+        it, res = pcg_dilu(diag, *csr, piv, f.rhs.reshape(n, d)[perm].ravel(), xp, tol, max_iter)
         x.reshape(n, d)[perm] = xp.reshape(n, d)
         return it, res
 

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from sim_server.kernels.blocks import block_matvec, to_dense_np
-from sim_server.kernels.dilu import (csr_matvec, dilu_dense_np, dilu_factor, pair_csr, pcg_dilu, unit_backward,
-                                     unit_forward, unit_scaled)
+from sim_server.kernels.dilu import dilu_dense_np, dilu_factor, pair_rows, pcg_dilu, unit_backward, unit_forward
 from sim_server.kernels.solve import SOLVERS, PcgDilu, ReusedLDL, direct_solve
 from sim_server.simulation import build_engine, simulate
 
@@ -42,49 +41,54 @@ def small_frame():
     return f, act
 
 
-def test_dilu_factor_and_sweeps_match_the_numpy_twin(small_frame):
-    f, act = small_frame
+def _factor(f, act):
     n = f.diag.shape[0]
     off, pi, pj = f.off[act], f.pi[act], f.pj[act]
-    csr = pair_csr(off, pi, pj, n)
-    piv, pinv = np.empty_like(f.diag), np.empty_like(f.diag)
-    assert dilu_factor(f.diag, *csr, piv, pinv) == -1
+    rows = pair_rows(pi, pj, n)
+    chol, cinv, khat = (np.empty_like(f.diag) for _ in range(3))
+    lhat = np.empty_like(off)
+    bad = dilu_factor(f.diag, off, pi, pj, *rows, chol, cinv, lhat, khat)
+    return bad, rows, chol, cinv, lhat, khat
+
+
+def test_dilu_factor_and_sweeps_match_the_numpy_twin(small_frame):
+    f, act = small_frame
+    n, d = f.diag.shape[0], f.dof
+    off, pi, pj = f.off[act], f.pi[act], f.pj[act]
+    bad, rows, chol, cinv, lhat, khat = _factor(f, act)
+    assert bad == -1
     piv_np, m = dilu_dense_np(f.diag, off, pi, pj)
     scale = np.abs(f.diag).max()
-    assert np.abs(piv - piv_np).max() <= 1e-12 * scale
-    assert np.abs(np.einsum("nab,nbc->nac", piv, pinv) - np.eye(f.dof)).max() <= 1e-9
+    assert np.abs(np.einsum("nab,ncb->nac", chol, chol) - piv_np).max() <= 1e-12 * scale
+    assert np.abs(np.einsum("nab,nbc->nac", cinv, chol) - np.eye(d)).max() <= 1e-10
+    assert np.abs(khat - (2.0 * np.eye(d) - np.einsum("nab,nbc,ndc->nad", cinv, f.diag, cinv))).max() <= 1e-10
     a = to_dense_np(f.diag, off, pi, pj)
-    d = f.dof
     for i in range(n):  # D-ILU keeps A's diagonal blocks
         blk = np.s_[i * d:(i + 1) * d]
         assert np.abs(m[blk, blk] - a[blk, blk]).max() <= 1e-10 * scale
-    # unit-pivot form: D_i = C_i C_i^T, M^-1 = S^-T Phat^-T Phat^-1 S^-1
-    chol, cinv, khat = (np.empty_like(f.diag) for _ in range(3))
-    lhat = np.empty_like(csr[2])
-    unit_scaled(f.diag, piv, *csr, chol, cinv, lhat, khat)
-    assert np.abs(np.einsum("nab,ncb->nac", chol, chol) - piv).max() <= 1e-12 * scale
-    assert np.abs(np.einsum("nab,nbc->nac", cinv, chol) - np.eye(d)).max() <= 1e-10
-    s_inv_diag = np.einsum("nab,nbc,ndc->nad", cinv, f.diag, cinv)
-    assert np.abs(khat - (2.0 * np.eye(d) - s_inv_diag)).max() <= 1e-10
+    # lhat[q] = C_i^-1 A_ik C_k^-T
+    lo_ptr, lo_col, lo_pair = rows
+    for i in range(n):
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            k = lo_col[q]
+            a_ik = a[i * d:(i + 1) * d, k * d:(k + 1) * d]
+            assert np.abs(lhat[q] - cinv[i] @ a_ik @ cinv[k].T).max() <= 1e-10 * np.abs(lhat[q]).max()
+    # the preconditioner itself: M^-1 = S^-T Phat^-T Phat^-1 S^-1
     r = np.random.default_rng(3).normal(size=n * d)
     y, z = np.empty_like(r), np.empty_like(r)
-    unit_forward(csr[0], csr[1], lhat, np.einsum("nab,nb->na", cinv, r.reshape(n, d)).ravel(), y)
-    unit_backward(csr[0], csr[1], lhat, y, z)
+    unit_forward(lo_ptr, lo_col, lhat, np.einsum("nab,nb->na", cinv, r.reshape(n, d)).ravel(), y)
+    unit_backward(lo_ptr, lo_col, lhat, y, z)
     z = np.einsum("nba,nb->na", cinv, z.reshape(n, d)).ravel()
     ref = np.linalg.solve(m, r)
     assert np.abs(z - ref).max() <= 1e-8 * np.abs(ref).max()
-    csr_matvec(f.diag, *csr, r, y)
-    assert np.abs(y - a @ r).max() <= 1e-12 * np.abs(a @ r).max()
 
 
 def test_pcg_dilu_solves_the_dense_system(small_frame):
     f, act = small_frame
-    n = f.diag.shape[0]
-    csr = pair_csr(f.off[act], f.pi[act], f.pj[act], n)
-    piv, pinv = np.empty_like(f.diag), np.empty_like(f.diag)
-    dilu_factor(f.diag, *csr, piv, pinv)
+    _, rows, chol, cinv, lhat, khat = _factor(f, act)
     x = np.zeros(f.rhs.size)
-    it, res = pcg_dilu(f.diag, *csr, piv, f.rhs, x, 1e-10, 2000)
+    it, res = pcg_dilu(f.diag, f.off[act], f.pi[act], f.pj[act], rows[0], rows[1], chol, cinv, lhat, khat,
+                       f.rhs, x, 1e-10, 2000)
     assert it > 0 and res <= 1e-10
     assert _residual(f, x) <= 1e-10
     exact = np.linalg.solve(to_dense_np(f.diag, f.off[act], f.pi[act], f.pj[act]), f.rhs)
@@ -98,8 +102,7 @@ def test_broken_pivot_is_reported_and_falls_back_to_block_jacobi():
     f = SimpleNamespace(diag=np.ones((3, 1, 1)), off=np.full((3, 1, 1), a), pi=np.array([0, 0, 1]),
                         pj=np.array([1, 2, 2]), coupled=np.ones(3, np.int8), rhs=np.array([1.0, -2.0, 0.5]))
     assert np.linalg.eigvalsh(to_dense_np(f.diag, f.off, f.pi, f.pj)).min() > 0
-    csr = pair_csr(f.off, f.pi, f.pj, 3)
-    assert dilu_factor(f.diag, *csr, np.empty((3, 1, 1)), np.empty((3, 1, 1))) == 2
+    assert _factor(f, np.arange(3))[0] == 2
     solver = PcgDilu()
     x = np.zeros(3)
     it, res = solver.solve(f, x, 1e-12, 100)

@@ -19,21 +19,24 @@ system scaled to unit pivots (``D_i = C_i C_i^T``, ``S = blockdiag(C)``, ``Phat 
 iteration is one forward and one backward sweep over the pairs plus one block-diagonal product —
 about the cost of one mat-vec — instead of a mat-vec plus two sweeps.
 
-Storage: the pairs are regrouped by row (:func:`pair_csr`): row ``i``'s lower blocks ``A_ik``
-(``k < i``) in ``lo_blk[lo_ptr[i]:lo_ptr[i+1]]`` with columns ``lo_col``; the upper blocks are
-their transposes, used column-wise (so each block is stored once). Pair orientation is free: the
-``(pi[p], pj[p])`` block is ``off[p]``, the other one its transpose.
+Storage: the pairs are grouped by row (:func:`pair_rows`): row ``i``'s pairs with a lower
+particle ``k < i`` are ``q = lo_ptr[i] .. lo_ptr[i+1]-1`` (``lo_col[q] = k``), and ``lhat[q]``
+holds the scaled block ``Lhat_ik``; the upper blocks are their transposes, used column-wise (so
+each block is stored once). Pair orientation is free: the ``(pi[p], pj[p])`` block is ``off[p]``,
+the other one its transpose.
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
+from .blocks import block_matvec
+
 @njit(cache=True)
-def pair_csr(off, pi, pj, n):
-    """Regroup the pair blocks by row (module docstring); returns ``lo_ptr, lo_col, lo_blk``, the
-    pairs of a row in ascending pair order."""
-    m, d = off.shape[0], off.shape[1]
+def pair_rows(pi, pj, n):
+    """Group the pairs by row (module docstring); returns ``lo_ptr, lo_col, lo_pair``: row ``i``'s
+    pairs ``lo_pair[lo_ptr[i]:lo_ptr[i+1]]`` (ascending) with their lower particle ``lo_col``."""
+    m = pi.shape[0]
     lo_ptr = np.zeros(n + 1, np.int64)
     for p in range(m):
         lo_ptr[max(pi[p], pj[p]) + 1] += 1
@@ -41,106 +44,110 @@ def pair_csr(off, pi, pj, n):
         lo_ptr[i + 1] += lo_ptr[i]
     fill = lo_ptr[:-1].copy()
     lo_col = np.empty(m, np.int64)
-    lo_blk = np.empty((m, d, d))
+    lo_pair = np.empty(m, np.int64)
     for p in range(m):
-        i, j = pi[p], pj[p]
-        hi = max(i, j)
+        hi = max(pi[p], pj[p])
         q = fill[hi]
         fill[hi] += 1
-        lo_col[q] = min(i, j)
-        blk = off[p]
-        if i > j:  # off[p] = A_ij = A_hi,lo
-            lo_blk[q] = blk
-        else:  # off[p] = A_lo,hi
-            for a in range(d):
-                for b in range(d):
-                    lo_blk[q, b, a] = blk[a, b]
-    return lo_ptr, lo_col, lo_blk
+        lo_col[q] = min(pi[p], pj[p])
+        lo_pair[q] = p
+    return lo_ptr, lo_col, lo_pair
 
 
 @njit(cache=True)
-def dilu_factor(diag, lo_ptr, lo_col, lo_blk, piv, pinv):
-    """Fill the pivots ``piv[i] = D_i`` and ``pinv[i] = D_i^-1`` (module docstring). Returns the
-    first row whose pivot is not positive definite (Cholesky breakdown), or -1 if none."""
+def _chol_inv(s, lch, linv):
+    """``s = lch lch^T`` and ``linv = lch^-1`` (lower triangular, d x d); False if ``s`` is not
+    positive definite."""
+    d = s.shape[0]
+    lch[:, :] = 0.0
+    linv[:, :] = 0.0
+    for a in range(d):
+        acc = s[a, a]
+        for c in range(a):
+            acc -= lch[a, c] * lch[a, c]
+        if not acc > 0.0:
+            return False
+        lch[a, a] = np.sqrt(acc)
+        for b in range(a + 1, d):
+            acc2 = s[b, a]
+            for c in range(a):
+                acc2 -= lch[b, c] * lch[a, c]
+            lch[b, a] = acc2 / lch[a, a]
+    for a in range(d):
+        linv[a, a] = 1.0 / lch[a, a]
+        for b in range(a + 1, d):
+            acc = 0.0
+            for c in range(a, b):
+                acc -= lch[b, c] * linv[c, a]
+            linv[b, a] = acc / lch[b, b]
+    return True
+
+
+@njit(cache=True)
+def dilu_factor(diag, off, pi, pj, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat):
+    """The D-ILU(0) of ``A`` in unit-pivot form (module docstring): ``chol[i] = C_i`` with
+    ``C_i C_i^T = D_i``, ``cinv[i] = C_i^-1``, ``lhat[q] = C_i^-1 A_ik C_k^-T`` for row ``i``'s
+    pair ``q`` and ``khat[i] = 2 I - C_i^-1 A_ii C_i^-T``. With ``W = A_ik C_k^-T`` the pivot is
+    ``D_i = A_ii - sum W W^T``. Returns the first row whose pivot is not positive definite, or -1."""
     n, d = diag.shape[0], diag.shape[1]
     s = np.empty((d, d))
     t = np.empty((d, d))
-    lch = np.zeros((d, d))
-    linv = np.zeros((d, d))
     for i in range(n):
         s[:, :] = diag[i]
         for q in range(lo_ptr[i], lo_ptr[i + 1]):
-            blk = lo_blk[q]  # A_ik
-            dk = pinv[lo_col[q]]
-            for a in range(d):  # t = A_ik D_k^-1
-                for b in range(d):
-                    acc = 0.0
-                    for c in range(d):
-                        acc += blk[a, c] * dk[c, b]
-                    t[a, b] = acc
-            for a in range(d):  # s -= t A_ik^T, upper triangle
+            p = lo_pair[q]
+            blk = off[p]
+            lk = cinv[lo_col[q]]
+            w = lhat[q]  # W = A_ik C_k^-T, with A_ik = off[p] if pi[p] == i else off[p]^T
+            if pi[p] == i:
+                for a in range(d):
+                    for b in range(d):
+                        acc = 0.0
+                        for c in range(b + 1):
+                            acc += blk[a, c] * lk[b, c]
+                        w[a, b] = acc
+            else:
+                for a in range(d):
+                    for b in range(d):
+                        acc = 0.0
+                        for c in range(b + 1):
+                            acc += blk[c, a] * lk[b, c]
+                        w[a, b] = acc
+            for a in range(d):  # s -= W W^T, upper triangle
                 for b in range(a, d):
                     acc = 0.0
                     for c in range(d):
-                        acc += t[a, c] * blk[b, c]
+                        acc += w[a, c] * w[b, c]
                     s[a, b] -= acc
         for a in range(d):
             for b in range(a + 1, d):
                 s[b, a] = s[a, b]
-        piv[i] = s
-        # Cholesky s = lch lch^T (checks positive definiteness), then D^-1 = lch^-T lch^-1
-        for a in range(d):
-            acc = s[a, a]
-            for c in range(a):
-                acc -= lch[a, c] * lch[a, c]
-            if not acc > 0.0:
-                return i
-            lch[a, a] = np.sqrt(acc)
-            for b in range(a + 1, d):
-                acc2 = s[b, a]
-                for c in range(a):
-                    acc2 -= lch[b, c] * lch[a, c]
-                lch[b, a] = acc2 / lch[a, a]
-        for a in range(d):
-            linv[a, a] = 1.0 / lch[a, a]
-            for b in range(a + 1, d):
-                acc = 0.0
-                for c in range(a, b):
-                    acc -= lch[b, c] * linv[c, a]
-                linv[b, a] = acc / lch[b, b]
-        for a in range(d):
-            for b in range(a, d):
-                acc = 0.0
-                for c in range(b, d):
-                    acc += linv[c, a] * linv[c, b]
-                pinv[i, a, b] = acc
-                pinv[i, b, a] = acc
-    return -1
-
-
-@njit(cache=True)
-def csr_matvec(diag, lo_ptr, lo_col, lo_blk, x, y):
-    """``y = A x`` from the row-grouped lower blocks (a fixed summation order)."""
-    n, d = diag.shape[0], diag.shape[1]
-    for i in range(n):
+        li = cinv[i]
+        if not _chol_inv(s, chol[i], li):
+            return i
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):  # lhat = C_i^-1 W
+            w = lhat[q]
+            t[:, :] = w
+            for a in range(d):
+                for b in range(d):
+                    acc = 0.0
+                    for c in range(a + 1):
+                        acc += li[a, c] * t[c, b]
+                    w[a, b] = acc
         di = diag[i]
         for a in range(d):
-            acc = 0.0
             for b in range(d):
-                acc += di[a, b] * x[i * d + b]
-            y[i * d + a] = acc
-    for i in range(n):
-        for q in range(lo_ptr[i], lo_ptr[i + 1]):
-            blk = lo_blk[q]
-            k = lo_col[q] * d
-            for a in range(d):
                 acc = 0.0
-                acc_t = 0.0
-                for b in range(d):
-                    acc += blk[a, b] * x[k + b]
-                    acc_t += blk[b, a] * x[i * d + b]
-                y[i * d + a] += acc
-                y[k + a] += acc_t
+                for c in range(a + 1):
+                    acc += li[a, c] * di[c, b]
+                t[a, b] = acc
+        for a in range(d):
+            for b in range(d):
+                acc = 0.0
+                for c in range(b + 1):
+                    acc += t[a, c] * li[b, c]
+                khat[i, a, b] = (2.0 if a == b else 0.0) - acc
+    return -1
 
 
 @njit(cache=True)
@@ -160,68 +167,6 @@ def _block_mul(blocks, x, y):
             for b in range(d):
                 acc += blocks[i, a, b] * x[i * d + b]
             y[i * d + a] = acc
-
-
-@njit(cache=True)
-def unit_scaled(diag, piv, lo_ptr, lo_col, lo_blk, chol, cinv, lhat, khat):
-    """The system scaled to unit pivots: with ``D_i = C_i C_i^T`` (``chol``; ``cinv = C^-1``),
-    ``lhat[q] = C_i^-1 A_ik C_k^-T`` and ``khat[i] = 2 I - C_i^-1 A_ii C_i^-T``. The D-ILU of
-    ``S^-1 A S^-T`` (``S = blockdiag(C)``) then has unit pivots and lower part ``lhat``."""
-    n, d = diag.shape[0], diag.shape[1]
-    t = np.empty((d, d))
-    for i in range(n):
-        s = piv[i]
-        lch = chol[i]
-        lch[:, :] = 0.0
-        for a in range(d):
-            acc = s[a, a]
-            for c in range(a):
-                acc -= lch[a, c] * lch[a, c]
-            lch[a, a] = np.sqrt(acc)
-            for b in range(a + 1, d):
-                acc2 = s[b, a]
-                for c in range(a):
-                    acc2 -= lch[b, c] * lch[a, c]
-                lch[b, a] = acc2 / lch[a, a]
-        li = cinv[i]
-        li[:, :] = 0.0
-        for a in range(d):
-            li[a, a] = 1.0 / lch[a, a]
-            for b in range(a + 1, d):
-                acc = 0.0
-                for c in range(a, b):
-                    acc -= lch[b, c] * li[c, a]
-                li[b, a] = acc / lch[b, b]
-    for i in range(n):
-        li = cinv[i]
-        for q in range(lo_ptr[i], lo_ptr[i + 1]):
-            blk = lo_blk[q]
-            lk = cinv[lo_col[q]]
-            for a in range(d):  # t = C_i^-1 A_ik (C_i^-1 lower triangular)
-                for b in range(d):
-                    acc = 0.0
-                    for c in range(a + 1):
-                        acc += li[a, c] * blk[c, b]
-                    t[a, b] = acc
-            for a in range(d):  # lhat = t C_k^-T
-                for b in range(d):
-                    acc = 0.0
-                    for c in range(b + 1):
-                        acc += t[a, c] * lk[b, c]
-                    lhat[q, a, b] = acc
-        di = diag[i]
-        for a in range(d):
-            for b in range(d):
-                acc = 0.0
-                for c in range(a + 1):
-                    acc += li[a, c] * di[c, b]
-                t[a, b] = acc
-        for a in range(d):
-            for b in range(d):
-                acc = 0.0
-                for c in range(b + 1):
-                    acc += t[a, c] * li[b, c]
-                khat[i, a, b] = (2.0 if a == b else 0.0) - acc
 
 
 @njit(cache=True)
@@ -291,10 +236,9 @@ def _lower_tri_mul(blocks, x, y, transpose):
 
 
 @njit(cache=True)
-def pcg_dilu(diag, lo_ptr, lo_col, lo_blk, piv, b, x, tol, max_iter):
-    """Solve ``A x = b`` in place from the initial guess ``x``, preconditioned by ``M`` (pivots
-    ``piv`` from :func:`dilu_factor`), by CG with Eisenstat's trick on the unit-pivot system of
-    :func:`unit_scaled` (module docstring): for the correction of the residual ``r``, CG on
+def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, tol, max_iter):
+    """Solve ``A x = b`` in place from the initial guess ``x``, preconditioned by ``M`` (its
+    unit-pivot form from :func:`dilu_factor`), by CG with Eisenstat's trick (module docstring): for the correction of the residual ``r``, CG on
     ``A' y = Phat^-1 S^-1 r`` with ``A' v = t + Phat^-1 (v - Khat t)``, ``t = Phat^-T v``, and
     ``dx = S^-T Phat^-T y``.
 
@@ -304,13 +248,6 @@ def pcg_dilu(diag, lo_ptr, lo_col, lo_blk, piv, b, x, tol, max_iter):
     end (CG restarts if rounding left it short). Returns ``(iterations, relative residual)``, a
     negative count meaning no convergence within ``max_iter``."""
     size = b.shape[0]
-    n, d = diag.shape[0], diag.shape[1]
-    m = lo_blk.shape[0]
-    chol = np.empty((n, d, d))
-    cinv = np.empty((n, d, d))
-    lhat = np.empty((m, d, d))
-    khat = np.empty((n, d, d))
-    unit_scaled(diag, piv, lo_ptr, lo_col, lo_blk, chol, cinv, lhat, khat)
     r = np.empty(size)
     rp = np.empty(size)
     p = np.empty(size)
@@ -325,7 +262,7 @@ def pcg_dilu(diag, lo_ptr, lo_col, lo_blk, piv, b, x, tol, max_iter):
     target = tol * bnorm
     it = 0
     while True:
-        csr_matvec(diag, lo_ptr, lo_col, lo_blk, x, q)
+        block_matvec(diag, off, pi, pj, x, q)
         for k in range(size):
             r[k] = b[k] - q[k]
         rnorm = np.sqrt(_dot(r, r))

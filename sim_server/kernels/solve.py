@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .blocks import block_inverse, pcg, to_csc
-from .dilu import dilu_factor, pair_csr, pcg_dilu
+from .dilu import dilu_factor, pair_rows, pcg_dilu
 
 #: the methods, as the scene key ``run.solver`` names them
 SOLVERS = ("cg", "cg-jacobi", "ldl", "direct")
@@ -77,14 +77,16 @@ class PcgDilu:
         perm, inv = self._perm, self._inv
         act = np.flatnonzero(f.coupled)
         diag = f.diag[perm]
-        csr = pair_csr(f.off[act], inv[f.pi[act]], inv[f.pj[act]], n)
-        piv = np.empty_like(diag)
-        pinv = np.empty_like(diag)
-        if dilu_factor(diag, csr[0], csr[1], csr[2], piv, pinv) >= 0:
+        off, pi, pj = f.off[act], inv[f.pi[act]], inv[f.pj[act]]
+        lo_ptr, lo_col, lo_pair = pair_rows(pi, pj, n)
+        chol, cinv, khat = np.empty_like(diag), np.empty_like(diag), np.empty_like(diag)
+        lhat = np.empty_like(off)
+        if dilu_factor(diag, off, pi, pj, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat) >= 0:
             self.fallbacks += 1
             return pcg_jacobi(f, x, tol, max_iter)
         xp = x.reshape(n, d)[perm].ravel()
-        it, res = pcg_dilu(diag, *csr, piv, f.rhs.reshape(n, d)[perm].ravel(), xp, tol, max_iter)
+        it, res = pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat,
+                            f.rhs.reshape(n, d)[perm].ravel(), xp, tol, max_iter)
         x.reshape(n, d)[perm] = xp.reshape(n, d)
         return it, res
 

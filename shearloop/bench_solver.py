@@ -20,7 +20,8 @@ solved ``--repeat`` times per method. The table gives the median over matrices o
 repeat (the machine is shared with other work: the fastest repeat is the least disturbed), the
 mean of the first repeats (which carries the once-per-pair-list work: ordering, symbolic analysis),
 the median iterations, the worst relative residual ``|b - A x| / |b|`` and the ratio of medians to
-``cg-jacobi warm`` measured in the same run.
+``cg-jacobi warm`` measured in the same run. ``--steps K`` adds whole engine steps per
+``run.solver`` (block Jacobi, D-ILU) from the same start, alternating, at ``--steps-n``.
 """
 from __future__ import annotations
 
@@ -112,6 +113,28 @@ def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS, rep
     return rows
 
 
+def measure_steps(n: int, phi: float, steps: int, rounds: int = 2, solvers=("cg-jacobi", "cg")) -> list[dict]:
+    """Whole engine steps per ``run.solver``: from the same presheared start (50 untimed steps),
+    ``steps`` timed steps, the solvers alternating for ``rounds`` rounds; CPU and wall ms per step
+    (medians over rounds) and solver iterations per step (all passes of the step)."""
+    rec = {s: {"cpu": [], "wall": [], "its": 0.0} for s in solvers}
+    for _ in range(rounds):
+        for solver in solvers:
+            eng = build_engine(load_scene("steady-shear", [f"system.n={n}", f"system.phi={phi}",
+                                                           f"run.solver={solver}"]))
+            for _ in range(50):
+                eng.step()
+            c0, w0, its = time.process_time(), time.perf_counter(), 0
+            for _ in range(steps):
+                its += eng.step()[1].iterations
+            rec[solver]["cpu"].append((time.process_time() - c0) / steps)
+            rec[solver]["wall"].append((time.perf_counter() - w0) / steps)
+            rec[solver]["its"] = its / steps
+    ref = statistics.median(rec[solvers[0]]["cpu"])
+    return [{"solver": k, "cpu_ms": 1e3 * statistics.median(v["cpu"]), "wall_ms": 1e3 * statistics.median(v["wall"]),
+             "its": v["its"], "ratio": statistics.median(v["cpu"]) / ref} for k, v in rec.items()]
+
+
 def run(args: argparse.Namespace) -> int:
     sizes = [int(s) for s in str(args.n).split(",")]
     load = os.getloadavg()[0]
@@ -130,6 +153,11 @@ def run(args: argparse.Namespace) -> int:
                 continue
             print(f"{r['n']:>6} {r['method']:>17} {r['median_ms']:>10.2f} {r['mean_ms']:>9.2f} "
                   f"{r['iterations']:>6.0f} {r['residual']:>10.1e} {r['ratio']:>16.2f}")
+    if args.steps:
+        print(f"engine steps, N={args.steps_n}: {args.steps} steps per solver from the same start, 2 rounds")
+        print(f"{'run.solver':>12} {'CPU ms/step':>12} {'wall ms/step':>13} {'iters/step':>11} {'CPU x first':>12}")
+        for r in measure_steps(args.steps_n, args.phi, args.steps):
+            print(f"{r['solver']:>12} {r['cpu_ms']:>12.2f} {r['wall_ms']:>13.2f} {r['its']:>11.1f} {r['ratio']:>12.2f}")
     print(f"load average {os.getloadavg()[0]:.1f} at end")
     return 0
 
@@ -142,6 +170,8 @@ def register(subparsers) -> None:
     p.add_argument("--snapshots", type=int, default=10)
     p.add_argument("--tol", type=float, default=1e-6)
     p.add_argument("--repeat", type=int, default=3, help="solves of each matrix per method (fastest kept)")
+    p.add_argument("--steps", type=int, default=0, help="also time this many whole engine steps per run.solver")
+    p.add_argument("--steps-n", type=int, default=500, help="N for --steps")
     p.add_argument("--direct-max-n", type=int, default=1000,
                    help="skip the direct solves above this N (their fill makes them seconds to minutes)")
     p.set_defaults(func=run)

@@ -192,3 +192,19 @@ def test_short_run_is_statistically_unchanged():
     assert not np.array_equal(a, b)
     sem = np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
     assert abs(a.mean() - b.mean()) <= 3 * sem
+
+
+def test_bench_solver_measures_every_method_on_the_same_matrices():
+    """The benchmark's own code path (not its timings): every method gives a row, the iterative
+    ones reach the tolerance, the direct ones the exact answer. n = 60, 2 matrices: seconds."""
+    from shearloop.bench_solver import METHODS, measure
+
+    rows = measure(60, 0.55, 2, 1e-6, METHODS, repeat=1)
+    by = {r["method"]: r for r in rows}
+    assert set(METHODS) <= set(by)
+    for name in METHODS:
+        r = by[name]
+        assert r["median_ms"] > 0 and r["iterations"] >= 1
+        assert r["residual"] <= (1e-6 if name.startswith("cg") else 1e-12)
+    assert by["cg-jacobi warm"]["ratio"] == 1.0
+    assert by["(info)"]["orderings"] >= 1 and by["(info)"]["analyses"] >= 1

@@ -34,7 +34,8 @@ from protocols.flows import Flow
 from .effects.base import Effect, Frame
 from .evaluation import Evaluation, average, merge
 from .geometry import le_shift, pair_geometry, wrap_positions
-from .kernels.blocks import block_apply, block_inverse, pcg, to_csc
+from .kernels.blocks import block_apply, block_inverse
+from .kernels.solve import SOLVERS, PcgDilu, ReusedLDL, direct_solve, pcg_jacobi
 from .neighbours import PairList
 
 #: a step is redone when its solved speeds move something farther than REJECT x disp_max
@@ -47,7 +48,7 @@ class StepSettings:
 
     disp_max: float = 1e-3
     integrator: str = "euler"  # or "midpoint"
-    solver: str = "cg"  # or "direct"
+    solver: str = "cg"  # D-ILU PCG; "cg-jacobi", "ldl", "direct" (:mod:`.kernels.solve`)
     tol: float = 1e-6
     max_iter: int = 2000
     skin: float = 0.3
@@ -102,6 +103,10 @@ class Engine:
         self._dinv = np.empty_like(one_body)
         self.vel = np.zeros((self.n, self.dof))  # warm start of the iterative solve
         self.solver_failures = 0
+        if settings.solver not in SOLVERS:
+            raise ValueError(f"unknown solver {settings.solver!r}: one of {', '.join(SOLVERS)}")
+        self._pcg = PcgDilu() if settings.solver == "cg" else None
+        self._ldl = ReusedLDL() if settings.solver == "ldl" else None
         self._cap = min(e.time_limit(float(one_body[:, 0, 0].min()), float(self.radii.max()), self.implicit)
                         for e in self.effects)
         self._dt_next = self.dt_cap()
@@ -198,8 +203,10 @@ class Engine:
 
     def _solve(self, f: Frame) -> tuple[np.ndarray, int]:
         """The non-affine velocities (n, dof) of the assembled system and the solver iterations:
-        block-diagonal inversion when no effect couples particles, else PCG warm-started from the
-        last velocities (exact sparse solve with ``solver = "direct"`` or when PCG fails)."""
+        block-diagonal inversion when no effect couples particles, else the ``solver`` of the
+        settings (:mod:`.kernels.solve`): ``"cg"`` D-ILU(0) PCG, ``"cg-jacobi"`` block-Jacobi PCG,
+        both warm-started from the last velocities; ``"ldl"`` reused sparse LDL^T; ``"direct"``
+        SuperLU (also the fallback when PCG does not converge)."""
         x = np.empty(self.n * self.dof)
         if not self.implicit:
             block_inverse(f.diag, self._dinv)
@@ -207,16 +214,20 @@ class Engine:
             return x.reshape(self.n, self.dof), 0
         s = self.settings
         if s.solver == "direct":
-            x[:] = _direct(f)
+            x[:] = direct_solve(f)
+            return x.reshape(self.n, self.dof), 1
+        if s.solver == "ldl":  # the factorisation's symbolic part lives as long as the pair list
+            x[:] = self._ldl.solve(f)
             return x.reshape(self.n, self.dof), 1
         x[:] = self.vel.reshape(-1)
-        block_inverse(f.diag, self._dinv)
-        act = np.flatnonzero(f.coupled)  # only these pairs' blocks are in use
-        it, _ = pcg(f.diag, f.off[act], f.pi[act], f.pj[act], self._dinv, f.rhs, x, s.tol, s.max_iter)
+        if s.solver == "cg-jacobi":
+            it, _ = pcg_jacobi(f, x, s.tol, s.max_iter, self._dinv)
+        else:  # "cg": the ordering lives as long as the pair list
+            it, _ = self._pcg.solve(f, x, s.tol, s.max_iter)
         if it < 0:
             # Not converged: fall back to the exact solve rather than move on a wrong velocity.
             self.solver_failures += 1
-            x[:] = _direct(f)
+            x[:] = direct_solve(f)
             it = -it
         return x.reshape(self.n, self.dof), it
 
@@ -305,8 +316,3 @@ class Engine:
         self.steps += 1
         return dt, ev, slid
 
-
-def _direct(f: Frame) -> np.ndarray:
-    from scipy.sparse.linalg import spsolve
-
-    return spsolve(to_csc(f.diag, f.off, f.pi, f.pj), f.rhs)

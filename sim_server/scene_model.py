@@ -212,7 +212,7 @@ class RunConfig(StrictModel):
     disp_max: number(gt=0) = 1e-3
     sample_every: number(gt=0) = 0.01
     integrator: Literal["euler", "midpoint"] = "euler"
-    solver: Literal["cg", "direct"] = "cg"
+    solver: Literal["cg", "cg-jacobi", "ldl", "direct"] = "cg"
     tol: number(gt=0) = 1e-6
     max_iter: integer(ge=1) = 2000
     friction_passes: integer(ge=1) = 8

@@ -1,0 +1,330 @@
+"""Block incomplete factorisation over the pair graph: D-ILU(0), and the PCG that uses it.
+
+For the block-sparse symmetric matrix ``A = D_A + L + L^T`` of :mod:`.blocks` (``L`` the strictly
+lower blocks ``A_ik``, ``k < i``, of the listed pairs), the preconditioner is
+
+    ``M = P D^-1 P^T``,  ``P = D + L``,  ``D_i = A_ii - sum_{k < i, k ~ i} A_ik D_k^-1 A_ki``,
+
+the block incomplete Cholesky with no fill whose off-diagonal blocks are those of ``A`` (the
+"diagonal" ILU(0)): ``diag(M) = diag(A)`` block by block and ``M`` has ``A``'s sparsity. It is
+exact when the pair graph has no cycles; in a packing it drops the fill of the graph's triangles.
+The pivots ``D_i`` stay symmetric positive definite for block diagonally dominant matrices (Stokes
+drag plus lubrication / springs, whose pair blocks subtract what they add to the diagonal); if one
+is not, :func:`dilu_factor` says so and the caller falls back to block Jacobi.
+
+Because ``P`` keeps ``A``'s off-diagonal blocks, the PCG runs with Eisenstat's trick, on the
+system scaled to unit pivots (``D_i = C_i C_i^T``, ``S = blockdiag(C)``, ``Phat = I + Lhat`` with
+``Lhat = S^-1 L S^-T``): plain CG on ``A' = Phat^-1 S^-1 A S^-T Phat^-T``, where
+``A' v = t + Phat^-1 (v - Khat t)``, ``t = Phat^-T v``, ``Khat = 2 I - S^-1 D_A S^-T``. An
+iteration is one forward and one backward sweep over the pairs plus one block-diagonal product —
+about the cost of one mat-vec — instead of a mat-vec plus two sweeps.
+
+Storage: the pairs are grouped by row (:func:`pair_rows`): row ``i``'s pairs with a lower
+particle ``k < i`` are ``q = lo_ptr[i] .. lo_ptr[i+1]-1`` (``lo_col[q] = k``), and ``lhat[q]``
+holds the scaled block ``Lhat_ik``; the upper blocks are their transposes, used column-wise (so
+each block is stored once). Pair orientation is free: the ``(pi[p], pj[p])`` block is ``off[p]``,
+the other one its transpose.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .blocks import block_matvec
+
+@njit(cache=True)
+def pair_rows(pi, pj, n):
+    """Group the pairs by row (module docstring); returns ``lo_ptr, lo_col, lo_pair``: row ``i``'s
+    pairs ``lo_pair[lo_ptr[i]:lo_ptr[i+1]]`` (ascending) with their lower particle ``lo_col``."""
+    m = pi.shape[0]
+    lo_ptr = np.zeros(n + 1, np.int64)
+    for p in range(m):
+        lo_ptr[max(pi[p], pj[p]) + 1] += 1
+    for i in range(n):
+        lo_ptr[i + 1] += lo_ptr[i]
+    fill = lo_ptr[:-1].copy()
+    lo_col = np.empty(m, np.int64)
+    lo_pair = np.empty(m, np.int64)
+    for p in range(m):
+        hi = max(pi[p], pj[p])
+        q = fill[hi]
+        fill[hi] += 1
+        lo_col[q] = min(pi[p], pj[p])
+        lo_pair[q] = p
+    return lo_ptr, lo_col, lo_pair
+
+
+@njit(cache=True)
+def _chol_inv(s, lch, linv):
+    """``s = lch lch^T`` and ``linv = lch^-1`` (lower triangular, d x d); False if ``s`` is not
+    positive definite."""
+    d = s.shape[0]
+    lch[:, :] = 0.0
+    linv[:, :] = 0.0
+    for a in range(d):
+        acc = s[a, a]
+        for c in range(a):
+            acc -= lch[a, c] * lch[a, c]
+        if not acc > 0.0:
+            return False
+        lch[a, a] = np.sqrt(acc)
+        for b in range(a + 1, d):
+            acc2 = s[b, a]
+            for c in range(a):
+                acc2 -= lch[b, c] * lch[a, c]
+            lch[b, a] = acc2 / lch[a, a]
+    for a in range(d):
+        linv[a, a] = 1.0 / lch[a, a]
+        for b in range(a + 1, d):
+            acc = 0.0
+            for c in range(a, b):
+                acc -= lch[b, c] * linv[c, a]
+            linv[b, a] = acc / lch[b, b]
+    return True
+
+
+@njit(cache=True)
+def dilu_factor(diag, off, pi, pj, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat):
+    """The D-ILU(0) of ``A`` in unit-pivot form (module docstring): ``chol[i] = C_i`` with
+    ``C_i C_i^T = D_i``, ``cinv[i] = C_i^-1``, ``lhat[q] = C_i^-1 A_ik C_k^-T`` for row ``i``'s
+    pair ``q`` and ``khat[i] = 2 I - C_i^-1 A_ii C_i^-T``. With ``W = A_ik C_k^-T`` the pivot is
+    ``D_i = A_ii - sum W W^T``. Returns the first row whose pivot is not positive definite, or -1."""
+    n, d = diag.shape[0], diag.shape[1]
+    s = np.empty((d, d))
+    t = np.empty((d, d))
+    for i in range(n):
+        s[:, :] = diag[i]
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            p = lo_pair[q]
+            blk = off[p]
+            lk = cinv[lo_col[q]]
+            w = lhat[q]  # W = A_ik C_k^-T, with A_ik = off[p] if pi[p] == i else off[p]^T
+            if pi[p] == i:
+                for a in range(d):
+                    for b in range(d):
+                        acc = 0.0
+                        for c in range(b + 1):
+                            acc += blk[a, c] * lk[b, c]
+                        w[a, b] = acc
+            else:
+                for a in range(d):
+                    for b in range(d):
+                        acc = 0.0
+                        for c in range(b + 1):
+                            acc += blk[c, a] * lk[b, c]
+                        w[a, b] = acc
+            for a in range(d):  # s -= W W^T, upper triangle
+                for b in range(a, d):
+                    acc = 0.0
+                    for c in range(d):
+                        acc += w[a, c] * w[b, c]
+                    s[a, b] -= acc
+        for a in range(d):
+            for b in range(a + 1, d):
+                s[b, a] = s[a, b]
+        li = cinv[i]
+        if not _chol_inv(s, chol[i], li):
+            return i
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):  # lhat = C_i^-1 W
+            w = lhat[q]
+            t[:, :] = w
+            for a in range(d):
+                for b in range(d):
+                    acc = 0.0
+                    for c in range(a + 1):
+                        acc += li[a, c] * t[c, b]
+                    w[a, b] = acc
+        di = diag[i]
+        for a in range(d):
+            for b in range(d):
+                acc = 0.0
+                for c in range(a + 1):
+                    acc += li[a, c] * di[c, b]
+                t[a, b] = acc
+        for a in range(d):
+            for b in range(d):
+                acc = 0.0
+                for c in range(b + 1):
+                    acc += t[a, c] * li[b, c]
+                khat[i, a, b] = (2.0 if a == b else 0.0) - acc
+    return -1
+
+
+@njit(cache=True)
+def _dot(a, b):
+    acc = 0.0
+    for k in range(a.shape[0]):
+        acc += a[k] * b[k]
+    return acc
+
+
+@njit(cache=True)
+def _block_mul(blocks, x, y):
+    n, d = blocks.shape[0], blocks.shape[1]
+    for i in range(n):
+        for a in range(d):
+            acc = 0.0
+            for b in range(d):
+                acc += blocks[i, a, b] * x[i * d + b]
+            y[i * d + a] = acc
+
+
+@njit(cache=True)
+def unit_forward(lo_ptr, lo_col, lhat, r, y):
+    """Solve ``(I + Lhat) y = r`` (rows ascending)."""
+    n, d = lo_ptr.shape[0] - 1, lhat.shape[1]
+    w = np.empty(d)
+    for i in range(n):
+        for a in range(d):
+            w[a] = r[i * d + a]
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            blk = lhat[q]
+            k = lo_col[q] * d
+            for a in range(d):
+                acc = 0.0
+                for b in range(d):
+                    acc += blk[a, b] * y[k + b]
+                w[a] -= acc
+        for a in range(d):
+            y[i * d + a] = w[a]
+
+
+@njit(cache=True)
+def unit_backward(lo_ptr, lo_col, lhat, r, y):
+    """Solve ``(I + Lhat^T) y = r`` (rows descending, ``Lhat^T`` column by column)."""
+    n, d = lo_ptr.shape[0] - 1, lhat.shape[1]
+    y[:] = r
+    for i in range(n - 1, -1, -1):
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            blk = lhat[q]
+            k = lo_col[q] * d
+            for b in range(d):
+                acc = 0.0
+                for a in range(d):
+                    acc += blk[a, b] * y[i * d + a]
+                y[k + b] -= acc
+
+
+@njit(cache=True)
+def _unit_lower_mul(lo_ptr, lo_col, lhat, v, out):
+    """``out = (I + Lhat) v``."""
+    n, d = lo_ptr.shape[0] - 1, lhat.shape[1]
+    for i in range(n):
+        for a in range(d):
+            acc = v[i * d + a]
+            for q in range(lo_ptr[i], lo_ptr[i + 1]):
+                k = lo_col[q] * d
+                for b in range(d):
+                    acc += lhat[q, a, b] * v[k + b]
+            out[i * d + a] = acc
+
+
+@njit(cache=True)
+def _lower_tri_mul(blocks, x, y, transpose):
+    """``y_i = T_i x_i`` (or ``T_i^T x_i``) for lower triangular blocks ``T_i``."""
+    n, d = blocks.shape[0], blocks.shape[1]
+    for i in range(n):
+        for a in range(d):
+            acc = 0.0
+            if transpose:
+                for b in range(a, d):
+                    acc += blocks[i, b, a] * x[i * d + b]
+            else:
+                for b in range(a + 1):
+                    acc += blocks[i, a, b] * x[i * d + b]
+            y[i * d + a] = acc
+
+
+@njit(cache=True)
+def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, tol, max_iter):
+    """Solve ``A x = b`` in place from the initial guess ``x``, preconditioned by ``M`` (its
+    unit-pivot form from :func:`dilu_factor`), by CG with Eisenstat's trick (module docstring): for the correction of the residual ``r``, CG on
+    ``A' y = Phat^-1 S^-1 r`` with ``A' v = t + Phat^-1 (v - Khat t)``, ``t = Phat^-T v``, and
+    ``dx = S^-T Phat^-T y``.
+
+    Stops when the true residual ``|b - A x| <= tol |b|``: it equals ``|S Phat r'|`` for CG's own
+    residual ``r'``, computed (a half mat-vec) once ``|r'|`` is as small as twice (then once) the
+    ratio of the two norms last seen predicts the target needs, and recomputed from ``x`` at the
+    end (CG restarts if rounding left it short). Returns ``(iterations, relative residual)``, a
+    negative count meaning no convergence within ``max_iter``."""
+    size = b.shape[0]
+    r = np.empty(size)
+    rp = np.empty(size)
+    p = np.empty(size)
+    q = np.empty(size)
+    t = np.empty(size)
+    u = np.empty(size)
+    y = np.empty(size)
+    bnorm = np.sqrt(_dot(b, b))
+    if bnorm == 0.0:
+        x[:] = 0.0
+        return 0, 0.0
+    target = tol * bnorm
+    it = 0
+    while True:
+        block_matvec(diag, off, pi, pj, x, q)
+        for k in range(size):
+            r[k] = b[k] - q[k]
+        rnorm = np.sqrt(_dot(r, r))
+        if rnorm <= target or it >= max_iter:
+            break
+        _lower_tri_mul(cinv, r, u, False)
+        unit_forward(lo_ptr, lo_col, lhat, u, rp)
+        rr = _dot(rp, rp)
+        guard = 2.0 * target * np.sqrt(rr) / rnorm
+        y[:] = 0.0
+        p[:] = rp
+        while it < max_iter:
+            it += 1
+            unit_backward(lo_ptr, lo_col, lhat, p, t)
+            _block_mul(khat, t, u)
+            for k in range(size):
+                u[k] = p[k] - u[k]
+            unit_forward(lo_ptr, lo_col, lhat, u, q)
+            for k in range(size):
+                q[k] += t[k]
+            alpha = rr / _dot(p, q)
+            rr_new = 0.0
+            for k in range(size):
+                y[k] += alpha * p[k]
+                rp[k] -= alpha * q[k]
+                rr_new += rp[k] * rp[k]
+            if np.sqrt(rr_new) <= guard:
+                _unit_lower_mul(lo_ptr, lo_col, lhat, rp, u)
+                _lower_tri_mul(chol, u, t, False)
+                true = np.sqrt(_dot(t, t))
+                if true <= target:
+                    break
+                guard = np.sqrt(rr_new) * target / true
+            beta = rr_new / rr
+            rr = rr_new
+            for k in range(size):
+                p[k] = rp[k] + beta * p[k]
+        unit_backward(lo_ptr, lo_col, lhat, y, t)
+        _lower_tri_mul(cinv, t, u, True)
+        for k in range(size):
+            x[k] += u[k]
+    if rnorm <= target:
+        return it, rnorm / bnorm
+    return -max(it, 1), rnorm / bnorm
+
+
+def dilu_dense_np(diag, off, pi, pj) -> tuple[np.ndarray, np.ndarray]:
+    """Numpy twin: the pivots ``D`` (n, d, d) and the dense ``M`` (n d, n d) of the module docstring."""
+    n, d = diag.shape[0], diag.shape[1]
+    piv = diag.astype(np.float64).copy()
+    lower = np.zeros((n * d, n * d))
+    for p, (i, j) in enumerate(zip(pi, pj)):
+        blk = off[p] if i > j else off[p].T  # A_hi,lo
+        hi, lo = max(i, j), min(i, j)
+        lower[hi * d:(hi + 1) * d, lo * d:(lo + 1) * d] += blk
+    for i in range(n):
+        for k in range(i):
+            a_ik = lower[i * d:(i + 1) * d, k * d:(k + 1) * d]
+            if np.any(a_ik):
+                piv[i] -= a_ik @ np.linalg.solve(piv[k], a_ik.T)
+    dmat = np.zeros((n * d, n * d))
+    for i in range(n):
+        dmat[i * d:(i + 1) * d, i * d:(i + 1) * d] = piv[i]
+    m = (dmat + lower) @ np.linalg.solve(dmat, (dmat + lower.T))
+    return piv, m

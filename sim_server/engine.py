@@ -105,8 +105,7 @@ class Engine:
         self.solver_failures = 0
         if settings.solver not in SOLVERS:
             raise ValueError(f"unknown solver {settings.solver!r}: one of {', '.join(SOLVERS)}")
-        self._pcg = PcgDilu() if settings.solver == "cg" else None
-        self._ldl = ReusedLDL() if settings.solver == "ldl" else None
+        self._pcg, self._ldl = PcgDilu(), ReusedLDL()  # each keeps its analysis while the pair list lives
         self._cap = min(e.time_limit(float(one_body[:, 0, 0].min()), float(self.radii.max()), self.implicit)
                         for e in self.effects)
         self._dt_next = self.dt_cap()
@@ -222,8 +221,10 @@ class Engine:
         x[:] = self.vel.reshape(-1)
         if s.solver == "cg-jacobi":
             it, _ = pcg_jacobi(f, x, s.tol, s.max_iter, self._dinv)
-        else:  # "cg": the ordering lives as long as the pair list
+        elif s.solver == "cg":
             it, _ = self._pcg.solve(f, x, s.tol, s.max_iter)
+        else:
+            raise ValueError(f"unknown solver {s.solver!r}: one of {', '.join(SOLVERS)}")
         if it < 0:
             # Not converged: fall back to the exact solve rather than move on a wrong velocity.
             self.solver_failures += 1

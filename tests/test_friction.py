@@ -66,15 +66,15 @@ def test_contacts_are_passive_and_the_ledger_closes(base, phi):
 
 
 @pytest.mark.slow
-def test_rate_independence_at_shipped_settings():
-    """Hard-sphere limit: steady shear at rate 1 and 0.1 from the same packing give the same eta_r
-    within 10 % plus the combined block error, and the same sliding fraction. kn is fixed in absolute
-    units, so at rate 0.1 the contacts are ten times stiffer relative to the flow. (SO's omega is a
-    reduced frequency omega gamma0 / rate, so scaling the rate scales SO's frequency with it: the
-    same comparison holds for SO by construction of the protocol, and the SO passivity test above
-    runs at the shipped frequency.) At phi = 0.50 only: at 0.56 the rate-0.1 run costs minutes per
-    0.1 strain; `shearloop bench ledger --phi 0.56 --n 100` measures it there (README)."""
-    runs = [_run("steady-shear", 0.50, strain=0.3, preshear=0.2, **{"protocol.rate": rate}) for rate in (1.0, 0.1)]
+@pytest.mark.parametrize("base", ["steady-shear", "so"])
+def test_rate_independence_at_shipped_settings(base):
+    """Hard-sphere limit: steady shear (and SO) at rate 1 and 0.1 from the same packing give the same
+    eta_r within 10 % plus the combined block error, and the same sliding fraction. kn is fixed in
+    absolute units, so at rate 0.1 the contacts are ten times stiffer relative to the flow. SO's
+    omega is the reduced frequency (angular frequency x gamma0 / rate), so scaling the rate scales
+    the oscillation's frequency with it. At phi = 0.50 only: at 0.56, N = 100 (N = 60 jams) the
+    comparison is not resolved within minutes of run (README, *Friction at the shipped settings*)."""
+    runs = [_run(base, 0.50, strain=0.3, preshear=0.2, **{"protocol.rate": rate}) for rate in (1.0, 0.1)]
     fast, slow = (r.summary for r in runs)
     sem = math.hypot(fast["eta_r_sem"], slow["eta_r_sem"])
     assert np.isfinite(sem) and sem < 0.2 * fast["eta_r_mean"]  # the comparison has teeth
@@ -88,8 +88,8 @@ def test_time_step_convergence():
     """disp_max = 1e-3 (shipped) and 2.5e-4 give the same eta_r and sliding fraction from the same
     packing over the same strain: the contact dynamics do not depend on the step beyond the
     integrator's own error. Band: 10 % plus twice the combined block error. At phi = 0.50: at 0.56
-    (N = 100, where N = 60 jams) the fine run needs ~1.7e5 steps per unit strain, too long for CI;
-    `shearloop bench ledger --phi 0.56 --n 100` measures it there (README)."""
+    (N = 100, where N = 60 jams) the fine run needs ~1.2e5 steps per unit strain and 0.6 strain
+    does not resolve the comparison (README, *Friction at the shipped settings*)."""
     runs = [_run("steady-shear", 0.50, strain=0.3, preshear=0.2, **{"run.disp_max": d}) for d in (1e-3, 2.5e-4)]
     coarse, fine = (r.summary for r in runs)
     sem = math.hypot(coarse["eta_r_sem"], fine["eta_r_sem"])

@@ -195,7 +195,7 @@ def test_short_run_is_statistically_unchanged():
 def test_bench_solver_measures_every_method_on_the_same_matrices():
     """The benchmark's own code path (not its timings): every method gives a row, the iterative
     ones reach the tolerance, the direct ones the exact answer. n = 60, 2 matrices: seconds."""
-    from shearloop.bench_solver import METHODS, measure
+    from shearloop.bench.solver import METHODS, measure
 
     rows = measure(60, 0.55, 2, 1e-6, METHODS, repeat=1)
     by = {r["method"]: r for r in rows}

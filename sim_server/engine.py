@@ -70,9 +70,10 @@ class Engine:
     flow : protocol object with ``rates(t)`` and ``next_boundary(t)``
     settings : StepSettings
 
-    The engine solves for the velocities only when some effect :attr:`~Effect.couples` particles;
-    then every spring is implicit over the step (``implicit``). Otherwise the system is block
-    diagonal and springs are explicit, their stability limit capping the step.
+    The engine solves for the velocities only when some effect :attr:`~Effect.couples` particles
+    (lubrication, the contacts' implicit springs); then every spring is implicit over the step
+    (``implicit``). Otherwise the system is block diagonal (one-body effects only) and an effect's
+    declared stability limit (:meth:`~Effect.time_limit`) caps the step.
     """
 
     def __init__(self, positions, radii, box, effects: list[Effect], rotation: bool, flow: Flow,
@@ -156,7 +157,7 @@ class Engine:
         f.rate_xy, f.rate_zy = self.flow.rates(t)
         pair_geometry(pos, self.radii, self.box, le_shift(self.box, strain_xy, strain_zy),
                       f.pi, f.pj, f.sep, f.dist, f.gap)
-        dt_matrix = dt if self.implicit else 0.0  # explicit springs without a solve
+        dt_matrix = dt if self.implicit else 0.0  # no solve: nothing implicit
         prepared = sum(e.prepare(f, dt) for e in self.effects)
         f.clear_system()
         for e in self.effects:

@@ -21,17 +21,9 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-from sim_server.config_io import (
-    ConfigError,
-    configuration_from_engine,
-    engine_from_file,
-    load_initial_configuration,
-    write_configuration,
-)
-
 from .args import nonneg_float
 
-__all__ = ["register", "cmd_export_config", "add_init_option", "load_initial_configuration", "engine_for",
+__all__ = ["register", "cmd_export_config", "add_init_option", "engine_for",
            "format_for"]
 
 
@@ -44,6 +36,7 @@ def format_for(path: str, explicit: str | None = None) -> str:
 
 def engine_for(scene, init: str | None = None):
     """Engine for ``scene``: from the configuration file ``init`` (shift included) or a fresh packing."""
+    from sim_server.config_io import engine_from_file
     from sim_server.simulation import build_engine
 
     return engine_from_file(scene, init) if init else build_engine(scene)
@@ -78,9 +71,9 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 
 def cmd_export_config(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | None = None) -> int:
+    from sim_server.config_io import ConfigError, configuration_from_engine, write_configuration
     from sim_server.scene import SceneError, load_scene
     from sim_server.simulation import run_windows
-
     from .output import OutputError, check_writable
     from .runner import run_preshear
 

@@ -114,3 +114,15 @@ def test_the_readme_layout_is_drawn_from_the_tree():
     assert "bench" in folders and "kernels" in folders
     for folder in folders:
         assert (ROOT / folder).is_dir() or any((ROOT / pkg / folder).is_dir() for pkg in PACKAGES), folder
+
+
+def test_the_command_line_starts_without_the_engine():
+    """Building the whole parser (what ``shearloop --help`` does) imports no numba, scipy, Rerun or
+    Zenoh: every command imports its heavy parts when it runs."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from shearloop import cli; cli.build_parser(); "
+            "print(sorted(m for m in ('numba', 'scipy', 'rerun', 'zenoh', 'sim_server.engine') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", out

@@ -13,8 +13,6 @@ import time
 
 from tqdm import tqdm
 
-from sim_server.scene import load_scene
-from sim_server.simulation import simulate
 
 #: the default settings compared: (label, overrides)
 CASES = [("shipped, rate 1", []), ("shipped, rate 0.1", ["protocol.rate=0.1"]),
@@ -22,6 +20,9 @@ CASES = [("shipped, rate 1", []), ("shipped, rate 0.1", ["protocol.rate=0.1"]),
 
 
 def measure(scene: str, base: list[str], cases, progress=None) -> list[dict]:
+    from sim_server.scene import load_scene
+    from sim_server.simulation import simulate
+
     out = []
     for label, sets in cases:
         sc = load_scene(scene, [*base, *sets])

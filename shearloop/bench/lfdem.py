@@ -30,9 +30,6 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from sim_server.config_io import engine_from_file
-from sim_server.scene import SceneError, load_scene
-from sim_server.simulation import simulate
 
 PROG = "shearloop"
 #: the full setting: blocks of at least this much strain, over at least this much strain
@@ -157,6 +154,9 @@ def dt_effect(engine) -> dict[str, float]:
 
 def measure(scene, init: str, skip: float, block: float, progress=None, forms: bool = False,
             dt0: bool = False) -> dict:
+    from sim_server.config_io import engine_from_file
+    from sim_server.simulation import simulate
+
     engine = engine_from_file(scene, init)
     c0 = time.process_time()
     res = simulate(scene, engine=engine, progress=progress)
@@ -241,6 +241,8 @@ def report(m: dict, ref: dict[str, float], skip: float, block: float, scene_labe
 
 
 def run(args: argparse.Namespace) -> int:
+    from sim_server.scene import SceneError, load_scene
+
     try:
         ref = parse_reference(args.reference or "")
         if not (args.block > 0 and args.skip >= 0 and args.strain > args.skip + args.block / 2):

@@ -32,10 +32,6 @@ import time
 
 import numpy as np
 
-from sim_server.kernels.blocks import block_matvec
-from sim_server.kernels.solve import PcgDilu, ReusedLDL, direct_solve, pcg_jacobi
-from sim_server.scene import load_scene
-from sim_server.simulation import build_engine
 
 METHODS = ("cg-jacobi warm", "cg-jacobi cold", "cg-jacobi extrap", "cg warm", "cg cold", "cg extrap",
            "cg-natural warm", "ldl reuse", "direct")
@@ -44,6 +40,8 @@ DIRECT = ("ldl reuse", "direct")
 
 
 def _residual(f, x) -> float:
+    from sim_server.kernels.blocks import block_matvec
+
     act = np.flatnonzero(f.coupled)
     y = np.empty_like(x)
     block_matvec(f.diag, f.off[act], f.pi[act], f.pj[act], x, y)
@@ -59,6 +57,10 @@ def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS, rep
     """Time ``methods`` on ``snapshots`` consecutive resistance matrices of one run, each solve
     ``repeat`` times (the machine is shared: the fastest repeat is the solve's cost, the first one
     carries what a solver does once per pair list)."""
+    from sim_server.kernels.solve import PcgDilu, ReusedLDL, direct_solve, pcg_jacobi
+    from sim_server.scene import load_scene
+    from sim_server.simulation import build_engine
+
     scene = load_scene("steady-shear", [f"system.n={n}", f"system.phi={phi}"])
     eng = build_engine(scene)
     for _ in range(199):  # leave the isotropic start and compile
@@ -117,6 +119,9 @@ def measure_steps(n: int, phi: float, steps: int, rounds: int = 2, solvers=("cg-
     """Whole engine steps per ``run.solver``: from the same presheared start (50 untimed steps),
     ``steps`` timed steps, the solvers alternating for ``rounds`` rounds; CPU and wall ms per step
     (medians over rounds) and solver iterations per step (all passes of the step)."""
+    from sim_server.scene import load_scene
+    from sim_server.simulation import build_engine
+
     rec = {s: {"cpu": [], "wall": [], "its": 0.0} for s in solvers}
     for _ in range(rounds):
         for solver in solvers:

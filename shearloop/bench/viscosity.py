@@ -13,12 +13,13 @@ import time
 
 from tqdm import tqdm
 
-from sim_server.scene import load_scene
-from sim_server.simulation import simulate
 
 
 def measure(phis, mus, n: int, strain: float, preshear: float, seed: int, progress=None,
             overrides: tuple[str, ...] = ()) -> list[dict]:
+    from sim_server.scene import load_scene
+    from sim_server.simulation import simulate
+
     rows = []
     for mu in mus:
         for phi in phis:

@@ -52,120 +52,36 @@ status 0 for SIGTERM and a finished run, 130 for SIGINT).
 from __future__ import annotations
 
 import math
-import os
 import queue
 import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence, TextIO
+from typing import Any, Callable, Mapping
 
 from protocols import wire
 from protocols.actuator import ActuatorLimits, omega_in_domain
 from protocols.status_query import status_replies
 
 from . import registry
-from .plugin import Actuation, ControllerPlugin, Measurement
+from .host_config import (
+    FINISH_GRACE_S,
+    FOREIGN_AHEAD,
+    QUEUE_BYTES,
+    QUEUE_CAP,
+    SAMPLE_AHEAD,
+    STATUS_RECHECK_S,
+    UNCHECKED_AHEAD,
+    HostConfig,
+    finite_or_none,
+    json_terms,
+    measurement_from_sample,
+)
+from .plugin import ControllerPlugin
 from .status_log import StatusLog
 
 __all__ = ["HostConfig", "ControllerHost", "run_host", "measurement_from_sample", "SAMPLE_AHEAD",
            "UNCHECKED_AHEAD", "FOREIGN_AHEAD", "QUEUE_CAP", "QUEUE_BYTES", "STATUS_RECHECK_S"]
-
-SAMPLE_AHEAD = 1
-"""Ticks a sample may lie after the last trusted one before the server's status must confirm it."""
-UNCHECKED_AHEAD = 10
-"""When no status reply can be had, a sample may still lie this many ticks ahead."""
-FOREIGN_AHEAD = 2
-"""Another controller's command counts for the hand-over only up to this many ticks after the last
-trusted sample (a stray far-future command cannot silence this host)."""
-QUEUE_CAP = {"stress": 256, "event": 256, "command": 256, "telemetry": 256, "alive": 1024, "gone": 1024,
-             "wake": 64}
-"""Messages of each kind waiting to be handled at most; more are dropped (``dropped`` counts them)."""
-QUEUE_BYTES = 8 * 1024 * 1024
-"""Payload bytes waiting to be handled at most (all kinds together)."""
-STATUS_RECHECK_S = 0.1
-#: after a confirmed 'finished' event, how long the host waits for the run's last sample (which
-#: travels on another key and may arrive after the event) to answer it before it exits
-FINISH_GRACE_S = 1.0
-"""Least time between two status queries made to check a sample or an event."""
-
-
-@dataclass(frozen=True)
-class HostConfig:
-    """Settings of one controller host (validated on construction)."""
-
-    plugin: str
-    session: str
-    params: Mapping[str, Any] = field(default_factory=dict)
-    controller_id: str | None = None       # default: "<plugin>-<pid>"
-    setpoint: float | None = None          # overrides the samples' set point
-    connect: tuple[str, ...] = ()
-    listen: tuple[str, ...] = ()
-    zenoh_config: str | None = None
-    status_timeout_s: float = 1.0
-    takeover_timeout_s: float = 3.0
-    idle_timeout_s: float | None = None    # exit (status 3) after this long without a sample
-    stall_warn_s: float = 10.0
-    max_ticks: int | None = None           # exit after answering this many samples
-    exit_on_finished: bool = True
-    yield_to_newcomer: bool = True
-    quiet: bool = False
-
-    def __post_init__(self) -> None:
-        wire.validate_session(self.session)
-        cid = self.controller_id or f"{self.plugin}-{os.getpid()}"
-        wire.validate_id(cid)
-        object.__setattr__(self, "controller_id", cid)
-        if self.setpoint is not None and not (math.isfinite(self.setpoint) and self.setpoint > 0):
-            raise ValueError(f"setpoint must be a finite number > 0, got {self.setpoint!r}")
-        for name in ("status_timeout_s", "takeover_timeout_s", "stall_warn_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-        if self.idle_timeout_s is not None and not self.idle_timeout_s > 0:
-            raise ValueError(f"idle_timeout_s must be > 0, got {self.idle_timeout_s!r}")
-        if self.max_ticks is not None and self.max_ticks < 1:
-            raise ValueError(f"max_ticks must be >= 1, got {self.max_ticks!r}")
-        object.__setattr__(self, "connect", tuple(self.connect))
-        object.__setattr__(self, "listen", tuple(self.listen))
-
-
-def measurement_from_sample(s: wire.StressSample, prev: wire.StressSample | None,
-                            setpoint: float | None = None) -> Measurement:
-    """Plugin-side :class:`Measurement` of a wire sample (``dt_strain`` from the previous sample).
-
-    Without the previous tick's sample, ``dt_strain = strain_xy / (tick + 1)`` (tick 0 covers
-    strain ``[0, interval]``, so this is the interval for a constant rate).
-    """
-    if prev is not None and prev.tick == s.tick - 1 and s.strain_xy > prev.strain_xy:
-        dt = s.strain_xy - prev.strain_xy
-    else:
-        dt = s.strain_xy / (s.tick + 1) if s.strain_xy > 0 else math.nan
-    sp = setpoint if setpoint is not None else (s.setpoint if s.setpoint is not None else math.nan)
-    return Measurement(tick=s.tick, time=s.time, strain_xy=s.strain_xy,
-                       eta_r=s.eta_r if s.eta_r is not None else math.nan, sigma_xy=s.sigma_xy,
-                       sigma_zy=s.sigma_zy, dissipation_per_strain=s.dissipation_per_strain,
-                       omega_applied=s.omega, gamma0=s.gamma0, setpoint=float(sp), dt_strain=float(dt))
-
-
-def _finite_or_none(x: Any) -> float | None:
-    try:
-        f = float(x)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
-
-
-def _json_terms(terms: Mapping[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in terms.items():
-        if isinstance(v, (bool, str)) or v is None:
-            out[str(k)] = v
-        else:
-            out[str(k)] = _finite_or_none(v)
-    return out
-
 
 class ControllerHost:
     """Runs one plugin against one session (see the module docstring). Use :meth:`run`."""
@@ -540,7 +456,7 @@ class ControllerHost:
         self._yielding, self._yield_t0 = newcomer, time.monotonic()
         last = self.last_sample
         omega = self.last_command.omega if self.last_command is not None else (last.omega if last else 0.0)
-        filt = _finite_or_none(self.plugin.telemetry().get("filtered")) if self._started else None
+        filt = finite_or_none(self.plugin.telemetry().get("filtered")) if self._started else None
         tel = wire.ControllerTelemetry(
             session=self.cfg.session, seq=self._tel_seq, tick=last.tick if last else 0,
             time=last.time if last else 0.0, controller=self.id, setpoint=None, measurement=None, filtered=filt,
@@ -632,9 +548,9 @@ class ControllerHost:
             terms = {}
         tel = wire.ControllerTelemetry(
             session=self.cfg.session, seq=self._tel_seq, tick=sample.tick, time=sample.time,
-            controller=self.id, setpoint=_finite_or_none(m.setpoint), measurement=_finite_or_none(m.eta_r),
-            filtered=_finite_or_none(terms.get("filtered")), output=omega,
-            terms={"plugin": self.plugin_name, **_json_terms(terms)})
+            controller=self.id, setpoint=finite_or_none(m.setpoint), measurement=finite_or_none(m.eta_r),
+            filtered=finite_or_none(terms.get("filtered")), output=omega,
+            terms={"plugin": self.plugin_name, **json_terms(terms)})
         self._tel_pub.put(wire.encode(tel))
         self._tel_seq += 1
         self.status_log.report(sample.tick, m.eta_r, m.setpoint, omega)

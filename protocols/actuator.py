@@ -3,7 +3,8 @@
 Two rules, each written here once:
 
 * the physical domain: a frequency is a finite number >= 0 (:func:`omega_in_domain`), checked by
-  the wire codec, the plugin's :class:`~controller.plugin.Actuation` and the controller host;
+  the wire codec, the plugin's :class:`~controller.plugin.Actuation`, the controller host and the
+  controlled flow's ``set_command``;
 * the scene's limits (``[control]`` ``omega_min``, ``omega_max``, ``max_step`` per tick):
   :class:`ActuatorLimits`, which the sim server's supervisor rejects commands with
   (:meth:`ActuatorLimits.rejection`) and the controller host clamps its commands to

@@ -7,6 +7,7 @@ import bisect
 import math
 from typing import Any, ClassVar
 
+from .actuator import omega_in_domain
 from .flows_params import angular, non_negative, positive, real
 
 __all__ = ["ControlledOscillatory"]
@@ -153,7 +154,9 @@ class ControlledOscillatory:
                 f"< last command time {self._t_last!r}"
             )
         cur = self._segs[-1]
-        om = cur[1] if omega is None else non_negative(o, "omega", omega)
+        if omega is not None and not omega_in_domain(omega):  # the actuator's one domain rule
+            raise ValueError(f"{o}: parameter 'omega' must be a finite number >= 0, got {omega!r}")
+        om = cur[1] if omega is None else float(omega)
         g = cur[2] if gamma0 is None else non_negative(o, "gamma0", gamma0)
         self._t_last = tc
         if om == cur[1] and g == cur[2]:

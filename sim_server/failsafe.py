@@ -91,6 +91,8 @@ class Supervisor:
                  lockstep: bool, max_lag_ticks: int = 10, now: float = 0.0):
         self.session = session
         self.limits = limits
+        # the decided (applied) omega: the supervisor owns the decision, the service hands it to the
+        # plant's flow at each tick boundary, which integrates it (the flow keeps the time history)
         self.omega = float(omega)
         self.gamma0 = float(gamma0)
         self.lockstep = lockstep

@@ -22,6 +22,7 @@ Usage::
 from __future__ import annotations
 
 import json
+import random
 import re
 import socket
 from pathlib import Path
@@ -135,8 +136,36 @@ def zenoh_config_json5(
     return json.dumps(conf)
 
 
+#: ports tried below the ephemeral range (where the OS never hands out a client's source port)
+_PORT_FLOOR = 20000
+
+
+def _ephemeral_floor() -> int:
+    """The lowest port the OS uses for outgoing connections (Linux's ip_local_port_range; 32768
+    where it cannot be read)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def free_tcp_port(host: str = "127.0.0.1") -> int:
-    """Return a TCP port that is free on ``host`` right now (ask the OS for one)."""
+    """Return a TCP port that is free on ``host`` right now.
+
+    Chosen below the OS's ephemeral range when it can be: a port from that range may be taken by
+    any outgoing connection before the server binds it, including a peer's own connection attempt
+    to it (TCP self-connect, when a client retries towards a port that is not listening yet). Falls
+    back to a port the OS picks."""
+    rng = random.Random()
+    top = _ephemeral_floor()
+    for _ in range(64 if top > _PORT_FLOOR + 1000 else 0):
+        port = rng.randrange(_PORT_FLOOR, top)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue
+            return port
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])

@@ -174,3 +174,16 @@ def test_zenoh_config_default_is_loopback_peer_without_multicast(tmp_path):
     import zenoh
 
     zenoh.Config.from_json5(zenoh_config_json5(listen=["tcp/127.0.0.1:7447"]))  # zenoh accepts it
+
+
+def test_free_ports_lie_below_the_ephemeral_range_and_are_free():
+    """A fresh loopback port is never one the OS may hand to an outgoing connection (a retrying
+    client could otherwise self-connect to it before the server binds it), and it can be bound."""
+    import socket
+
+    from protocols.zenoh_config import _ephemeral_floor, free_tcp_port
+
+    ports = {free_tcp_port() for _ in range(20)}
+    assert all(p < _ephemeral_floor() for p in ports) and len(ports) > 10
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", ports.pop()))

@@ -6,9 +6,8 @@ a solve exists when some effect couples particles; effects with discrete states 
 active set). Rotation is a property of the state (6 or 3 unknowns per particle).
 
 Step order: the step ``dt`` is chosen first — ``disp_max`` over the previous step's largest
-non-affine speed, never more than ``disp_max / peak_rate`` nor the effects' stability limits, nor
-past the protocol's next phase boundary or the next sample — because implicit springs need it in
-the matrix. Then, per force evaluation: pair list (rebuilt only when the skin may be crossed) ->
+non-affine speed, never more than ``disp_max / peak_rate``, nor past the protocol's next phase
+boundary or the next sample — because implicit springs need it in the matrix. Then, per force evaluation: pair list (rebuilt only when the skin may be crossed) ->
 pair geometry -> every effect's ``prepare`` (per-pair state to the geometry) -> ``assemble``
 (resistance blocks, forces, right-hand side) -> solve ``R U' = F - R_pair U_inf`` for the
 non-affine velocities -> ``revise`` (friction's stick/slip states against Coulomb's law at the end
@@ -72,8 +71,7 @@ class Engine:
 
     The engine solves for the velocities only when some effect :attr:`~Effect.couples` particles
     (lubrication, the contacts' implicit springs); then every spring is implicit over the step
-    (``implicit``). Otherwise the system is block diagonal (one-body effects only) and an effect's
-    declared stability limit (:meth:`~Effect.time_limit`) caps the step.
+    (``implicit``). Otherwise the system is block diagonal (one-body effects only).
     """
 
     def __init__(self, positions, radii, box, effects: list[Effect], rotation: bool, flow: Flow,
@@ -107,8 +105,6 @@ class Engine:
         if settings.solver not in SOLVERS:
             raise ValueError(f"unknown solver {settings.solver!r}: one of {', '.join(SOLVERS)}")
         self._pcg, self._ldl = PcgDilu(), ReusedLDL()  # each keeps its analysis while the pair list lives
-        self._cap = min(e.time_limit(float(one_body[:, 0, 0].min()), float(self.radii.max()), self.implicit)
-                        for e in self.effects)
         self._dt_next = self.dt_cap()
         self.rejected_steps = 0
         self.friction_unconverged = 0
@@ -241,8 +237,8 @@ class Engine:
         return u
 
     def dt_cap(self) -> float:
-        """Largest step allowed by the flow (``disp_max / peak_rate``) and by the effects' stability."""
-        return min(self.settings.disp_max / self.peak_rate(), self._cap)
+        """Largest step the flow allows: ``disp_max / peak_rate``."""
+        return self.settings.disp_max / self.peak_rate()
 
     def peak_rate(self) -> float:
         """Upper bound of |rate| over the protocol, for the time-step cap (at least ``rate_ref``)."""

@@ -118,11 +118,6 @@ undoes it for the midpoint corrector).
     def on_pairs_rebuilt(self, old_keys: np.ndarray, new_keys: np.ndarray) -> None:
         """Carry per-pair state over to a new pair list."""
 
-    def time_limit(self, drag_min: float, a_max: float, implicit: bool) -> float:
-        """Largest stable step (inf: none); ``drag_min`` the smallest one-body translational
-        resistance, ``a_max`` the largest radius, ``implicit`` whether a solve integrates springs."""
-        return float("inf")
-
     def prepare(self, f: Frame, dt: float) -> float:
         return 0.0
 

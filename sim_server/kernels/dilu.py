@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .blocks import block_matvec
+from .blocks import block_apply, block_matvec
 
 @njit(cache=True)
 def pair_rows(pi, pj, n):
@@ -159,17 +159,6 @@ def _dot(a, b):
 
 
 @njit(cache=True)
-def _block_mul(blocks, x, y):
-    n, d = blocks.shape[0], blocks.shape[1]
-    for i in range(n):
-        for a in range(d):
-            acc = 0.0
-            for b in range(d):
-                acc += blocks[i, a, b] * x[i * d + b]
-            y[i * d + a] = acc
-
-
-@njit(cache=True)
 def unit_forward(lo_ptr, lo_col, lhat, r, y):
     """Solve ``(I + Lhat) y = r`` (rows ascending)."""
     n, d = lo_ptr.shape[0] - 1, lhat.shape[1]
@@ -277,7 +266,7 @@ def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, to
         while it < max_iter:
             it += 1
             unit_backward(lo_ptr, lo_col, lhat, p, t)
-            _block_mul(khat, t, u)
+            block_apply(khat, t, u)
             for k in range(size):
                 u[k] = p[k] - u[k]
             unit_forward(lo_ptr, lo_col, lhat, u, q)

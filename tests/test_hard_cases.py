@@ -28,16 +28,22 @@ def test_phi_062_steady_shear():
     """The densest state asked for, sheared from rest at the shipped contact settings (kn = 1e6,
     disp_max = 1e-3): finite everywhere, a dense frictional paste, and the ledger closes.
 
-    Overlap band 7 % of a, not the 5 % asked for: phi = 0.62 is above the frictional jamming point
-    (~0.58), so the packing is a solid that the imposed strain deforms until it rearranges; its
-    overlaps grow with the strain more than they shrink with 1/kn (measured: 5.5 % with engine v1,
-    5.26 % with v2, at strain 0.1). The largest overlap at strain 0.1 depends on the trajectory,
-    which parts at the solver tolerance's level: measured 5.13 / 6.48 / 4.55 % with block-Jacobi PCG
-    at tol 1e-6 / 1e-7 / 1e-8, and 5.90 / 5.50 / 5.27 % with D-ILU PCG (issue 14)."""
+    Overlap band 7 % of a, not the 5 % asked for, because no contact stiffness gives 5 %: phi = 0.62
+    is above the frictional jamming point (~0.58), so the packing is an elastic solid that the
+    imposed strain compresses; its overlaps follow the strain, not 1/kn. Measured on this test's
+    run (samples every 0.01 strain, ``physics.contacts.kn`` set to 1e6 and 1e7): the largest overlap
+    grows by ~0.55 % of a per 0.01 strain, 0.43 / 2.78 / 5.90 % at strain 0.01 / 0.06 / 0.1 with
+    kn = 1e6 and 0.49 / 2.99 / 5.48 % with kn = 1e7, while eta_r (the stress) grows linearly and is
+    10x larger at kn = 1e7 (27 600 against 258 000 at strain 0.1): the elastic signature. 5 % is
+    crossed near strain 0.085 at either stiffness. The value at strain 0.1 also depends on the
+    trajectory, which parts at the solver tolerance's level: 5.13 / 6.48 / 4.55 % with block-Jacobi
+    PCG at tol 1e-6 / 1e-7 / 1e-8, 5.90 / 5.50 / 5.27 % with D-ILU PCG."""
     res = simulate(small_scene(**{"system.n": 150, "system.phi": 0.62, "run.preshear": 0.0, "run.strain": 0.1,
                                   "run.sample_every": 0.01}))
     _assert_stable(res.rows, 0.07)
-    assert res.rows[-1]["eta_r"] > 50  # far above the solvent
+    eta = [r["eta_r"] for r in res.rows]
+    assert eta[-1] > 50  # far above the solvent
+    assert eta[-1] > 5 * eta[1]  # a jammed solid: the stress grows with the strain (elastic loading)
     assert res.summary["energy_warning"] is None
 
 

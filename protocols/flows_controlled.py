@@ -8,7 +8,8 @@ import math
 from typing import Any, ClassVar
 
 from .actuator import omega_in_domain
-from .flows_params import angular, non_negative, positive, real
+from .checks import finite, non_negative, positive
+from .flows_params import angular, param
 
 __all__ = ["ControlledOscillatory"]
 
@@ -53,9 +54,9 @@ class ControlledOscillatory:
 
     def __init__(self, rate: float = 1.0, gamma0: float = 0.01, omega: float = 1.0) -> None:
         o = "ControlledOscillatory"
-        self.rate = positive(o, "rate", rate)
-        g = non_negative(o, "gamma0", gamma0)
-        om = non_negative(o, "omega", omega)
+        self.rate = positive(param(o, "rate"), rate)
+        g = non_negative(param(o, "gamma0"), gamma0)
+        om = non_negative(param(o, "omega"), omega)
         self._initial = {"rate": self.rate, "gamma0": g, "omega": om}
         # segment: (t_start, omega_red, gamma0, w, theta_start, offset)
         self._starts: list[float] = [0.0]
@@ -147,7 +148,7 @@ class ControlledOscillatory:
         recomputed from the new ``omega`` and ``gamma0``.
         """
         o = "ControlledOscillatory.set_command"
-        tc = real(o, "t", t)
+        tc = finite(param(o, "t"), t)
         if tc < self._t_last:
             raise ValueError(
                 f"{o}: commands must be applied in non-decreasing time; got t={t!r} "
@@ -157,7 +158,7 @@ class ControlledOscillatory:
         if omega is not None and not omega_in_domain(omega):  # the actuator's one domain rule
             raise ValueError(f"{o}: parameter 'omega' must be a finite number >= 0, got {omega!r}")
         om = cur[1] if omega is None else float(omega)
-        g = cur[2] if gamma0 is None else non_negative(o, "gamma0", gamma0)
+        g = cur[2] if gamma0 is None else non_negative(param(o, "gamma0"), gamma0)
         self._t_last = tc
         if om == cur[1] and g == cur[2]:
             return  # nothing changes: no rate jump

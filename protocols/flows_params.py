@@ -1,79 +1,22 @@
-"""Parameter checks of the flow protocols (:mod:`protocols.flows`), and their ``params()``.
+"""What the flow protocols (:mod:`protocols.flows`) share: their ``params()``, the name of a parameter
+in an error, and the reduced-to-angular frequency conversion.
 
-The protocols are public constructors (``make_flow(name, **params)``), so their parameters are
-checked where they come in: each check returns a Python number or raises ``ValueError`` naming the
-protocol, the parameter and the value.
+The protocols are public constructors (``make_flow(name, **params)``), so each checks its parameters
+where they come in, with :mod:`protocols.checks` (a ``ValueError`` naming the protocol, the parameter
+and the value: ``"SteadyShear: parameter 'rate' must be > 0, got 0.0"``).
 """
 
 from __future__ import annotations
 
-import math
-import numbers
 from dataclasses import fields
 from typing import Any
 
-__all__ = ["real", "positive", "non_negative", "open_unit", "positive_int", "angular", "ParamsMixin"]
+__all__ = ["param", "angular", "ParamsMixin"]
 
 
-def real(owner: str, pname: str, value: Any) -> float:
-    """Convert ``value`` to a finite float or raise ``ValueError``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(
-            f"{owner}: parameter {pname!r} must be a real number, got {value!r}"
-        )
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{owner}: parameter {pname!r} must be finite, got {value!r}")
-    return v
-
-
-def positive(owner: str, pname: str, value: Any) -> float:
-    """A finite float > 0."""
-    v = real(owner, pname, value)
-    if v <= 0.0:
-        raise ValueError(f"{owner}: parameter {pname!r} must be > 0, got {value!r}")
-    return v
-
-
-def non_negative(owner: str, pname: str, value: Any) -> float:
-    """A finite float >= 0."""
-    v = real(owner, pname, value)
-    if v < 0.0:
-        raise ValueError(f"{owner}: parameter {pname!r} must be >= 0, got {value!r}")
-    return v
-
-
-def open_unit(owner: str, pname: str, value: Any) -> float:
-    """A finite float in (0, 1)."""
-    v = real(owner, pname, value)
-    if not 0.0 < v < 1.0:
-        raise ValueError(
-            f"{owner}: parameter {pname!r} must lie in the open interval (0, 1), "
-            f"got {value!r}"
-        )
-    return v
-
-
-def positive_int(owner: str, pname: str, value: Any) -> int:
-    """An integer >= 1 (an integral float such as 2.0 is accepted)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(
-            f"{owner}: parameter {pname!r} must be an integer >= 1, got {value!r}"
-        )
-    if isinstance(value, numbers.Integral):
-        v = int(value)
-    else:
-        f = float(value)
-        if not (math.isfinite(f) and f.is_integer()):
-            raise ValueError(
-                f"{owner}: parameter {pname!r} must be an integer >= 1, got {value!r}"
-            )
-        v = int(f)
-    if v < 1:
-        raise ValueError(
-            f"{owner}: parameter {pname!r} must be an integer >= 1, got {value!r}"
-        )
-    return v
+def param(owner: str, pname: str) -> str:
+    """How an error names a protocol's parameter: ``"SteadyShear: parameter 'rate'"``."""
+    return f"{owner}: parameter {pname!r}"
 
 
 def angular(omega_red: float, rate: float, gamma0: float) -> float:

@@ -2,7 +2,7 @@
 simple oscillatory (SO) and alternating oscillatory (AO) cross shear, and pure oscillation.
 
 Each is a frozen dataclass whose rates and strains are closed-form functions of time; conventions
-and units are those of :mod:`protocols.flows`. Parameters are checked by :mod:`protocols.flows_params`.
+and units are those of :mod:`protocols.flows`. Parameters are checked where they come in, by :mod:`protocols.checks`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,8 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-from .flows_params import ParamsMixin, angular, non_negative, open_unit, positive, positive_int, real
+from .checks import finite, integer, non_negative, open_interval, positive
+from .flows_params import ParamsMixin, angular, param
 
 __all__ = ["SteadyShear", "Biaxial", "SimpleOscillatory", "AlternatingOscillatory", "PureOscillation"]
 
@@ -36,7 +37,7 @@ class SteadyShear(ParamsMixin):
     rate: float = 1.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "rate", positive("SteadyShear", "rate", self.rate))
+        object.__setattr__(self, "rate", positive(param("SteadyShear", "rate"), self.rate))
 
     def peak_rate(self) -> float:
         """Largest |rate| of the protocol, in ``rate_ref``: ``rate``."""
@@ -98,11 +99,11 @@ class Biaxial(ParamsMixin):
 
     def __post_init__(self) -> None:
         o = "Biaxial"
-        object.__setattr__(self, "rate", positive(o, "rate", self.rate))
-        object.__setattr__(self, "gamma0", non_negative(o, "gamma0", self.gamma0))
-        object.__setattr__(self, "omega", non_negative(o, "omega", self.omega))
-        object.__setattr__(self, "omega_pri", non_negative(o, "omega_pri", self.omega_pri))
-        object.__setattr__(self, "delta", real(o, "delta", self.delta))
+        object.__setattr__(self, "rate", positive(param(o, "rate"), self.rate))
+        object.__setattr__(self, "gamma0", non_negative(param(o, "gamma0"), self.gamma0))
+        object.__setattr__(self, "omega", non_negative(param(o, "omega"), self.omega))
+        object.__setattr__(self, "omega_pri", non_negative(param(o, "omega_pri"), self.omega_pri))
+        object.__setattr__(self, "delta", finite(param(o, "delta"), self.delta))
 
     @property
     def angular_frequency(self) -> float:
@@ -151,9 +152,9 @@ class _CrossOscillation(ParamsMixin):
 
     def __post_init__(self) -> None:
         o = type(self).__name__
-        object.__setattr__(self, "rate", positive(o, "rate", self.rate))
-        object.__setattr__(self, "gamma0", non_negative(o, "gamma0", self.gamma0))
-        object.__setattr__(self, "omega", non_negative(o, "omega", self.omega))
+        object.__setattr__(self, "rate", positive(param(o, "rate"), self.rate))
+        object.__setattr__(self, "gamma0", non_negative(param(o, "gamma0"), self.gamma0))
+        object.__setattr__(self, "omega", non_negative(param(o, "omega"), self.omega))
 
     @property
     def angular_frequency(self) -> float:
@@ -257,11 +258,11 @@ class AlternatingOscillatory(ParamsMixin):
 
     def __post_init__(self) -> None:
         o = "AlternatingOscillatory"
-        object.__setattr__(self, "rate", positive(o, "rate", self.rate))
-        object.__setattr__(self, "gamma0", non_negative(o, "gamma0", self.gamma0))
-        object.__setattr__(self, "Gamma", positive(o, "Gamma", self.Gamma))
-        object.__setattr__(self, "n", positive_int(o, "n", self.n))
-        object.__setattr__(self, "alpha", open_unit(o, "alpha", self.alpha))
+        object.__setattr__(self, "rate", positive(param(o, "rate"), self.rate))
+        object.__setattr__(self, "gamma0", non_negative(param(o, "gamma0"), self.gamma0))
+        object.__setattr__(self, "Gamma", positive(param(o, "Gamma"), self.Gamma))
+        object.__setattr__(self, "n", integer(param(o, "n"), self.n, 1))
+        object.__setattr__(self, "alpha", open_interval(param(o, "alpha"), self.alpha, 0.0, 1.0))
 
     # -- derived quantities -------------------------------------------------
     @property

@@ -31,10 +31,10 @@ the keys it knows, ignores the rest, and its first output after ``load_state`` e
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 
+from protocols import checks
 from protocols.actuator import ActuatorLimits, omega_in_domain
 
 __all__ = [
@@ -118,10 +118,7 @@ class Actuation:
             raise ValueError(f"Actuation: omega must be a finite number >= 0, got {self.omega!r}")
         object.__setattr__(self, "omega", float(self.omega))
         if self.gamma0 is not None:
-            g = self.gamma0
-            if isinstance(g, bool) or not isinstance(g, numbers.Real) or not math.isfinite(g) or g < 0:
-                raise ValueError(f"Actuation: gamma0 must be a finite number >= 0 or None, got {g!r}")
-            object.__setattr__(self, "gamma0", float(g))
+            object.__setattr__(self, "gamma0", checks.non_negative("Actuation: gamma0", self.gamma0))
 
 
 @runtime_checkable
@@ -183,92 +180,67 @@ class ParamSpec:
 
 
 def validate_params(owner: str, specs: Mapping[str, ParamSpec], params: Mapping[str, Any]) -> dict[str, Any]:
-    """Validate ``params`` against ``specs``: unknown keys raise one error naming all of them."""
+    """Validate ``params`` against ``specs``: unknown keys raise one error naming all of them; a bad
+    value raises :class:`ParamError` naming the plugin and the key."""
     if not isinstance(params, Mapping):
         raise ParamError(f"{owner}: parameters must be a mapping, got {type(params).__name__}")
     unknown = sorted(k for k in params if k not in specs)
     if unknown:
         raise ParamError(f"{owner}: unknown parameter(s) {', '.join(map(repr, unknown))}; "
                          f"known: {', '.join(sorted(specs))}")
-    return {k: specs[k].check(f"{owner}: parameter {k!r}", v) for k, v in params.items()}
+    out = {}
+    for k, v in params.items():
+        try:
+            out[k] = specs[k].check(f"{owner}: parameter {k!r}", v)
+        except ParamError:
+            raise
+        except ValueError as exc:
+            raise ParamError(str(exc)) from None
+    return out
 
 
+# The validators of the shipped plugins' tables: :mod:`protocols.checks`, reading numbers written as
+# text too (a parameter may come from the command line or a JSON file as a string).
 def real(where: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, numbers.Real):
-        if isinstance(v, str):
-            try:
-                return real(where, float(v))
-            except ValueError:
-                pass
-        raise ParamError(f"{where} must be a number, got {v!r}")
-    f = float(v)
-    if math.isnan(f):
-        raise ParamError(f"{where} must not be NaN")
-    return f
-
-
-def _finite(where: str, v: Any) -> float:
-    f = real(where, v)
-    if not math.isfinite(f):
-        raise ParamError(f"{where} must be finite, got {v!r}")
-    return f
+    """A number, not NaN (infinities pass)."""
+    return checks.number(where, v, text=True)
 
 
 def non_negative(where: str, v: Any) -> float:
-    f = _finite(where, v)
-    if f < 0:
-        raise ParamError(f"{where} must be >= 0, got {v!r}")
-    return f
+    """A finite number >= 0."""
+    return checks.non_negative(where, v, text=True)
 
 
 def positive(where: str, v: Any) -> float:
-    f = _finite(where, v)
-    if f <= 0:
-        raise ParamError(f"{where} must be > 0, got {v!r}")
-    return f
+    """A finite number > 0."""
+    return checks.positive(where, v, text=True)
 
 
 def positive_or_inf(where: str, v: Any) -> float:
-    f = real(where, v)
-    if f <= 0:
-        raise ParamError(f"{where} must be > 0 (or inf for no limit), got {v!r}")
-    return f
+    """A number > 0, or inf (no limit)."""
+    return checks.positive_or_inf(where, v, text=True)
 
 
 def probability(where: str, v: Any) -> float:
-    f = _finite(where, v)
-    if not 0.0 <= f <= 1.0:
-        raise ParamError(f"{where} must lie in [0, 1], got {v!r}")
-    return f
+    """A finite number in [0, 1]."""
+    return checks.unit_interval(where, v, text=True)
 
 
 def integer(lo: int = 1) -> Validator:
-    def check(where: str, v: Any) -> int:
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not float(v).is_integer():
-            raise ParamError(f"{where} must be an integer >= {lo}, got {v!r}")
-        if int(v) < lo:
-            raise ParamError(f"{where} must be an integer >= {lo}, got {v!r}")
-        return int(v)
-
-    return check
+    """The validator of a whole number >= ``lo``."""
+    return lambda where, v: checks.integer(where, v, lo)
 
 
 def choice(*options: str) -> Validator:
-    def check(where: str, v: Any) -> str:
-        if v not in options:
-            raise ParamError(f"{where} must be one of {', '.join(map(repr, options))}, got {v!r}")
-        return str(v)
-
-    return check
+    """The validator of one of the strings ``options``."""
+    return lambda where, v: checks.choice(where, v, options)
 
 
 def optional_finite(where: str, v: Any) -> float:
-    """A finite number, or None / NaN meaning "not set" (returned as NaN)."""
+    """A finite number, or None meaning "not set" (returned as NaN)."""
     if v is None:
         return math.nan
     f = real(where, v)
-    if math.isnan(f):
-        return f
     if not math.isfinite(f):
         raise ParamError(f"{where} must be finite or null, got {v!r}")
     return f

@@ -57,6 +57,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .checks import integer, non_negative, open_interval, positive
+
 __all__ = [
     "SurrogateParams",
     "SurrogateState",
@@ -129,32 +131,21 @@ class SurrogateParams:
     gamma0_ref: float = 0.01
 
     def __post_init__(self) -> None:
-        def num(name: str) -> float:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-                raise ValueError(f"SurrogateParams: {name!r} must be a number, got {v!r}")
-            v = float(v)
-            if not math.isfinite(v):
-                raise ValueError(f"SurrogateParams: {name!r} must be finite, got {v!r}")
-            return v
+        def where(name: str) -> str:
+            return f"SurrogateParams: {name!r}"
 
         for name in ("a_lo", "a_hi", "omega_c", "p", "strain_scale", "noise_ref_strain", "gamma0_ref"):
-            if num(name) <= 0.0:
-                raise ValueError(f"SurrogateParams: {name!r} must be > 0, got {getattr(self, name)!r}")
+            positive(where(name), getattr(self, name))
         for name in ("noise_rel", "noise_corr_strain", "k_zy", "relax_cycles"):
-            if num(name) < 0.0:
-                raise ValueError(f"SurrogateParams: {name!r} must be >= 0, got {getattr(self, name)!r}")
+            non_negative(where(name), getattr(self, name))
         for name in ("phi_lo", "phi_hi", "phi_ref"):
-            if not 0.0 < num(name) < 1.0:
-                raise ValueError(f"SurrogateParams: {name!r} must lie in (0, 1), got {getattr(self, name)!r}")
+            open_interval(where(name), getattr(self, name), 0.0, 1.0)
         if self.phi_hi < self.phi_lo:
             raise ValueError(f"SurrogateParams: phi_hi ({self.phi_hi}) must be >= phi_lo ({self.phi_lo}): "
                              "OCS delays jamming, it does not advance it")
         if self.phi_ref >= self.phi_lo:
             raise ValueError(f"SurrogateParams: phi_ref ({self.phi_ref}) must be below phi_lo ({self.phi_lo})")
-        n = self.noise_n
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ValueError(f"SurrogateParams: 'noise_n' must be an integer >= 1, got {n!r}")
+        integer(where("noise_n"), self.noise_n, 1, strict=True)
         # canonical plain Python types (from_dict may hand in numpy scalars)
         for f in fields(self):
             v = getattr(self, f.name)

@@ -62,7 +62,7 @@ Layout
 ------
 This module is the public API and the growth / retry driver of
 :func:`random_packing` (with :class:`Packing`, :func:`bidisperse_radii`,
-:func:`box_edge` and their argument checks).  The overlap kernels and
+:func:`box_edge`, which check their arguments with :mod:`protocols.checks`).  The overlap kernels and
 :func:`max_overlap` live in :mod:`sim_server.packing_overlap`, the FIRE
 minimiser and its parameters in :mod:`sim_server.packing_fire`; every name
 (public and the private kernels used by the tests) stays importable from
@@ -89,10 +89,11 @@ fraction of a second: with ``"equal-volume"`` n = 3 (max ~0.50), 5 and 7
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
+
+from protocols.checks import at_least, choice, integer, open_interval, positive
 
 from .interrupt import stop_flag
 from .packing_limits import PHI_MAX
@@ -152,6 +153,8 @@ _trace: list | None = None
 _MAX_ATTEMPTS = 10
 
 _MIXTURES = ("equal-volume", "equal-number")
+#: How errors name the size ratio (the rule it breaks is ">= 1").
+_SIZE_RATIO = "size_ratio (large/small radius)"
 
 
 @dataclass(frozen=True)
@@ -209,49 +212,6 @@ class Packing:
 
 
 # --------------------------------------------------------------------------- #
-# argument checking
-# --------------------------------------------------------------------------- #
-
-
-def _check_int(name: str, value, minimum: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    value = int(value)
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
-    return value
-
-
-def _check_real(name: str, value) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    return value
-
-
-def _check_size_ratio(size_ratio) -> float:
-    size_ratio = _check_real("size_ratio", size_ratio)
-    if size_ratio < 1.0:
-        raise ValueError(f"size_ratio must be >= 1 (large/small radius), got {size_ratio}")
-    return size_ratio
-
-
-def _check_mixture(mixture) -> str:
-    if not isinstance(mixture, str) or mixture not in _MIXTURES:
-        raise ValueError(f"mixture must be one of {_MIXTURES}, got {mixture!r}")
-    return mixture
-
-
-def _check_phi(phi, upper: float) -> float:
-    phi = _check_real("phi", phi)
-    if not 0.0 < phi < upper:
-        raise ValueError(f"phi must satisfy 0 < phi < {upper}, got {phi}")
-    return phi
-
-
-# --------------------------------------------------------------------------- #
 # radii and box
 # --------------------------------------------------------------------------- #
 
@@ -285,9 +245,9 @@ def bidisperse_radii(
         If ``n < 1``, ``size_ratio < 1`` (or not finite) or ``mixture`` is
         unknown; the message names the argument.
     """
-    n = _check_int("n", n, 1)
-    size_ratio = _check_size_ratio(size_ratio)
-    mixture = _check_mixture(mixture)
+    n = integer("n", n, 1, strict=True)
+    size_ratio = at_least(_SIZE_RATIO, size_ratio, 1.0)
+    mixture = choice("mixture", mixture, _MIXTURES)
     if mixture == "equal-volume":
         r3 = size_ratio**3
         n_small = int(round(n * r3 / (1.0 + r3)))
@@ -327,7 +287,7 @@ def box_edge(radii: np.ndarray, phi: float) -> float:
         raise ValueError(f"radii must be a non-empty 1-D array, got shape {radii.shape}")
     if not np.all(np.isfinite(radii)) or np.any(radii <= 0.0):
         raise ValueError("radii must be positive and finite")
-    phi = _check_phi(phi, 1.0)
+    phi = open_interval("phi", phi, 0.0, 1.0)
     volume = 4.0 / 3.0 * math.pi * float(np.sum(radii**3))
     return float(np.cbrt(volume / phi))
 
@@ -391,14 +351,12 @@ def random_packing(
         If no attempt converges within the step budget; the message gives
         the volume fraction and overlap reached.
     """
-    n = _check_int("n", n, 1)
-    phi = _check_phi(phi, PHI_MAX)
-    size_ratio = _check_size_ratio(size_ratio)
-    mixture = _check_mixture(mixture)
-    seed = _check_int("seed", seed, 0)
-    tol = _check_real("max_overlap", max_overlap)
-    if tol <= 0.0:
-        raise ValueError(f"max_overlap must be > 0, got {tol}")
+    n = integer("n", n, 1, strict=True)
+    phi = open_interval("phi", phi, 0.0, PHI_MAX)
+    size_ratio = at_least(_SIZE_RATIO, size_ratio, 1.0)
+    mixture = choice("mixture", mixture, _MIXTURES)
+    seed = integer("seed", seed, 0, strict=True)
+    tol = positive("max_overlap", max_overlap)
 
     radii = bidisperse_radii(n, size_ratio, mixture)
     box_length = box_edge(radii, phi)

@@ -28,8 +28,9 @@ class AutoStiffness:
     """The rescaling rule; ``kn`` is the current value (scene units)."""
 
     def __init__(self, target_overlap: float, kn: float = KN_START):
-        if not (target_overlap > 0 and math.isfinite(target_overlap)):
-            raise ValueError(f"target_overlap must be > 0, got {target_overlap!r}")
+        # the scene checked it where it came in (sim_server/scene_model.py)
+        assert target_overlap > 0 and math.isfinite(target_overlap), \
+            f"target_overlap must be > 0, got {target_overlap!r}"
         self.target = float(target_overlap)
         self.kn = float(kn)
 

@@ -33,8 +33,9 @@ class Contacts(Effect):
     couples = True
 
     def __init__(self, kn: float, kt: float, mu: float, stiffness: str = "overlap"):
-        if stiffness not in ("overlap", "lfdem"):
-            raise ValueError(f"contact stiffness convention must be 'overlap' or 'lfdem', got {stiffness!r}")
+        # the scene checked it where it came in (sim_server/scene_model.py)
+        assert stiffness in ("overlap", "lfdem"), \
+            f"contact stiffness convention must be 'overlap' or 'lfdem', got {stiffness!r}"
         self.stiffness = stiffness
         self.scaled = stiffness == "lfdem"
         self.kn = float(kn) * STIFFNESS_UNIT

@@ -25,8 +25,7 @@ class Friction(Effect):
     iterates = True
 
     def __init__(self, material: Contacts):
-        if not material.frictional:
-            raise ValueError("friction needs mu > 0 and kt > 0")
+        assert material.frictional, "friction needs mu > 0 and kt > 0"  # the engine adds it only then
         self.material = material
         self.spring = np.zeros((0, 3))
         self.sliding = np.zeros(0, dtype=np.int8)

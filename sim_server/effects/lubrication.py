@@ -30,12 +30,12 @@ class Lubrication(Effect):
 
     def __init__(self, model: str = "full", delta: float = 1e-3, cutoff: float = 0.5,
                  form: str = "jeffrey-onishi", dashpot: tuple[float, float] | None = None):
-        if model not in ("full", "squeeze"):
-            raise ValueError(f"lubrication model must be 'full' or 'squeeze', got {model!r}")
-        if form not in ("jeffrey-onishi", "rigid"):
-            raise ValueError(f"lubrication form must be 'jeffrey-onishi' or 'rigid', got {form!r}")
-        if dashpot is not None and not (dashpot[0] > 0 and dashpot[1] >= 0):
-            raise ValueError(f"contact dashpot relaxation times must be tau_n > 0, tau_t >= 0, got {dashpot!r}")
+        # the scene checked these where they came in (sim_server/scene_model.py)
+        assert model in ("full", "squeeze"), f"lubrication model must be 'full' or 'squeeze', got {model!r}"
+        assert form in ("jeffrey-onishi", "rigid"), \
+            f"lubrication form must be 'jeffrey-onishi' or 'rigid', got {form!r}"
+        assert dashpot is None or (dashpot[0] > 0 and dashpot[1] >= 0), \
+            f"contact dashpot relaxation times must be tau_n > 0, tau_t >= 0, got {dashpot!r}"
         self.full = model == "full"
         self.model = model
         self.form = form

@@ -61,7 +61,7 @@ def load_tune_scene(name: str) -> TuneScene:
     The surrogate parameters are the scene's (``[plant]``: defaults, file, inline params, as the
     sim server builds them); N, phi, interval, set points, limits and the start come from the scene.
     """
-    from sim_server.plant import surrogate_params
+    from sim_server.plant import controlled_flow, surrogate_params
     from sim_server.scene import load_scene
 
     sc = load_scene(name)
@@ -74,7 +74,7 @@ def load_tune_scene(name: str) -> TuneScene:
         sched = ((0.0, float(c.setpoint)),)
     else:
         sched = ()
-    start = c.initial_omega if c.initial_omega is not None else float(sc.protocol.params.get("omega", 0.0))
+    start = controlled_flow(sc).omega  # the plant's initial-omega rule, asked, not repeated
     plant = surrogate_params(sc) if sc.plant.model == "surrogate" else None
     return TuneScene(name=sc.name, description=sc.description, phi=float(sc.system.phi), interval=float(c.interval),
                      schedule=sched, n=int(sc.system.n), omega_min=float(c.omega_min), omega_max=float(c.omega_max),

@@ -32,6 +32,7 @@ from .plugin import (
     ParamError,
     ParamSpec,
     check_output_limits,
+    handover_omega,
     integer,
     non_negative,
     optional_finite,
@@ -132,9 +133,7 @@ class ExtremumSeeking:
                 "gradient": self._grad}
 
     def load_state(self, state: Mapping[str, Any]) -> None:
-        w = state.get("omega")
-        if not isinstance(w, (int, float)) or isinstance(w, bool) or not math.isfinite(w):
-            raise ValueError(f"extremum-seeking: load_state needs a finite 'omega', got {w!r}")
+        w = handover_omega(self.name, state)
         lo, hi = self._p["omega_min"], self._p["omega_max"]
         self._u = clamp(float(w), lo, hi)
         same = state.get("plugin") == self.name

@@ -46,6 +46,7 @@ from .plugin import (
     ParamError,
     ParamSpec,
     check_output_limits,
+    handover_omega,
     choice,
     integer,
     non_negative,
@@ -188,9 +189,7 @@ class GainScheduledPI:
                 **self._filter.state()}
 
     def load_state(self, state: Mapping[str, Any]) -> None:
-        w = state.get("omega")
-        if not isinstance(w, (int, float)) or isinstance(w, bool) or not math.isfinite(w):
-            raise ValueError(f"gain-scheduled: load_state needs a finite 'omega', got {w!r}")
+        w = handover_omega(self.name, state)
         self._u = min(max(float(w), self._p["omega_min"]), self._p["omega_max"])
         self._filter.load(state)
         same = state.get("plugin") == self.name

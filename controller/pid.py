@@ -35,6 +35,7 @@ from .plugin import (
     OUTPUT_LIMIT_PARAMS,
     ParamSpec,
     check_output_limits,
+    handover_omega,
     choice,
     integer,
     non_negative,
@@ -167,9 +168,7 @@ class PIDController:
                 "y_prev": self._y_prev, **self._filter.state()}
 
     def load_state(self, state: Mapping[str, Any]) -> None:
-        w = state.get("omega")
-        if not isinstance(w, (int, float)) or isinstance(w, bool) or not math.isfinite(w):
-            raise ValueError(f"pid: load_state needs a finite 'omega' (the last applied output), got {w!r}")
+        w = handover_omega(self.name, state)
         self._u = min(max(float(w), self._p["omega_min"]), self._p["omega_max"])
         self._filter.load(state)
         yf = self._filter.value

@@ -45,6 +45,7 @@ __all__ = [
     "ParamError",
     "OUTPUT_LIMIT_PARAMS",
     "check_output_limits",
+    "handover_omega",
     "validate_params",
     "real",
     "non_negative",
@@ -254,6 +255,11 @@ OUTPUT_LIMIT_PARAMS: dict[str, ParamSpec] = {
     "omega_max": ParamSpec(ActuatorLimits.omega_max, non_negative, "upper output limit (reduced frequency)"),
     "rate_limit": ParamSpec(math.inf, positive_or_inf, "max |d omega / d strain| (inf: none)"),
 }
+
+
+def handover_omega(owner: str, state: Mapping[str, Any]) -> float:
+    """The ``"omega"`` of a hand-over state (the last applied output), checked: a finite number."""
+    return checks.finite(f"{owner}: load_state 'omega' (the last applied output)", state.get("omega"))
 
 
 def check_output_limits(owner: str, params: Mapping[str, Any]) -> None:

@@ -129,6 +129,12 @@ class Flow(Protocol):
         current command), in ``rate_ref``; the engine caps its time step with it."""
         ...
 
+    def oscillation_amplitude(self) -> float:
+        """Strain amplitude of the protocol's oscillation (the controlled one: at its current
+        command), dimensionless; 0 when nothing oscillates (steady shear, a zero frequency). The
+        contacts' hardness limit scales with it (:mod:`sim_server.hardness`)."""
+        ...
+
 
 # --------------------------------------------------------------------------
 # Factory and helpers

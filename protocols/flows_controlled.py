@@ -104,6 +104,10 @@ class ControlledOscillatory:
         """Largest |rate| at the current command, in ``rate_ref``: ``max(rate, gamma0 w)``."""
         return max(self.gamma0 * self.angular_frequency, self.rate)
 
+    def oscillation_amplitude(self) -> float:
+        """The current ``gamma0``, or 0 at a zero current frequency."""
+        return self.gamma0 if self.angular_frequency != 0.0 else 0.0
+
     def initial_params(self) -> dict[str, Any]:
         """Constructor values ``{"rate", "gamma0", "omega"}``."""
         return dict(self._initial)

@@ -43,6 +43,10 @@ class SteadyShear(ParamsMixin):
         """Largest |rate| of the protocol, in ``rate_ref``: ``rate``."""
         return self.rate
 
+    def oscillation_amplitude(self) -> float:
+        """0: nothing oscillates."""
+        return 0.0
+
     def rates(self, t: float) -> tuple[float, float]:
         """``(rate_xy, rate_zy) = (rate, 0)`` in ``rate_ref``."""
         return (self.rate, 0.0)
@@ -119,6 +123,10 @@ class Biaxial(ParamsMixin):
         """Upper bound of |rate_xy| and |rate_zy|, in ``rate_ref``: ``max(gamma0 w, rate + gamma0 w_pri)``."""
         return max(self.gamma0 * self.angular_frequency, self.rate + self.gamma0 * self.angular_frequency_pri)
 
+    def oscillation_amplitude(self) -> float:
+        """``gamma0``, or 0 when both frequencies are zero."""
+        return self.gamma0 if self.angular_frequency != 0.0 or self.angular_frequency_pri != 0.0 else 0.0
+
     def rates(self, t: float) -> tuple[float, float]:
         """``(rate_xy, rate_zy)`` at time ``t`` (1/rate_ref), in ``rate_ref``."""
         w, wp, g = self.angular_frequency, self.angular_frequency_pri, self.gamma0
@@ -171,6 +179,10 @@ class _CrossOscillation(ParamsMixin):
         """Largest |rate|, in ``rate_ref``: ``max(rate, gamma0 w)`` (``rate`` also for pure oscillation,
         where it is the reference rate only)."""
         return max(self.gamma0 * self.angular_frequency, self.rate)
+
+    def oscillation_amplitude(self) -> float:
+        """``gamma0``, or 0 at zero frequency."""
+        return self.gamma0 if self.angular_frequency != 0.0 else 0.0
 
     def rates(self, t: float) -> tuple[float, float]:
         """``(rate or 0, gamma0 w cos(w t))`` in ``rate_ref``."""
@@ -321,6 +333,10 @@ class AlternatingOscillatory(ParamsMixin):
     def peak_rate(self) -> float:
         """Largest |rate|, in ``rate_ref``: ``max(gamma0 w, rate / (1 - alpha))``."""
         return max(self.gamma0 * self.angular_frequency, self.primary_rate)
+
+    def oscillation_amplitude(self) -> float:
+        """``gamma0`` (the oscillatory phase always has a frequency, ``2 pi n / (alpha T) > 0``)."""
+        return self.gamma0
 
     def rates(self, t: float) -> tuple[float, float]:
         """``(rate_xy, rate_zy)`` at ``t`` (1/rate_ref), in ``rate_ref``; right-continuous."""

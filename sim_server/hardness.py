@@ -39,11 +39,10 @@ def limit_for(gamma0: float) -> tuple[float, str]:
 
 
 def overlap_limit(flow) -> tuple[float, str]:
-    """:func:`limit_for` the oscillation of ``flow`` (none when its frequencies are zero, e.g. SO at
-    omega = 0)."""
-    still = (getattr(flow, "angular_frequency", None) == 0.0
-             and float(getattr(flow, "angular_frequency_pri", 0.0) or 0.0) == 0.0)
-    return limit_for(0.0 if still else float(getattr(flow, "gamma0", 0.0) or 0.0))
+    """:func:`limit_for` the oscillation of ``flow``, as the flow answers it
+    (:meth:`protocols.flows.Flow.oscillation_amplitude`: 0 when its frequencies are zero, e.g. SO
+    at omega = 0)."""
+    return limit_for(flow.oscillation_amplitude())
 
 
 def stiffness_warning(max_overlap: float, flow) -> str | None:

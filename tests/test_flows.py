@@ -405,3 +405,25 @@ def test_parameter_table_is_each_protocols_own(key):
     rebuilt = make_flow(key, **{k: f.params()[k] for k in FLOW_PARAMS[key]})
     assert rebuilt.params() == f.params()
 
+
+
+@pytest.mark.parametrize("name, params, amplitude", [
+    ("SS", {}, 0.0),
+    ("SO", {"gamma0": 0.02}, 0.02),
+    ("SO", {"gamma0": 0.02, "omega": 0.0}, 0.0),  # SO at zero frequency is steady shear
+    ("oscillation", {"gamma0": 0.03}, 0.03),
+    ("biaxial", {"gamma0": 0.01, "omega": 0.0, "omega_pri": 2.0}, 0.01),
+    ("biaxial", {"gamma0": 0.01, "omega": 0.0, "omega_pri": 0.0}, 0.0),
+    ("AO", {"gamma0": 0.05}, 0.05),
+    ("controlled", {"gamma0": 0.01}, 0.01),
+])
+def test_each_protocol_answers_its_oscillation_amplitude(name, params, amplitude):
+    assert make_flow(name, **params).oscillation_amplitude() == amplitude
+
+
+def test_the_controlled_amplitude_follows_the_command():
+    c = make_flow("controlled", gamma0=0.01, omega=1.0)
+    c.set_command(1.0, omega=0.0)
+    assert c.oscillation_amplitude() == 0.0
+    c.set_command(2.0, omega=2.0, gamma0=0.03)
+    assert c.oscillation_amplitude() == 0.03

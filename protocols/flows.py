@@ -30,9 +30,9 @@ physical frequency ``omega * rate / gamma0`` is undefined.
 
 Where they are: this module holds the interface (:class:`Flow`), the registry and
 :func:`make_flow`; the prescribed protocols are in :mod:`protocols.flows_prescribed`, the
-controlled one in :mod:`protocols.flows_controlled`, what they share in :mod:`protocols.flows_params`;
-each checks its parameters with :mod:`protocols.checks`. Standard library only; all returned numbers
-are Python floats.
+controlled one in :mod:`protocols.flows_controlled`, what they share in :mod:`protocols.flows_params`
+(the rule of every parameter, :data:`~protocols.flows_params.PARAM_RULES`, which the scene's schema
+reads too). Standard library only; all returned numbers are Python floats.
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ import math
 from typing import Any, ClassVar
 
 from .actuator import omega_in_domain
-from .checks import finite, non_negative, positive
-from .flows_params import angular, param
+from .checks import finite
+from .flows_params import PARAM_RULES, angular, check_param
 
 __all__ = ["ControlledOscillatory"]
 
@@ -52,11 +52,12 @@ class ControlledOscillatory:
     name: ClassVar[str] = "controlled"
     __slots__ = ("rate", "_starts", "_segs", "_t_last", "_initial")
 
-    def __init__(self, rate: float = 1.0, gamma0: float = 0.01, omega: float = 1.0) -> None:
+    def __init__(self, rate: float = PARAM_RULES["rate"].default, gamma0: float = PARAM_RULES["gamma0"].default,
+                 omega: float = PARAM_RULES["omega"].default) -> None:
         o = "ControlledOscillatory"
-        self.rate = positive(param(o, "rate"), rate)
-        g = non_negative(param(o, "gamma0"), gamma0)
-        om = non_negative(param(o, "omega"), omega)
+        self.rate = check_param(o, "rate", rate)
+        g = check_param(o, "gamma0", gamma0)
+        om = check_param(o, "omega", omega)
         self._initial = {"rate": self.rate, "gamma0": g, "omega": om}
         # segment: (t_start, omega_red, gamma0, w, theta_start, offset)
         self._starts: list[float] = [0.0]
@@ -152,7 +153,7 @@ class ControlledOscillatory:
         recomputed from the new ``omega`` and ``gamma0``.
         """
         o = "ControlledOscillatory.set_command"
-        tc = finite(param(o, "t"), t)
+        tc = finite(f"{o}: parameter 't'", t)
         if tc < self._t_last:
             raise ValueError(
                 f"{o}: commands must be applied in non-decreasing time; got t={t!r} "
@@ -162,7 +163,7 @@ class ControlledOscillatory:
         if omega is not None and not omega_in_domain(omega):  # the actuator's one domain rule
             raise ValueError(f"{o}: parameter 'omega' must be a finite number >= 0, got {omega!r}")
         om = cur[1] if omega is None else float(omega)
-        g = cur[2] if gamma0 is None else non_negative(param(o, "gamma0"), gamma0)
+        g = cur[2] if gamma0 is None else check_param(o, "gamma0", gamma0)
         self._t_last = tc
         if om == cur[1] and g == cur[2]:
             return  # nothing changes: no rate jump

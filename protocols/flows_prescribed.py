@@ -2,7 +2,7 @@
 simple oscillatory (SO) and alternating oscillatory (AO) cross shear, and pure oscillation.
 
 Each is a frozen dataclass whose rates and strains are closed-form functions of time; conventions
-and units are those of :mod:`protocols.flows`. Parameters are checked where they come in, by :mod:`protocols.checks`.
+and units are those of :mod:`protocols.flows`. Parameters are checked where they come in, against :data:`protocols.flows_params.PARAM_RULES`.
 """
 
 from __future__ import annotations
@@ -11,8 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-from .checks import finite, integer, non_negative, open_interval, positive
-from .flows_params import ParamsMixin, angular, param
+from .flows_params import PARAM_RULES, ParamsMixin, angular
 
 __all__ = ["SteadyShear", "Biaxial", "SimpleOscillatory", "AlternatingOscillatory", "PureOscillation"]
 
@@ -34,10 +33,8 @@ class SteadyShear(ParamsMixin):
     """
 
     name: ClassVar[str] = "SS"
-    rate: float = 1.0
+    rate: float = PARAM_RULES["rate"].default
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "rate", positive(param("SteadyShear", "rate"), self.rate))
 
     def peak_rate(self) -> float:
         """Largest |rate| of the protocol, in ``rate_ref``: ``rate``."""
@@ -95,19 +92,12 @@ class Biaxial(ParamsMixin):
     """
 
     name: ClassVar[str] = "biaxial"
-    rate: float = 1.0
-    gamma0: float = 0.01
-    omega: float = 1.0
-    omega_pri: float = 0.0
-    delta: float = 0.0
+    rate: float = PARAM_RULES["rate"].default
+    gamma0: float = PARAM_RULES["gamma0"].default
+    omega: float = PARAM_RULES["omega"].default
+    omega_pri: float = PARAM_RULES["omega_pri"].default
+    delta: float = PARAM_RULES["delta"].default
 
-    def __post_init__(self) -> None:
-        o = "Biaxial"
-        object.__setattr__(self, "rate", positive(param(o, "rate"), self.rate))
-        object.__setattr__(self, "gamma0", non_negative(param(o, "gamma0"), self.gamma0))
-        object.__setattr__(self, "omega", non_negative(param(o, "omega"), self.omega))
-        object.__setattr__(self, "omega_pri", non_negative(param(o, "omega_pri"), self.omega_pri))
-        object.__setattr__(self, "delta", finite(param(o, "delta"), self.delta))
 
     @property
     def angular_frequency(self) -> float:
@@ -154,15 +144,10 @@ class _CrossOscillation(ParamsMixin):
     with steady primary shear at ``rate`` when ``_primary`` is true and none otherwise."""
 
     _primary: ClassVar[bool] = True
-    rate: float = 1.0
-    gamma0: float = 0.01
-    omega: float = 1.0
+    rate: float = PARAM_RULES["rate"].default
+    gamma0: float = PARAM_RULES["gamma0"].default
+    omega: float = PARAM_RULES["omega"].default
 
-    def __post_init__(self) -> None:
-        o = type(self).__name__
-        object.__setattr__(self, "rate", positive(param(o, "rate"), self.rate))
-        object.__setattr__(self, "gamma0", non_negative(param(o, "gamma0"), self.gamma0))
-        object.__setattr__(self, "omega", non_negative(param(o, "omega"), self.omega))
 
     @property
     def angular_frequency(self) -> float:
@@ -262,19 +247,12 @@ class AlternatingOscillatory(ParamsMixin):
     """
 
     name: ClassVar[str] = "AO"
-    rate: float = 1.0
-    gamma0: float = 0.01
-    Gamma: float = 0.01
-    n: int = 1
-    alpha: float = 0.5
+    rate: float = PARAM_RULES["rate"].default
+    gamma0: float = PARAM_RULES["gamma0"].default
+    Gamma: float = PARAM_RULES["Gamma"].default
+    n: int = PARAM_RULES["n"].default
+    alpha: float = PARAM_RULES["alpha"].default
 
-    def __post_init__(self) -> None:
-        o = "AlternatingOscillatory"
-        object.__setattr__(self, "rate", positive(param(o, "rate"), self.rate))
-        object.__setattr__(self, "gamma0", non_negative(param(o, "gamma0"), self.gamma0))
-        object.__setattr__(self, "Gamma", positive(param(o, "Gamma"), self.Gamma))
-        object.__setattr__(self, "n", integer(param(o, "n"), self.n, 1))
-        object.__setattr__(self, "alpha", open_interval(param(o, "alpha"), self.alpha, 0.0, 1.0))
 
     # -- derived quantities -------------------------------------------------
     @property

@@ -42,7 +42,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Mapping, Optional, Sequence
 
-from pydantic import BaseModel, Field, StrictBool, StrictStr, ValidationError
+from pydantic import BaseModel, Field, StrictBool, StrictStr, ValidationError, create_model
+
+from protocols.flows_params import PARAM_RULES
 
 from .scene_messages import SceneError, describe, fmt_got, quote_list, raise_problems, suggest
 from .scene_model import (
@@ -114,16 +116,12 @@ class _PhysicsTable(StrictModel):
     rotation: Optional[_RotationTable] = None
 
 
-class _ProtocolTable(StrictModel):
-    name: ProtocolName = "SS"
-    rate: number(gt=0) = 1.0
-    gamma0: number(ge=0) = 0.01
-    omega: number(ge=0) = 1.0  # reduced frequency omega * gamma0 / rate
-    omega_pri: number(ge=0) = 0.0  # biaxial: reduced frequency of the primary axis
-    delta: number() = 0.0  # biaxial: phase (rad)
-    n: integer(ge=1) = 1  # AO
-    alpha: number(gt=0, lt=1) = 0.5  # AO
-    Gamma: number(gt=0) = 0.01  # AO
+#: ``[protocol]``: the name and every protocol parameter, with the protocols' own defaults and bounds
+#: (:data:`protocols.flows_params.PARAM_RULES`, the one statement of them).
+_ProtocolTable = create_model(
+    "_ProtocolTable", __base__=StrictModel, name=(ProtocolName, "SS"),
+    **{k: ((integer if rule.whole else number)(**rule.bounds()), rule.default) for k, rule in PARAM_RULES.items()},
+)
 
 
 class _SceneFile(StrictModel):

@@ -427,3 +427,22 @@ def test_the_controlled_amplitude_follows_the_command():
     assert c.oscillation_amplitude() == 0.0
     c.set_command(2.0, omega=2.0, gamma0=0.03)
     assert c.oscillation_amplitude() == 0.03
+
+
+def test_the_scene_and_the_protocols_share_each_parameter_rule():
+    """One statement of each parameter (protocols.flows_params.PARAM_RULES): the scene's defaults
+    are the protocols' and a value just past a bound is refused by both, naming the parameter."""
+    from protocols.flows_params import PARAM_RULES
+    from sim_server.scene import SceneError, load_scene
+
+    for name in FLOW_NAMES:
+        scene = load_scene("steady-shear", [f"protocol.name={name}"])
+        assert scene.protocol.params == make_flow(name).params()
+        for pname in FLOW_PARAMS[name]:
+            rule = PARAM_RULES[pname]
+            for bad in ([rule.gt] if rule.gt is not None else []) + ([rule.ge - 1] if rule.ge is not None else []) + \
+                    ([rule.lt] if rule.lt is not None else []):
+                with pytest.raises(ValueError, match=repr(pname)):
+                    make_flow(name, **{pname: bad})
+                with pytest.raises(SceneError, match=f"protocol.{pname}: must be"):
+                    load_scene("steady-shear", [f"protocol.name={name}", f"protocol.{pname}={bad!r}"])

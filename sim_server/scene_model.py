@@ -23,6 +23,7 @@ from pydantic import (
     model_validator,
 )
 
+from protocols.actuator import ActuatorLimits
 from protocols.flows import FLOW_NAMES, FLOW_PARAMS
 
 from .packing_limits import PHI_MAX
@@ -252,9 +253,9 @@ class ControlConfig(StrictModel):
     interval: number(gt=0) = 0.05
     setpoint: Optional[number(gt=0)] = None
     setpoint_schedule: Optional[list[Annotated[list[number()], Field(min_length=2, max_length=2)]]] = None
-    omega_min: number(ge=0) = 0.0
-    omega_max: number(gt=0) = 20.0
-    max_step: number(gt=0) = 2.0
+    omega_min: number(ge=0) = ActuatorLimits.omega_min  # the actuator's defaults, stated there once
+    omega_max: number(gt=0) = ActuatorLimits.omega_max
+    max_step: number(gt=0) = ActuatorLimits.max_step
     initial_omega: Optional[number(ge=0)] = None
     failsafe: Literal["hold", "ramp"] = "hold"
     safe_omega: number(ge=0) = 0.0

@@ -88,8 +88,6 @@ def _pair_images(pos, radii, box_length, i, j, forces):
     """
     dx0, dy0, dz0 = minimum_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2],
                                   box_length, box_length, box_length, 0.0, 0.0)
-    contact = radii[i] + radii[j]
-    c2 = contact * contact
     energy = 0.0
     max_delta = 0.0
     for sx in range(-1, 2):
@@ -97,26 +95,11 @@ def _pair_images(pos, radii, box_length, i, j, forces):
         for sy in range(-1, 2):
             dy = dy0 + sy * box_length
             for sz in range(-1, 2):
-                dz = dz0 + sz * box_length
-                r2 = dx * dx + dy * dy + dz * dz
-                if r2 >= c2:
-                    continue
-                r = math.sqrt(r2)
-                delta = contact - r
-                energy += 0.5 * delta * delta
-                if delta > max_delta:
-                    max_delta = delta
-                if r > 0.0:
-                    f = delta / r
-                    fx = f * dx
-                    fy = f * dy
-                    fz = f * dz
-                    forces[i, 0] += fx
-                    forces[i, 1] += fy
-                    forces[i, 2] += fz
-                    forces[j, 0] -= fx
-                    forces[j, 1] -= fy
-                    forces[j, 2] -= fz
+                delta = _pair(pos, radii, i, j, dx, dy, dz0 + sz * box_length, forces)
+                if delta > 0.0:
+                    energy += 0.5 * delta * delta
+                    if delta > max_delta:
+                        max_delta = delta
     return energy, max_delta
 
 

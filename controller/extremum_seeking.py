@@ -26,9 +26,9 @@ from typing import Any, Mapping
 
 from .filters import MedianEma, clamp, limit_output
 from .plugin import (
+    OUTPUT_LIMIT_PARAMS,
     Actuation,
     Measurement,
-    OUTPUT_LIMIT_PARAMS,
     ParamError,
     ParamSpec,
     check_output_limits,

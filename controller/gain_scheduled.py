@@ -40,15 +40,16 @@ from protocols import surrogate as sg
 
 from .filters import MedianEma, limit_output
 from .plugin import (
+    MEDIAN_K,
+    OUTPUT_LIMIT_PARAMS,
+    SETPOINT_OVERRIDE,
     Actuation,
     Measurement,
-    OUTPUT_LIMIT_PARAMS,
     ParamError,
     ParamSpec,
     check_output_limits,
-    handover_omega,
     choice,
-    integer,
+    handover_omega,
     non_negative,
     optional_finite,
     positive,
@@ -95,9 +96,9 @@ GS_PARAMS: dict[str, ParamSpec] = {
     "schedule_on": ParamSpec("output", choice("output", "setpoint"), "operating point of the schedule"),
     "b": ParamSpec(0.0, probability, "set-point weight of the P term (0: no kick)"),
     **OUTPUT_LIMIT_PARAMS,
-    "median_k": ParamSpec(3, integer(1), "running-median length (1: off)"),
+    "median_k": MEDIAN_K,
     "filter_strain": ParamSpec(0.1, non_negative, "EMA strain constant (0: off)"),
-    "setpoint": ParamSpec(math.nan, optional_finite, "set point override (null: the measurement's)"),
+    "setpoint": SETPOINT_OVERRIDE,
 }
 
 

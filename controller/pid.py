@@ -30,16 +30,16 @@ from typing import Any, Mapping
 
 from .filters import MedianEma, limit_output
 from .plugin import (
+    MEDIAN_K,
+    OUTPUT_LIMIT_PARAMS,
+    SETPOINT_OVERRIDE,
     Actuation,
     Measurement,
-    OUTPUT_LIMIT_PARAMS,
     ParamSpec,
     check_output_limits,
-    handover_omega,
     choice,
-    integer,
+    handover_omega,
     non_negative,
-    optional_finite,
     probability,
     validate_params,
 )
@@ -59,9 +59,9 @@ PID_PARAMS: dict[str, ParamSpec] = {
                              "integrator protection when the output saturates"),
     "tt": ParamSpec(0.0, non_negative, "back-calculation tracking strain (0: sqrt(Ti*Td), or Ti without D)"),
     "d_filter": ParamSpec(0.0, non_negative, "derivative filter strain Tf (0: Td/10)"),
-    "median_k": ParamSpec(3, integer(1), "running-median length (1: off)"),
+    "median_k": MEDIAN_K,
     "filter_strain": ParamSpec(0.05, non_negative, "EMA strain constant of the measurement filter (0: off)"),
-    "setpoint": ParamSpec(math.nan, optional_finite, "set point override (null: the measurement's)"),
+    "setpoint": SETPOINT_OVERRIDE,
 }
 
 

@@ -44,6 +44,8 @@ __all__ = [
     "ParamSpec",
     "ParamError",
     "OUTPUT_LIMIT_PARAMS",
+    "MEDIAN_K",
+    "SETPOINT_OVERRIDE",
     "check_output_limits",
     "handover_omega",
     "validate_params",
@@ -260,6 +262,11 @@ OUTPUT_LIMIT_PARAMS: dict[str, ParamSpec] = {
 def handover_omega(owner: str, state: Mapping[str, Any]) -> float:
     """The ``"omega"`` of a hand-over state (the last applied output), checked: a finite number."""
     return checks.finite(f"{owner}: load_state 'omega' (the last applied output)", state.get("omega"))
+
+
+#: Rows the shipped plugins' tables share where the row is the same (key, default, check, help).
+MEDIAN_K = ParamSpec(3, integer(1), "running-median length (1: off)")
+SETPOINT_OVERRIDE = ParamSpec(math.nan, optional_finite, "set point override (null: the measurement's)")
 
 
 def check_output_limits(owner: str, params: Mapping[str, Any]) -> None:

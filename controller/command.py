@@ -26,6 +26,7 @@ import math
 import sys
 from typing import Any, Sequence, TextIO
 
+from protocols import checks
 from protocols.peer_cli import CommandError, add_zenoh_arguments, run_command
 
 __all__ = [
@@ -152,8 +153,8 @@ def cmd_controller(args: argparse.Namespace) -> int:
         from controller import registry
 
         params = parse_params(args.param, args.params_json)
-        if args.setpoint is not None and not (math.isfinite(args.setpoint) and args.setpoint > 0):
-            raise CommandError(f"--setpoint must be a finite number > 0, got {args.setpoint}")
+        if args.setpoint is not None:
+            checks.positive("--setpoint", args.setpoint)  # before the plugin loads
         plugin = registry.load(args.plugin, params)  # unknown plugin / bad params: one line, status 2
         cfg = HostConfig(plugin=args.plugin, session=args.session, controller_id=args.controller_id,
                          setpoint=args.setpoint, connect=tuple(args.connect), listen=tuple(args.listen),

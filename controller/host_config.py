@@ -9,7 +9,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from protocols import wire
+from protocols import checks, wire
 
 from .plugin import Measurement
 
@@ -61,16 +61,14 @@ class HostConfig:
         cid = self.controller_id or f"{self.plugin}-{os.getpid()}"
         wire.validate_id(cid)
         object.__setattr__(self, "controller_id", cid)
-        if self.setpoint is not None and not (math.isfinite(self.setpoint) and self.setpoint > 0):
-            raise ValueError(f"setpoint must be a finite number > 0, got {self.setpoint!r}")
+        if self.setpoint is not None:
+            checks.positive("setpoint", self.setpoint)
         for name in ("status_timeout_s", "takeover_timeout_s", "stall_warn_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-        if self.idle_timeout_s is not None and not self.idle_timeout_s > 0:
-            raise ValueError(f"idle_timeout_s must be > 0, got {self.idle_timeout_s!r}")
-        if self.max_ticks is not None and self.max_ticks < 1:
-            raise ValueError(f"max_ticks must be >= 1, got {self.max_ticks!r}")
+            checks.non_negative(name, getattr(self, name))
+        if self.idle_timeout_s is not None:
+            checks.positive_or_inf("idle_timeout_s", self.idle_timeout_s)
+        if self.max_ticks is not None:
+            checks.integer("max_ticks", self.max_ticks, 1)
         object.__setattr__(self, "connect", tuple(self.connect))
         object.__setattr__(self, "listen", tuple(self.listen))
 

@@ -59,7 +59,7 @@ import threading
 import time
 from typing import Any, Callable, Mapping
 
-from protocols import wire
+from protocols import checks, wire
 from protocols.actuator import ActuatorLimits, omega_in_domain
 from protocols.status_query import status_replies
 
@@ -474,8 +474,7 @@ class ControllerHost:
             if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in vals):
                 raise ValueError("not numbers")
             lo, hi, step, interval = (float(v) for v in vals)
-            if not (math.isfinite(interval) and interval > 0):
-                raise ValueError(f"interval must be a finite number > 0, got {interval}")
+            checks.positive("interval", interval)
             limits = ActuatorLimits(lo, hi, step)  # checks them
         except (KeyError, TypeError, ValueError, OverflowError) as exc:
             self.untrusted += 1

@@ -16,6 +16,8 @@ import math
 import time
 from typing import Callable
 
+from protocols import checks
+
 __all__ = ["StatusLog", "format_status", "DEFAULT_PERIOD_S"]
 
 DEFAULT_PERIOD_S = 5.0
@@ -40,8 +42,7 @@ class StatusLog:
 
     def __init__(self, write: Callable[[str], None], period_s: float = DEFAULT_PERIOD_S,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        if not (math.isfinite(period_s) and period_s >= 0):
-            raise ValueError(f"status period must be a finite number of seconds >= 0, got {period_s!r}")
+        checks.non_negative("status period (s)", period_s)
         self._write = write
         self.period_s = float(period_s)
         self._clock = clock

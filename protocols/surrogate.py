@@ -57,7 +57,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .checks import integer, non_negative, open_interval, positive
+from .checks import finite, integer, non_negative, open_interval, positive
 
 __all__ = [
     "SurrogateParams",
@@ -174,9 +174,7 @@ class SurrogateParams:
 
     def for_n(self, n: int) -> "SurrogateParams":
         """Copy whose noise level is rescaled to ``n`` particles (stress noise ~ 1/sqrt(N))."""
-        n = int(n)
-        if n < 1:
-            raise ValueError(f"for_n: n must be >= 1, got {n}")
+        n = integer("for_n: n", n, 1)
         return replace(self, noise_rel=self.noise_rel * math.sqrt(self.noise_n / n), noise_n=n)
 
 
@@ -330,12 +328,8 @@ def surrogate_step(state: SurrogateState, omega: float, d_strain: float,
         New state and the measured eta_r: the window average of eta over the step times
         ``1 + noise``.
     """
-    d = float(d_strain)
-    if not (d > 0.0 and math.isfinite(d)):
-        raise ValueError(f"surrogate_step: d_strain must be a finite number > 0, got {d_strain!r}")
-    w = float(omega)
-    if not math.isfinite(w):
-        raise ValueError(f"surrogate_step: omega must be finite, got {omega!r}")
+    d = positive("surrogate_step: d_strain", d_strain)
+    w = finite("surrogate_step: omega", omega)
     target = eta_ss(max(w, 0.0), phi, params)
     x = d / relaxation_strain(w, params)
     decay = math.exp(-x)

@@ -54,7 +54,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from protocols import wire
+from protocols import checks, wire
 from protocols.zenoh_config import validate_endpoint, zenoh_config_json5, zenoh_open_problem
 
 from .failsafe import Limits, Supervisor
@@ -85,14 +85,12 @@ class ServiceConfig:
 
     def __post_init__(self) -> None:
         wire.validate_session(self.session)
-        if self.mode not in wire.MODES:
-            raise ValueError(f"mode must be one of {', '.join(wire.MODES)}, got {self.mode!r}")
-        for name in ("rtf", "wait_controller_s", "linger_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 and (name != "rtf" or v > 0)):
-                raise ValueError(f"{name} must be a finite number {'> 0' if name == 'rtf' else '>= 0'}, got {v!r}")
-        if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration must be > 0 (strain), got {self.duration!r}")
+        checks.choice("mode", self.mode, wire.MODES)
+        checks.positive("rtf", self.rtf)
+        checks.non_negative("wait_controller_s", self.wait_controller_s)
+        checks.non_negative("linger_s", self.linger_s)
+        if self.duration is not None:
+            checks.positive("duration (strain)", self.duration)
         for ep in self.connect + self.listen:
             validate_endpoint(ep)
 

@@ -2,7 +2,8 @@
 simple oscillatory (SO) and alternating oscillatory (AO) cross shear, and pure oscillation.
 
 Each is a frozen dataclass whose rates and strains are closed-form functions of time; conventions
-and units are those of :mod:`protocols.flows`. Parameters are checked where they come in, against :data:`protocols.flows_params.PARAM_RULES`.
+and units are those of :mod:`protocols.flows`. Parameters are checked where they come in, against
+:data:`protocols.flows_params.PARAM_RULES`.
 """
 
 from __future__ import annotations

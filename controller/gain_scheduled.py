@@ -40,14 +40,16 @@ from protocols import surrogate as sg
 
 from .filters import MedianEma, limit_output
 from .plugin import (
+    MEDIAN_K,
+    OUTPUT_LIMIT_PARAMS,
+    SETPOINT_OVERRIDE,
     Actuation,
     Measurement,
-    OUTPUT_LIMIT_PARAMS,
     ParamError,
     ParamSpec,
     check_output_limits,
     choice,
-    integer,
+    handover_omega,
     non_negative,
     optional_finite,
     positive,
@@ -94,9 +96,9 @@ GS_PARAMS: dict[str, ParamSpec] = {
     "schedule_on": ParamSpec("output", choice("output", "setpoint"), "operating point of the schedule"),
     "b": ParamSpec(0.0, probability, "set-point weight of the P term (0: no kick)"),
     **OUTPUT_LIMIT_PARAMS,
-    "median_k": ParamSpec(3, integer(1), "running-median length (1: off)"),
+    "median_k": MEDIAN_K,
     "filter_strain": ParamSpec(0.1, non_negative, "EMA strain constant (0: off)"),
-    "setpoint": ParamSpec(math.nan, optional_finite, "set point override (null: the measurement's)"),
+    "setpoint": SETPOINT_OVERRIDE,
 }
 
 
@@ -188,9 +190,7 @@ class GainScheduledPI:
                 **self._filter.state()}
 
     def load_state(self, state: Mapping[str, Any]) -> None:
-        w = state.get("omega")
-        if not isinstance(w, (int, float)) or isinstance(w, bool) or not math.isfinite(w):
-            raise ValueError(f"gain-scheduled: load_state needs a finite 'omega', got {w!r}")
+        w = handover_omega(self.name, state)
         self._u = min(max(float(w), self._p["omega_min"]), self._p["omega_max"])
         self._filter.load(state)
         same = state.get("plugin") == self.name

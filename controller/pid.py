@@ -30,15 +30,16 @@ from typing import Any, Mapping
 
 from .filters import MedianEma, limit_output
 from .plugin import (
+    MEDIAN_K,
+    OUTPUT_LIMIT_PARAMS,
+    SETPOINT_OVERRIDE,
     Actuation,
     Measurement,
-    OUTPUT_LIMIT_PARAMS,
     ParamSpec,
     check_output_limits,
     choice,
-    integer,
+    handover_omega,
     non_negative,
-    optional_finite,
     probability,
     validate_params,
 )
@@ -58,9 +59,9 @@ PID_PARAMS: dict[str, ParamSpec] = {
                              "integrator protection when the output saturates"),
     "tt": ParamSpec(0.0, non_negative, "back-calculation tracking strain (0: sqrt(Ti*Td), or Ti without D)"),
     "d_filter": ParamSpec(0.0, non_negative, "derivative filter strain Tf (0: Td/10)"),
-    "median_k": ParamSpec(3, integer(1), "running-median length (1: off)"),
+    "median_k": MEDIAN_K,
     "filter_strain": ParamSpec(0.05, non_negative, "EMA strain constant of the measurement filter (0: off)"),
-    "setpoint": ParamSpec(math.nan, optional_finite, "set point override (null: the measurement's)"),
+    "setpoint": SETPOINT_OVERRIDE,
 }
 
 
@@ -167,9 +168,7 @@ class PIDController:
                 "y_prev": self._y_prev, **self._filter.state()}
 
     def load_state(self, state: Mapping[str, Any]) -> None:
-        w = state.get("omega")
-        if not isinstance(w, (int, float)) or isinstance(w, bool) or not math.isfinite(w):
-            raise ValueError(f"pid: load_state needs a finite 'omega' (the last applied output), got {w!r}")
+        w = handover_omega(self.name, state)
         self._u = min(max(float(w), self._p["omega_min"]), self._p["omega_max"])
         self._filter.load(state)
         yf = self._filter.value

@@ -30,8 +30,9 @@ physical frequency ``omega * rate / gamma0`` is undefined.
 
 Where they are: this module holds the interface (:class:`Flow`), the registry and
 :func:`make_flow`; the prescribed protocols are in :mod:`protocols.flows_prescribed`, the
-controlled one in :mod:`protocols.flows_controlled`, the parameter checks in
-:mod:`protocols.flows_params`. Standard library only; all returned numbers are Python floats.
+controlled one in :mod:`protocols.flows_controlled`, what they share in :mod:`protocols.flows_params`
+(the rule of every parameter, :data:`~protocols.flows_params.PARAM_RULES`, which the scene's schema
+reads too). Standard library only; all returned numbers are Python floats.
 """
 
 from __future__ import annotations
@@ -126,6 +127,12 @@ class Flow(Protocol):
     def peak_rate(self) -> float:
         """Upper bound of |rate_xy| and |rate_zy| over the protocol (the controlled one: at its
         current command), in ``rate_ref``; the engine caps its time step with it."""
+        ...
+
+    def oscillation_amplitude(self) -> float:
+        """Strain amplitude of the protocol's oscillation (the controlled one: at its current
+        command), dimensionless; 0 when nothing oscillates (steady shear, a zero frequency). The
+        contacts' hardness limit scales with it (:mod:`sim_server.hardness`)."""
         ...
 
 

@@ -8,7 +8,8 @@ import math
 from typing import Any, ClassVar
 
 from .actuator import omega_in_domain
-from .flows_params import angular, non_negative, positive, real
+from .checks import finite
+from .flows_params import PARAM_RULES, angular, check_param
 
 __all__ = ["ControlledOscillatory"]
 
@@ -51,11 +52,12 @@ class ControlledOscillatory:
     name: ClassVar[str] = "controlled"
     __slots__ = ("rate", "_starts", "_segs", "_t_last", "_initial")
 
-    def __init__(self, rate: float = 1.0, gamma0: float = 0.01, omega: float = 1.0) -> None:
+    def __init__(self, rate: float = PARAM_RULES["rate"].default, gamma0: float = PARAM_RULES["gamma0"].default,
+                 omega: float = PARAM_RULES["omega"].default) -> None:
         o = "ControlledOscillatory"
-        self.rate = positive(o, "rate", rate)
-        g = non_negative(o, "gamma0", gamma0)
-        om = non_negative(o, "omega", omega)
+        self.rate = check_param(o, "rate", rate)
+        g = check_param(o, "gamma0", gamma0)
+        om = check_param(o, "omega", omega)
         self._initial = {"rate": self.rate, "gamma0": g, "omega": om}
         # segment: (t_start, omega_red, gamma0, w, theta_start, offset)
         self._starts: list[float] = [0.0]
@@ -103,6 +105,10 @@ class ControlledOscillatory:
         """Largest |rate| at the current command, in ``rate_ref``: ``max(rate, gamma0 w)``."""
         return max(self.gamma0 * self.angular_frequency, self.rate)
 
+    def oscillation_amplitude(self) -> float:
+        """The current ``gamma0``, or 0 at a zero current frequency."""
+        return self.gamma0 if self.angular_frequency != 0.0 else 0.0
+
     def initial_params(self) -> dict[str, Any]:
         """Constructor values ``{"rate", "gamma0", "omega"}``."""
         return dict(self._initial)
@@ -147,7 +153,7 @@ class ControlledOscillatory:
         recomputed from the new ``omega`` and ``gamma0``.
         """
         o = "ControlledOscillatory.set_command"
-        tc = real(o, "t", t)
+        tc = finite(f"{o}: parameter 't'", t)
         if tc < self._t_last:
             raise ValueError(
                 f"{o}: commands must be applied in non-decreasing time; got t={t!r} "
@@ -157,7 +163,7 @@ class ControlledOscillatory:
         if omega is not None and not omega_in_domain(omega):  # the actuator's one domain rule
             raise ValueError(f"{o}: parameter 'omega' must be a finite number >= 0, got {omega!r}")
         om = cur[1] if omega is None else float(omega)
-        g = cur[2] if gamma0 is None else non_negative(o, "gamma0", gamma0)
+        g = cur[2] if gamma0 is None else check_param(o, "gamma0", gamma0)
         self._t_last = tc
         if om == cur[1] and g == cur[2]:
             return  # nothing changes: no rate jump

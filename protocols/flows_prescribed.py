@@ -2,7 +2,8 @@
 simple oscillatory (SO) and alternating oscillatory (AO) cross shear, and pure oscillation.
 
 Each is a frozen dataclass whose rates and strains are closed-form functions of time; conventions
-and units are those of :mod:`protocols.flows`. Parameters are checked by :mod:`protocols.flows_params`.
+and units are those of :mod:`protocols.flows`. Parameters are checked where they come in, against
+:data:`protocols.flows_params.PARAM_RULES`.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-from .flows_params import ParamsMixin, angular, non_negative, open_unit, positive, positive_int, real
+from .flows_params import PARAM_RULES, ParamsMixin, angular
 
 __all__ = ["SteadyShear", "Biaxial", "SimpleOscillatory", "AlternatingOscillatory", "PureOscillation"]
 
@@ -33,14 +34,16 @@ class SteadyShear(ParamsMixin):
     """
 
     name: ClassVar[str] = "SS"
-    rate: float = 1.0
+    rate: float = PARAM_RULES["rate"].default
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "rate", positive("SteadyShear", "rate", self.rate))
 
     def peak_rate(self) -> float:
         """Largest |rate| of the protocol, in ``rate_ref``: ``rate``."""
         return self.rate
+
+    def oscillation_amplitude(self) -> float:
+        """0: nothing oscillates."""
+        return 0.0
 
     def rates(self, t: float) -> tuple[float, float]:
         """``(rate_xy, rate_zy) = (rate, 0)`` in ``rate_ref``."""
@@ -90,19 +93,12 @@ class Biaxial(ParamsMixin):
     """
 
     name: ClassVar[str] = "biaxial"
-    rate: float = 1.0
-    gamma0: float = 0.01
-    omega: float = 1.0
-    omega_pri: float = 0.0
-    delta: float = 0.0
+    rate: float = PARAM_RULES["rate"].default
+    gamma0: float = PARAM_RULES["gamma0"].default
+    omega: float = PARAM_RULES["omega"].default
+    omega_pri: float = PARAM_RULES["omega_pri"].default
+    delta: float = PARAM_RULES["delta"].default
 
-    def __post_init__(self) -> None:
-        o = "Biaxial"
-        object.__setattr__(self, "rate", positive(o, "rate", self.rate))
-        object.__setattr__(self, "gamma0", non_negative(o, "gamma0", self.gamma0))
-        object.__setattr__(self, "omega", non_negative(o, "omega", self.omega))
-        object.__setattr__(self, "omega_pri", non_negative(o, "omega_pri", self.omega_pri))
-        object.__setattr__(self, "delta", real(o, "delta", self.delta))
 
     @property
     def angular_frequency(self) -> float:
@@ -117,6 +113,10 @@ class Biaxial(ParamsMixin):
     def peak_rate(self) -> float:
         """Upper bound of |rate_xy| and |rate_zy|, in ``rate_ref``: ``max(gamma0 w, rate + gamma0 w_pri)``."""
         return max(self.gamma0 * self.angular_frequency, self.rate + self.gamma0 * self.angular_frequency_pri)
+
+    def oscillation_amplitude(self) -> float:
+        """``gamma0``, or 0 when both frequencies are zero."""
+        return self.gamma0 if self.angular_frequency != 0.0 or self.angular_frequency_pri != 0.0 else 0.0
 
     def rates(self, t: float) -> tuple[float, float]:
         """``(rate_xy, rate_zy)`` at time ``t`` (1/rate_ref), in ``rate_ref``."""
@@ -145,15 +145,10 @@ class _CrossOscillation(ParamsMixin):
     with steady primary shear at ``rate`` when ``_primary`` is true and none otherwise."""
 
     _primary: ClassVar[bool] = True
-    rate: float = 1.0
-    gamma0: float = 0.01
-    omega: float = 1.0
+    rate: float = PARAM_RULES["rate"].default
+    gamma0: float = PARAM_RULES["gamma0"].default
+    omega: float = PARAM_RULES["omega"].default
 
-    def __post_init__(self) -> None:
-        o = type(self).__name__
-        object.__setattr__(self, "rate", positive(o, "rate", self.rate))
-        object.__setattr__(self, "gamma0", non_negative(o, "gamma0", self.gamma0))
-        object.__setattr__(self, "omega", non_negative(o, "omega", self.omega))
 
     @property
     def angular_frequency(self) -> float:
@@ -170,6 +165,10 @@ class _CrossOscillation(ParamsMixin):
         """Largest |rate|, in ``rate_ref``: ``max(rate, gamma0 w)`` (``rate`` also for pure oscillation,
         where it is the reference rate only)."""
         return max(self.gamma0 * self.angular_frequency, self.rate)
+
+    def oscillation_amplitude(self) -> float:
+        """``gamma0``, or 0 at zero frequency."""
+        return self.gamma0 if self.angular_frequency != 0.0 else 0.0
 
     def rates(self, t: float) -> tuple[float, float]:
         """``(rate or 0, gamma0 w cos(w t))`` in ``rate_ref``."""
@@ -249,19 +248,12 @@ class AlternatingOscillatory(ParamsMixin):
     """
 
     name: ClassVar[str] = "AO"
-    rate: float = 1.0
-    gamma0: float = 0.01
-    Gamma: float = 0.01
-    n: int = 1
-    alpha: float = 0.5
+    rate: float = PARAM_RULES["rate"].default
+    gamma0: float = PARAM_RULES["gamma0"].default
+    Gamma: float = PARAM_RULES["Gamma"].default
+    n: int = PARAM_RULES["n"].default
+    alpha: float = PARAM_RULES["alpha"].default
 
-    def __post_init__(self) -> None:
-        o = "AlternatingOscillatory"
-        object.__setattr__(self, "rate", positive(o, "rate", self.rate))
-        object.__setattr__(self, "gamma0", non_negative(o, "gamma0", self.gamma0))
-        object.__setattr__(self, "Gamma", positive(o, "Gamma", self.Gamma))
-        object.__setattr__(self, "n", positive_int(o, "n", self.n))
-        object.__setattr__(self, "alpha", open_unit(o, "alpha", self.alpha))
 
     # -- derived quantities -------------------------------------------------
     @property
@@ -320,6 +312,10 @@ class AlternatingOscillatory(ParamsMixin):
     def peak_rate(self) -> float:
         """Largest |rate|, in ``rate_ref``: ``max(gamma0 w, rate / (1 - alpha))``."""
         return max(self.gamma0 * self.angular_frequency, self.primary_rate)
+
+    def oscillation_amplitude(self) -> float:
+        """``gamma0`` (the oscillatory phase always has a frequency, ``2 pi n / (alpha T) > 0``)."""
+        return self.gamma0
 
     def rates(self, t: float) -> tuple[float, float]:
         """``(rate_xy, rate_zy)`` at ``t`` (1/rate_ref), in ``rate_ref``; right-continuous."""

@@ -151,6 +151,7 @@ class Engine:
         ``settings.friction_passes`` solves); the step then keeps the states it was solved with."""
         f = self.frame
         f.rate_xy, f.rate_zy = self.flow.rates(t)
+        f.pos, f.box = pos, self.box
         pair_geometry(pos, self.radii, self.box, le_shift(self.box, strain_xy, strain_zy),
                       f.pi, f.pj, f.sep, f.dist, f.gap)
         dt_matrix = dt if self.implicit else 0.0  # no solve: nothing implicit

@@ -34,6 +34,8 @@ class Frame:
     stress_hydro: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     stress_contact: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     has_offdiagonal: bool = False
+    pos: np.ndarray | None = None  # (n, 3) positions of this evaluation, length (for solver orderings)
+    box: np.ndarray | None = None  # (3,) box, length
 
     @property
     def n(self) -> int:

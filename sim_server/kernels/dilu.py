@@ -85,14 +85,23 @@ def _chol_inv(s, lch, linv):
 
 @njit(cache=True)
 def dilu_factor(diag, off, pi, pj, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat):
+    """The D-ILU(0) of ``A`` in unit-pivot form over all rows (:func:`factor_rows`); returns the
+    first row whose pivot is not positive definite, or -1."""
+    return factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, 0, diag.shape[0])
+
+
+@njit(cache=True)
+def factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1):
     """The D-ILU(0) of ``A`` in unit-pivot form (module docstring): ``chol[i] = C_i`` with
     ``C_i C_i^T = D_i``, ``cinv[i] = C_i^-1``, ``lhat[q] = C_i^-1 A_ik C_k^-T`` for row ``i``'s
     pair ``q`` and ``khat[i] = 2 I - C_i^-1 A_ii C_i^-T``. With ``W = A_ik C_k^-T`` the pivot is
-    ``D_i = A_ii - sum W W^T``. Returns the first row whose pivot is not positive definite, or -1."""
-    n, d = diag.shape[0], diag.shape[1]
+    ``D_i = A_ii - sum W W^T``. Rows ``r0 .. r1-1`` only (their lower pairs must lie in the same
+    range: :mod:`.dilu_parts` factors disjoint ranges at once). Returns the first row whose pivot is
+    not positive definite, or -1."""
+    d = diag.shape[1]
     s = np.empty((d, d))
     t = np.empty((d, d))
-    for i in range(n):
+    for i in range(r0, r1):
         s[:, :] = diag[i]
         for q in range(lo_ptr[i], lo_ptr[i + 1]):
             p = lo_pair[q]
@@ -161,9 +170,15 @@ def _dot(a, b):
 @njit(cache=True)
 def unit_forward(lo_ptr, lo_col, lhat, r, y):
     """Solve ``(I + Lhat) y = r`` (rows ascending)."""
-    n, d = lo_ptr.shape[0] - 1, lhat.shape[1]
+    forward_rows(lo_ptr, lo_col, lhat, r, y, 0, lo_ptr.shape[0] - 1)
+
+
+@njit(cache=True)
+def forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
+    """:func:`unit_forward` on rows ``r0 .. r1-1`` (whose lower pairs lie in that range)."""
+    d = lhat.shape[1]
     w = np.empty(d)
-    for i in range(n):
+    for i in range(r0, r1):
         for a in range(d):
             w[a] = r[i * d + a]
         for q in range(lo_ptr[i], lo_ptr[i + 1]):
@@ -181,9 +196,16 @@ def unit_forward(lo_ptr, lo_col, lhat, r, y):
 @njit(cache=True)
 def unit_backward(lo_ptr, lo_col, lhat, r, y):
     """Solve ``(I + Lhat^T) y = r`` (rows descending, ``Lhat^T`` column by column)."""
-    n, d = lo_ptr.shape[0] - 1, lhat.shape[1]
-    y[:] = r
-    for i in range(n - 1, -1, -1):
+    backward_rows(lo_ptr, lo_col, lhat, r, y, 0, lo_ptr.shape[0] - 1)
+
+
+@njit(cache=True)
+def backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
+    """:func:`unit_backward` on rows ``r0 .. r1-1`` (whose lower pairs lie in that range)."""
+    d = lhat.shape[1]
+    for k in range(r0 * d, r1 * d):
+        y[k] = r[k]
+    for i in range(r1 - 1, r0 - 1, -1):
         for q in range(lo_ptr[i], lo_ptr[i + 1]):
             blk = lhat[q]
             k = lo_col[q] * d

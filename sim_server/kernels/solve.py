@@ -18,6 +18,7 @@ import numpy as np
 
 from .blocks import block_inverse, pcg, to_csc
 from .dilu import dilu_factor, pair_rows, pcg_dilu
+from .dilu_parts import factor_levels_all, pcg_dilu_levels, slab_levels
 
 #: the methods, as the scene key ``run.solver`` names them
 SOLVERS = ("cg", "cg-jacobi", "ldl", "direct")
@@ -45,9 +46,15 @@ def _same_pairs(cache, f) -> bool:
 class PcgDilu:
     """PCG with the D-ILU(0) preconditioner, in the reverse Cuthill-McKee order of the listed pairs'
     graph (kept while the pair list is unchanged; ``orderings`` counts them). ``order=False``
-    keeps the particles' own order (for the benchmark)."""
+    keeps the particles' own order (for the benchmark). ``parts`` > 1 (with the particles'
+    positions in ``f.pos``): the slab-level order of :mod:`.dilu_parts` (reverse Cuthill-McKee
+    inside each range), whose factorisation and sweeps run ``parts`` ranges at once."""
 
-    def __init__(self, order: bool = True):
+    def __init__(self, order: bool = True, parts: int = 1):
+        if parts < 1:
+            raise ValueError(f"parts must be at least 1, got {parts}")
+        self.parts = int(parts)
+        self._bounds = None
         self._pi = self._pj = None
         self._perm = self._inv = None
         self.order = order
@@ -66,6 +73,13 @@ class PcgDilu:
             self._perm = np.asarray(reverse_cuthill_mckee(g + g.T, symmetric_mode=True), np.int64)
         else:
             self._perm = np.arange(n, dtype=np.int64)
+        self._bounds = None
+        pos = getattr(f, "pos", None)
+        if self.parts > 1 and pos is not None and n >= 4 * self.parts:
+            rank = np.empty(n, np.int64)
+            rank[self._perm] = np.arange(n)
+            self._perm, self._bounds, _ = slab_levels(pos[:, 0], f.box[0], f.pi, f.pj, f.sep[:, 0], rank,
+                                                      self.parts)
         self._inv = np.empty(n, np.int64)
         self._inv[self._perm] = np.arange(n)
         self.orderings += 1
@@ -78,6 +92,9 @@ class PcgDilu:
         act = np.flatnonzero(f.coupled)
         diag = f.diag[perm]
         off, pi, pj = f.off[act], inv[f.pi[act]], inv[f.pj[act]]
+        rhs = f.rhs.reshape(n, d)[perm].ravel()
+        if self._bounds is not None:
+            return self._solve_levels(f, x, tol, max_iter, diag, off, pi, pj, rhs)
         lo_ptr, lo_col, lo_pair = pair_rows(pi, pj, n)
         chol, cinv, khat = np.empty_like(diag), np.empty_like(diag), np.empty_like(diag)
         lhat = np.empty_like(off)
@@ -85,9 +102,20 @@ class PcgDilu:
             self.fallbacks += 1
             return pcg_jacobi(f, x, tol, max_iter)
         xp = x.reshape(n, d)[perm].ravel()
-        it, res = pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat,
-                            f.rhs.reshape(n, d)[perm].ravel(), xp, tol, max_iter)
+        it, res = pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, rhs, xp, tol, max_iter)
         x.reshape(n, d)[perm] = xp.reshape(n, d)
+        return it, res
+
+    def _solve_levels(self, f, x, tol, max_iter, diag, off, pi, pj, rhs) -> tuple[int, float]:
+        """The level-scheduled solve of :mod:`.dilu_parts` on the ordered system."""
+        n, d = diag.shape[0], diag.shape[1]
+        pre = factor_levels_all(diag, off, pi, pj, self._bounds, self.parts)
+        if pre is None:
+            self.fallbacks += 1
+            return pcg_jacobi(f, x, tol, max_iter)
+        xp = x.reshape(n, d)[self._perm].ravel()
+        it, res = pcg_dilu_levels(diag, off, pi, pj, *pre, self._bounds, self.parts, rhs, xp, tol, max_iter)
+        x.reshape(n, d)[self._perm] = xp.reshape(n, d)
         return it, res
 
 

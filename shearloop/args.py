@@ -25,6 +25,20 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(f"{message} (see '{self.prog} --help')")
 
 
+def nonneg_int_list(text: str) -> list[int]:
+    """``"1,2"`` -> ``[1, 2]``: thread counts, each >= 0 (0: all cores), at least one."""
+    try:
+        values = [int(p) for p in text.replace(" ", "").split(",") if p]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers such as 1,2, got {text!r}")
+    if not values:
+        raise argparse.ArgumentTypeError("expected at least one thread count")
+    bad = [v for v in values if v < 0]
+    if bad:
+        raise argparse.ArgumentTypeError(f"thread counts must be >= 0 (0: all cores), got {bad[0]}")
+    return values
+
+
 def int_list(text: str) -> list[int]:
     """``"250,500"`` -> ``[250, 500]``: particle numbers, each >= 2, at least one."""
     try:

@@ -39,6 +39,23 @@ from .neighbours import PairList
 
 #: a step is redone when its solved speeds move something farther than REJECT x disp_max
 REJECT = 2.0
+#: fewest particles per range of the parallel D-ILU order (:mod:`.kernels.dilu_parts`): thinner
+#: slabs leave most particles on the slab boundaries, where the sweeps wait for each other
+ROWS_PER_PART = 200
+
+
+def resolve_threads(threads: int) -> int:
+    """The kernels' thread count for ``run.threads``: 0 means every core numba may use
+    (``NUMBA_NUM_THREADS``, by default ``os.cpu_count()``); more than that is refused."""
+    import numba
+
+    most = numba.config.NUMBA_NUM_THREADS
+    if threads < 0:
+        raise ValueError(f"run.threads must be 0 (all cores) or positive, got {threads}")
+    if threads > most:
+        raise ValueError(f"run.threads = {threads}, but this process can run at most {most} numba threads "
+                         "(os.cpu_count() or NUMBA_NUM_THREADS)")
+    return threads or most
 
 
 @dataclass(frozen=True)
@@ -53,6 +70,7 @@ class StepSettings:
     skin: float = 0.3
     friction_passes: int = 8  # most solves of the stick/slip active set per evaluation
     friction_tolerance: float = 0.02  # fraction of contacts that may still switch when it stops
+    threads: int = 0  # numba threads of the kernels; 0: all the process may use (:func:`resolve_threads`)
 
 
 class Engine:
@@ -104,7 +122,10 @@ class Engine:
         self.solver_failures = 0
         if settings.solver not in SOLVERS:
             raise ValueError(f"unknown solver {settings.solver!r}: one of {', '.join(SOLVERS)}")
-        self._pcg, self._ldl = PcgDilu(), ReusedLDL()  # each keeps its analysis while the pair list lives
+        self.threads = resolve_threads(settings.threads)
+        self._use_threads()
+        parts = max(1, min(self.threads, self.n // ROWS_PER_PART))
+        self._pcg, self._ldl = PcgDilu(parts=parts), ReusedLDL()  # each keeps its analysis while the pair list lives
         self._dt_next = self.dt_cap()
         self.rejected_steps = 0
         self.friction_unconverged = 0
@@ -122,6 +143,14 @@ class Engine:
         for e in self.effects:
             e.assemble(probe, 0.0)
         return probe.diag
+
+    def _use_threads(self) -> None:
+        """Give numba this engine's thread count; numba keeps it per calling thread, so
+        :meth:`step` sets it again (a service may step the engine from another thread)."""
+        import numba
+
+        if numba.get_num_threads() != self.threads:
+            numba.set_num_threads(self.threads)
 
     # -- geometry -------------------------------------------------------------------------------
     @property
@@ -259,6 +288,7 @@ class Engine:
         step (clipping to a shrinking cone plus the work of sliding forces, less spring energy gained).
         """
         s = self.settings
+        self._use_threads()
         self._update_pairs()
         cap = self.dt_cap()
         dt = min(self._dt_next, cap, self.flow.next_boundary(self.time) - self.time, t_limit - self.time)

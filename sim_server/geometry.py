@@ -11,7 +11,7 @@ Every kernel here has a numpy twin with the suffix ``_np`` used as reference in 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 def le_shift(box: np.ndarray, strain_xy: float, strain_zy: float) -> np.ndarray:
@@ -81,13 +81,13 @@ def wrap_positions_np(pos: np.ndarray, box: np.ndarray, shift: np.ndarray) -> np
     return p
 
 
-@njit(cache=True)
+@njit(parallel=True, cache=True)
 def pair_geometry(pos, radii, box, shift, pi, pj, sep, dist, gap):
     """Fill, for the m listed pairs, the separation ``sep = x_j - x_i`` (m, 3) (minimum image),
     its length ``dist`` (m,) and the dimensionless gap ``gap = 2 (r - a_i - a_j) / (a_i + a_j)`` (m,)."""
     lx, ly, lz = box[0], box[1], box[2]
     sx, sz = shift[0], shift[1]
-    for p in range(pi.shape[0]):
+    for p in prange(pi.shape[0]):
         i = pi[p]
         j = pj[p]
         dx, dy, dz = minimum_image(pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2],

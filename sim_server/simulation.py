@@ -120,7 +120,7 @@ def build_engine(scene: Scene, positions=None, radii=None, box=None) -> Engine:
     rc = scene.run
     settings = StepSettings(disp_max=rc.disp_max, integrator=rc.integrator, solver=rc.solver,
                             tol=rc.tol, max_iter=rc.max_iter, friction_passes=rc.friction_passes,
-                            friction_tolerance=rc.friction_tolerance)
+                            friction_tolerance=rc.friction_tolerance, threads=rc.threads)
     rate = float(scene.protocol.params["rate"])
     return Engine(positions, radii, box, build_effects(scene), scene.rotation,
                   make_flow(scene.protocol.name, **scene.protocol.params), settings, rate_ref=rate)
@@ -348,7 +348,7 @@ def summarize(scene: Scene, engine: Engine, rows: list[dict], strain: float, pre
                                    if rows else math.nan),
         "friction_unsettled": engine.friction_unconverged,
         "effects": scene.effects(),
-        "integrator": scene.run.integrator, "solver": scene.run.solver,
+        "integrator": scene.run.integrator, "solver": scene.run.solver, "threads": engine.threads,
         "samples": len(rows),
     }
 

@@ -20,7 +20,8 @@ from typing import Callable, Sequence, TextIO
 
 import numpy as np
 
-from shearloop.args import finite_float, int_list, nonneg_float, nonneg_int, positive_float, positive_int
+from shearloop.args import (finite_float, int_list, nonneg_float, nonneg_int, nonneg_int_list, positive_float,
+                            positive_int)
 
 from .timing import (StepStats, StepTimer, cell, fit_exponent, format_table, load_note, machine_lines,
                      plot_scaling, rss_peak_mib, time_interleaved, warm_up)
@@ -97,8 +98,9 @@ def _finish(timers: Sequence[StepTimer]) -> list[StepStats]:
 def bench_step(ns: Sequence[int], phi: float = 0.55, steps: int = 30, warmup: int = 3,
                preshear: float = 0.0, rounds: int | None = None,
                on_block: Callable[[StepTimer, float], None] | None = None,
-               scene_name: str = "steady-shear") -> StepBench:
-    """Time ``steps`` steps of ``scene_name`` at each N (interleaved in ``rounds`` blocks).
+               scene_name: str = "steady-shear", threads: Sequence[int] = (0,)) -> StepBench:
+    """Time ``steps`` steps of ``scene_name`` at each N and each ``run.threads`` of ``threads``
+    (interleaved in ``rounds`` blocks; one packing per N).
 
     tracemalloc is on while the largest N is packed, built and warmed up (not while timing).
     """
@@ -106,18 +108,18 @@ def bench_step(ns: Sequence[int], phi: float = 0.55, steps: int = 30, warmup: in
 
     base = [f"system.phi={phi!r}"]
     # validate every configuration before spending time on any
-    scenes = [(n, _scene(scene_name, base + [f"system.n={n}"])) for n in ns]
+    scenes = [(n, t, _scene(scene_name, base + [f"system.n={n}", f"run.threads={t}"])) for n in ns for t in threads]
     timers: list[StepTimer] = []
     memory = None
     try:
         _precompile(scene_name, base)
         largest = max(ns)
-        for n, scene in scenes:
+        for n, nt, scene in scenes:
             traced = n == largest and memory is None
             if traced:
                 tracemalloc.start()
             engine = build_engine(scene)
-            t = StepTimer(engine, f"N={n}", phi, base + [f"system.n={n}"])
+            t = StepTimer(engine, f"N={n} T={engine.threads}", phi, base + [f"system.n={n}", f"run.threads={nt}"])
             if traced:
                 cur, peak = tracemalloc.get_traced_memory()
                 tracemalloc.reset_peak()
@@ -136,7 +138,8 @@ def bench_step(ns: Sequence[int], phi: float = 0.55, steps: int = 30, warmup: in
     if memory is not None:
         memory.rss_peak_mib = rss_peak_mib()
     results = _finish(timers)
-    exponent = fit_exponent([s.n for s in results], [s.median_s for s in results])
+    first = [s for s in results if s.threads == results[0].threads] if results else []
+    exponent = fit_exponent([s.n for s in first], [s.median_s for s in first])
     return StepBench(stats=results, exponent=exponent, memory=memory, interrupted=not complete)
 
 
@@ -183,6 +186,7 @@ class WindowRun:
     """Real wall time of a strain window after an untimed preshear."""
 
     integrator: str
+    threads: int
     n: int
     preshear: float
     preshear_steps: int
@@ -221,7 +225,7 @@ def lfdem_compare(integrators: Sequence[str] = ("euler", "midpoint"), preshear: 
                   strain: float = 0.2, warmup: int = 3,
                   on_progress: Callable[[str, float], None] | None = None,
                   on_config: Callable[[WindowRun], None] | None = None,
-                  scene_name: str = "lfdem-reference") -> LfdemBench:
+                  scene_name: str = "lfdem-reference", threads: Sequence[int] = (0,)) -> LfdemBench:
     """Scene ``lfdem-reference`` per integrator: warm-up, untimed preshear, then a timed strain window.
 
     The window's wall time is measured around the whole stepping loop (engine steps only: no
@@ -229,7 +233,8 @@ def lfdem_compare(integrators: Sequence[str] = ("euler", "midpoint"), preshear: 
     """
     from sim_server.simulation import build_engine
 
-    scenes = [(integ, _scene(scene_name, [f"run.integrator={integ}"])) for integ in integrators]
+    scenes = [(integ, _scene(scene_name, [f"run.integrator={integ}", f"run.threads={nt}"]))
+              for integ in integrators for nt in threads]
     out: list[WindowRun] = []
     clock = time.perf_counter
     try:
@@ -258,7 +263,7 @@ def lfdem_compare(integrators: Sequence[str] = ("euler", "midpoint"), preshear: 
                 if on_progress and len(times) % 200 == 0:
                     on_progress(f"{integ} timed", engine.strain_xy - s1)
             wall, cpu_s = clock() - w0, time.process_time() - c0
-            run = WindowRun(integrator=integ, n=engine.n, preshear=s1 - s0, preshear_steps=pre_steps,
+            run = WindowRun(integrator=integ, threads=engine.threads, n=engine.n, preshear=s1 - s0, preshear_steps=pre_steps,
                             strain=engine.strain_xy - s1, steps=len(times), wall_s=wall, cpu_s=cpu_s,
                             step_times=np.array(times), mean_cg=iters / max(len(times), 1),
                             max_overlap=overlap)
@@ -274,10 +279,25 @@ def lfdem_compare(integrators: Sequence[str] = ("euler", "midpoint"), preshear: 
 # tables
 # ---------------------------------------------------------------------------------------------
 
+def thread_ratios(stats: Sequence[StepStats]) -> list[str]:
+    """Per N with several thread counts: the speed-up of the median step over the fewest threads."""
+    lines = []
+    for n in sorted({s.n for s in stats}):
+        row = sorted((s for s in stats if s.n == n), key=lambda s: s.threads)
+        if len(row) < 2:
+            continue
+        base = row[0]
+        parts = [f"{s.threads} threads {base.median_s / s.median_s:.2f}x" for s in row[1:]]
+        lines.append(f"N = {n}: median step at {base.threads} thread(s) {base.median_ms:.2f} ms; speed-up "
+                     + ", ".join(parts) + " (wall-clock medians of this run)")
+    return lines
+
+
 def step_table(stats: Sequence[StepStats]) -> str:
-    headers = ["N", "pairs listed", "median ms/step", "mean ms/step", "CPU ms/step", "ns/particle-step",
+    headers = ["N", "threads", "pairs listed", "median ms/step", "mean ms/step", "CPU ms/step", "ns/particle-step",
                "median dt", "steps/strain", "est. wall s/strain", "mean CG it"]
-    rows = [[str(s.n), str(s.pairs), cell(s.median_ms, ".2f"), cell(s.mean_ms, ".2f"), cell(s.median_cpu_ms, ".2f"),
+    rows = [[str(s.n), str(s.threads), str(s.pairs), cell(s.median_ms, ".2f"), cell(s.mean_ms, ".2f"),
+             cell(s.median_cpu_ms, ".2f"),
              cell(s.ns_per_particle_step, ".0f"), cell(s.median_dt, ".3e"), cell(s.steps_per_strain, ".0f"),
              cell(s.wall_s_per_strain, ".1f"), cell(s.mean_cg, ".1f")] for s in stats]
     return format_table(headers, rows, left=0)
@@ -298,10 +318,10 @@ def effects_table(stats: Sequence[StepStats]) -> str:
 
 def lfdem_table(runs: Sequence[WindowRun]) -> str:
     ref = LFDEM_REFERENCE_S_PER_STRAIN
-    headers = ["integrator", "timed strain", "steps", "wall s", "median ms/step", "steps/strain",
+    headers = ["integrator", "threads", "timed strain", "steps", "wall s", "median ms/step", "steps/strain",
                "CPU s/strain", "wall s/strain", "LF_DEM s/strain", "ratio ours/LF_DEM", "speed-up",
                "CPU ratio"]
-    rows = [[r.integrator, cell(r.strain, ".3f"), str(r.steps), cell(r.wall_s, ".1f"), cell(r.median_ms, ".2f"),
+    rows = [[r.integrator, str(r.threads), cell(r.strain, ".3f"), str(r.steps), cell(r.wall_s, ".1f"), cell(r.median_ms, ".2f"),
              cell(r.steps_per_strain, ".0f"), cell(r.cpu_s_per_strain, ".1f"), cell(r.wall_s_per_strain, ".1f"),
              f"~{ref:.0f}",
              cell(r.wall_s_per_strain / ref, ".3f"), cell(ref / r.wall_s_per_strain, ".1f") + "x",
@@ -329,6 +349,9 @@ def register(subparsers) -> None:
     bs.add_argument("--rounds", type=positive_int, default=None, metavar="R",
                     help="split the timed steps into R round-robin blocks over all N "
                          "(default: K, i.e. one step at a time)")
+    bs.add_argument("--threads", type=nonneg_int_list, default=[0], metavar="T1,T2,...",
+                    help="run.threads of each configuration, 0 = all cores (default 0); e.g. 1,2 times "
+                         "every N at one and two threads (and the LF_DEM case with each)")
     bs.add_argument("--lfdem", action="store_true",
                     help="also run the LF_DEM comparison case (scene lfdem-reference), euler and midpoint")
     bs.add_argument("--lfdem-preshear", type=nonneg_float, default=0.5, metavar="S",
@@ -391,9 +414,10 @@ def cmd_bench_step(args: argparse.Namespace, out: TextIO | None = None) -> int:
         print(line, file=out)
     print(f"\nbench step: scene steady-shear (full physics) at phi = {args.phi}; "
           + _timing_note(args, "N"), file=out)
-    bar = _bar(len(ns) + (2 if args.lfdem else 0), "bench step")
+    bar = _bar(len(ns) * len(set(args.threads)) + (2 * len(set(args.threads)) if args.lfdem else 0), "bench step")
+    threads = list(dict.fromkeys(args.threads))
     res = bench_step(ns, phi=args.phi, steps=args.steps, warmup=args.warmup, preshear=args.preshear,
-                           rounds=args.rounds or args.steps, on_block=_block_progress(bar))
+                     rounds=args.rounds or args.steps, on_block=_block_progress(bar), threads=threads)
     if res.interrupted or not args.lfdem:
         bar.close()
     if res.stats:
@@ -402,10 +426,14 @@ def cmd_bench_step(args: argparse.Namespace, out: TextIO | None = None) -> int:
     if res.interrupted:
         print("shearloop: interrupted; the table holds the steps timed so far", file=sys.stderr)
         return 130
+    for line in thread_ratios(res.stats):
+        print(line, file=out)
     exp = res.exponent
-    exp_cpu = fit_exponent([s.n for s in res.stats], [s.median_cpu_ms for s in res.stats])
+    first = [s for s in res.stats if s.threads == res.stats[0].threads]
+    exp_cpu = fit_exponent([s.n for s in first], [s.median_cpu_ms for s in first])
     print(f"fitted scaling of median cost per step: ~ N^{exp:.2f} from wall time, ~ N^{exp_cpu:.2f} from CPU "
-          f"time (log-log least squares over N = {', '.join(str(s.n) for s in res.stats)})"
+          f"time (log-log least squares over N = {', '.join(str(s.n) for s in first)}, "
+          f"threads = {first[0].threads})"
           if math.isfinite(exp) else "fitted scaling exponent: n/a (needs at least two N)", file=out)
     print("steps/strain = 1/(rate * median dt) and est. wall s/strain = median step time * steps/strain, "
           "from the timed state; contacts build up under shear and the adaptive dt shrinks, so the "
@@ -437,7 +465,8 @@ def _lfdem_section(args: argparse.Namespace, out: TextIO, bar) -> int:
         bar.set_postfix_str(f"lfdem {what}: strain {s:.3f}")
 
     res = lfdem_compare(preshear=args.lfdem_preshear, strain=args.lfdem_strain, warmup=args.warmup,
-                              on_progress=progress, on_config=lambda run: bar.update(1))
+                        threads=list(dict.fromkeys(args.threads)), on_progress=progress,
+                        on_config=lambda run: bar.update(1))
     if res.runs:
         print(lfdem_table(res.runs), file=out)
     if res.interrupted:
@@ -452,9 +481,9 @@ def _lfdem_section(args: argparse.Namespace, out: TextIO, bar) -> int:
           "ratio ours/LF_DEM = our wall s/strain / LF_DEM's; CPU ratio uses our process CPU time instead "
           "(the fairer figure when other processes share the machine).", file=out)
     for r in res.runs:
-        share = r.cpu_s / r.wall_s if r.wall_s > 0 else math.nan
+        share = r.cpu_s / (r.wall_s * r.threads) if r.wall_s > 0 else math.nan
         busy = " (machine busy: wall time inflated)" if share < 0.9 else ""
-        print(f"  {r.integrator}: CPU share {share:.0%}{busy}, {r.median_ms:.2f} ms/step (LF_DEM {mlo:.0f}-{mhi:.0f}), "
+        print(f"  {r.integrator}, {r.threads} thread(s): CPU share {share:.0%} of {r.threads} core(s){busy}, {r.median_ms:.2f} ms/step (LF_DEM {mlo:.0f}-{mhi:.0f}), "
               f"{r.steps_per_strain:.0f} steps/strain (LF_DEM {slo:.0f}-{shi:.0f}), "
               f"max overlap in window {r.max_overlap:.3g} a, mean CG it/step {r.mean_cg:.1f}", file=out)
     print(f"note: the timed window ends at strain {args.lfdem_preshear + args.lfdem_strain:g}; the steady state "

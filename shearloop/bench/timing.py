@@ -115,6 +115,11 @@ class StepStats:
         return 1e3 * self.median_s
 
     @property
+    def threads(self) -> int:
+        """The engine's numba threads (``run.threads`` resolved)."""
+        return int(self.extra.get("threads", 1))
+
+    @property
     def median_cpu_ms(self) -> float:
         return 1e3 * float(np.median(self.cpu))
 
@@ -200,7 +205,7 @@ class StepTimer:
                          rate=float(e.rate_ref), times=np.array(self.times), cpu=np.array(self.cpu),
                          dts=np.array(self.dts),
                          iters=np.array(self.iters, dtype=float), warmup_s=self.warmup_s,
-                         overrides=self.overrides)
+                         overrides=self.overrides, extra={"threads": int(getattr(e, "threads", 1))})
 
 
 def time_steps(engine, steps: int, warmup: int = 3, label: str = "", phi: float = math.nan,
@@ -268,11 +273,11 @@ def load_note(stats: Sequence[StepStats]) -> str:
     """One line on how much of a core the timed steps got (other processes inflate wall times)."""
     if not stats:
         return ""
-    wall = sum(float(np.sum(s.times)) for s in stats)
+    wall = sum(float(np.sum(s.times)) * s.threads for s in stats)
     cpu = sum(float(np.sum(s.cpu)) for s in stats)
     share = cpu / wall if wall > 0 else math.nan
-    line = (f"CPU share while timing: {share:.0%} of one core (process CPU time / wall time; "
-            f"CPU ms/step is the same steps in process CPU time)")
+    line = (f"CPU share while timing: {share:.0%} of the cores in use (process CPU time / (wall time x "
+            f"threads); CPU ms/step is the same steps in process CPU time, all threads together)")
     if share < 0.9:
         line += ("; WARNING: the machine was busy (other processes competing for the cores), so the wall "
                  "times above are inflated; CPU ms/step is the better guide")

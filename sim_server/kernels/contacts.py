@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True)
@@ -185,7 +185,7 @@ def contact_forces(pi, pj, sep, dist, radii, kn, kt, mu, dof, spring, sliding, d
     return energy, n_contacts, max_overlap
 
 
-@njit(cache=True)
+@njit(parallel=True, cache=True)
 def damping_coefficients(pi, pj, dist, radii, kn, kt, dt, sliding, coef, scaled=False, normal=True):
     """Mode coefficients (m, 5) of the springs' implicit (backward-Euler) part, ``k dt`` (without
     the normal spring's when ``normal`` is False).
@@ -195,7 +195,7 @@ def damping_coefficients(pi, pj, dist, radii, kn, kt, dt, sliding, coef, scaled=
     stable (a dashpot that vanishes as dt -> 0). Sliding contacts get no tangential term (their
     force sits on the Coulomb limit). Lever arms are the contact's ``~a_i, ~a_j``.
     """
-    for p in range(pi.shape[0]):
+    for p in prange(pi.shape[0]):
         knp, ktp = _pair_stiffness(kn, kt, radii[pi[p]], radii[pj[p]], scaled)
         i, j = pi[p], pj[p]
         r = dist[p]

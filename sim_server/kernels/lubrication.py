@@ -45,7 +45,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 # --- Jeffrey-Onishi leading-order functions (lambda = a_j / a_i) -----------------------------------
 
@@ -105,7 +105,7 @@ def pair_coefficients(ai, aj, r, gap, delta, full, rigid=False, contact_x=0.0, c
     return beta_x, beta_y, max(beta_r, 0.0), chat_i * scale, chat_j * scale
 
 
-@njit(cache=True)
+@njit(parallel=True, cache=True)
 def lubrication_coefficients(pi, pj, dist, gap, radii, delta, cutoff, full, coef, active, rigid=False,
                              contact_x=0.0, contact_y=0.0, dash=None):
     """Fill ``coef`` (m, 5) with ``(beta_X, beta_Y, beta_R, c_i, c_j)`` per listed pair (zeros beyond
@@ -115,7 +115,7 @@ def lubrication_coefficients(pi, pj, dist, gap, radii, delta, cutoff, full, coef
     ``contact_y``, see :func:`pair_coefficients`) split off into ``dash``: ``coef`` keeps the
     lubrication proper (``beta_X = 0`` when the dashpot replaces it), ``dash`` the extra resistance,
     so that the two dissipations can be booked apart; ``coef + dash`` is the pair's resistance."""
-    for p in range(pi.shape[0]):
+    for p in prange(pi.shape[0]):
         if dash is not None:
             for k in range(5):
                 dash[p, k] = 0.0

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 N_MODES = 7  # rows of the mode operator: 1 squeeze + 3 shear + 3 rolling
 
@@ -77,82 +77,165 @@ def affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, bx, by, w):
 
 
 @njit(cache=True)
-def assemble_modes(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs):
-    """Add every pair's resistance: i-i and j-j blocks to ``diag`` (n, dof, dof), the i-j block to
-    ``off`` (m, dof, dof) (j-i is its transpose), and ``-M U_inf`` to ``rhs`` (n * dof,).
-    Pairs with all three ``beta`` zero are skipped."""
-    g = np.empty((N_MODES, 2 * dof))
-    w = np.empty(N_MODES)
-    for p in range(pi.shape[0]):
-        if coef[p, 0] == 0.0 and coef[p, 1] == 0.0 and coef[p, 2] == 0.0:
-            continue
-        i, j = pi[p], pj[p]
-        r = dist[p]
-        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
-        nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
-        ell = coef[p, 3] + coef[p, 4]
-        affine_mode_velocities(nx, ny, nz, ell, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
-        for a in range(2 * dof):
-            s = 0.0
-            for k in range(nrow):
-                s += g[k, a] * w[k]
-            if a < dof:
-                rhs[i * dof + a] -= s
-            else:
-                rhs[j * dof + a - dof] -= s
-            for b in range(2 * dof):
-                m_ab = 0.0
-                for k in range(nrow):
-                    m_ab += g[k, a] * g[k, b]
-                if a < dof and b < dof:
-                    diag[i, a, b] += m_ab
-                elif a >= dof and b >= dof:
-                    diag[j, a - dof, b - dof] += m_ab
-                elif a < dof and b >= dof:
-                    off[p, a, b - dof] += m_ab
+def incidence(pi, pj, n):
+    """Each particle's pairs in ascending order: ``inc_pair[inc_ptr[i]:inc_ptr[i+1]]`` (both ends)."""
+    m = pi.shape[0]
+    inc_ptr = np.zeros(n + 1, np.int64)
+    for p in range(m):
+        inc_ptr[pi[p] + 1] += 1
+        inc_ptr[pj[p] + 1] += 1
+    for i in range(n):
+        inc_ptr[i + 1] += inc_ptr[i]
+    fill = inc_ptr[:-1].copy()
+    inc_pair = np.empty(2 * m, np.int64)
+    for p in range(m):
+        inc_pair[fill[pi[p]]] = p
+        fill[pi[p]] += 1
+        inc_pair[fill[pj[p]]] = p
+        fill[pj[p]] += 1
+    return inc_ptr, inc_pair
 
 
 @njit(cache=True)
+def chunk_bounds(m, size):
+    """Fixed chunks of ``size`` items covering ``0 .. m-1`` (they set the order of every
+    reduction over pairs, so results do not depend on the thread count)."""
+    nc = max(1, (m + size - 1) // size)
+    b = np.empty(nc + 1, np.int64)
+    for c in range(nc + 1):
+        b[c] = min(c * size, m)
+    return b
+
+
+#: pairs per chunk of the pair loops (reductions are summed chunk by chunk, in chunk order)
+CHUNK = 256
+
+
+@njit(cache=True)
+def _skip(coef, p):
+    return coef[p, 0] == 0.0 and coef[p, 1] == 0.0 and coef[p, 2] == 0.0
+
+
+@njit(cache=True)
+def _pair_blocks(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, g, w, off, own, vec):
+    """Pair ``p``'s resistance: its i-j block added to ``off[p]``, its i-i and j-j blocks to
+    ``own[p, 0]``, ``own[p, 1]`` and its ``M U_inf`` to ``vec[p, 0]``, ``vec[p, 1]`` (written)."""
+    r = dist[p]
+    nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
+    nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
+    ell = coef[p, 3] + coef[p, 4]
+    affine_mode_velocities(nx, ny, nz, ell, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
+    for a in range(2 * dof):
+        s = 0.0
+        for k in range(nrow):
+            s += g[k, a] * w[k]
+        vec[p, a // dof, a % dof] = s
+        for b in range(2 * dof):
+            m_ab = 0.0
+            for k in range(nrow):
+                m_ab += g[k, a] * g[k, b]
+            if a < dof and b < dof:
+                own[p, 0, a, b] = m_ab
+            elif a >= dof and b >= dof:
+                own[p, 1, a - dof, b - dof] = m_ab
+            elif a < dof and b >= dof:
+                off[p, a, b - dof] += m_ab
+
+
+@njit(parallel=True, cache=True)
+def assemble_modes(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs):
+    """Add every pair's resistance: i-i and j-j blocks to ``diag`` (n, dof, dof), the i-j block to
+    ``off`` (m, dof, dof) (j-i is its transpose), and ``-M U_inf`` to ``rhs`` (n * dof,).
+    Pairs with all three ``beta`` zero are skipped.
+
+    In parallel and race-free: the pairs' blocks are computed chunk by chunk, then every particle
+    adds its pairs' blocks in ascending pair order (the order of a sequential loop over the pairs,
+    so the sums are bit-identical to it whatever the thread count)."""
+    m, n = pi.shape[0], diag.shape[0]
+    own = np.empty((m, 2, dof, dof))
+    vec = np.empty((m, 2, dof))
+    bounds = chunk_bounds(m, CHUNK)
+    for c in prange(bounds.shape[0] - 1):
+        g = np.empty((N_MODES, 2 * dof))
+        w = np.empty(N_MODES)
+        for p in range(bounds[c], bounds[c + 1]):
+            if not _skip(coef, p):
+                _pair_blocks(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, g, w, off, own, vec)
+    inc_ptr, inc_pair = incidence(pi, pj, n)
+    for i in prange(n):
+        for e in range(inc_ptr[i], inc_ptr[i + 1]):
+            p = inc_pair[e]
+            if _skip(coef, p):
+                continue
+            side = 0 if pi[p] == i else 1
+            for a in range(dof):
+                rhs[i * dof + a] -= vec[p, side, a]
+                for b in range(dof):
+                    diag[i, a, b] += own[p, side, a, b]
+
+
+@njit(cache=True)
+def _pair_forces(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, g, w, stress, force_i):
+    """Pair ``p``'s force on i (added to ``force_i[p]``) and stresslet (added to ``stress``);
+    returns its dissipated power."""
+    i, j = pi[p], pj[p]
+    r = dist[p]
+    nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
+    nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
+    ell = coef[p, 3] + coef[p, 4]
+    affine_mode_velocities(nx, ny, nz, ell, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
+    diss = 0.0
+    for k in range(nrow):
+        s = w[k]
+        for b in range(dof):
+            s += g[k, b] * vel[i, b] + g[k, dof + b] * vel[j, b]
+        w[k] = s
+        diss += s * s
+    f0 = 0.0
+    f1 = 0.0
+    f2 = 0.0
+    for k in range(nrow):
+        f0 -= g[k, 0] * w[k]
+        f1 -= g[k, 1] * w[k]
+        f2 -= g[k, 2] * w[k]
+    force_i[p, 0] += f0
+    force_i[p, 1] += f1
+    force_i[p, 2] += f2
+    f = (f0, f1, f2)
+    d = (ell * nx, ell * ny, ell * nz)
+    for a in range(3):
+        for b in range(3):
+            stress[a, b] += 0.5 * (f[a] * d[b] + f[b] * d[a])
+    return diss
+
+
+@njit(parallel=True, cache=True)
 def mode_forces(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, force_i):
     """Pair forces, stresslets and dissipation from the solved non-affine velocities ``vel`` (n, dof).
 
     Adds ``sym(F_i (x) l n)`` (``l = c_i + c_j``, see the module docstring) to ``stress`` (3, 3) (divide by the volume outside), adds the
     force on i to ``force_i`` (m, 3) (the force on j is its negative) and returns the dissipated
-    power ``sum_k beta_k v_k^2`` in total velocities.
-    """
-    g = np.empty((N_MODES, 2 * dof))
-    w = np.empty(N_MODES)
+    power ``sum_k beta_k v_k^2`` in total velocities. Sums run over fixed chunks of pairs, added
+    in chunk order (deterministic whatever the thread count)."""
+    bounds = chunk_bounds(pi.shape[0], CHUNK)
+    nc = bounds.shape[0] - 1
+    part_s = np.zeros((nc, 3, 3))
+    part_d = np.zeros(nc)
+    for c in prange(nc):
+        g = np.empty((N_MODES, 2 * dof))
+        w = np.empty(N_MODES)
+        acc = 0.0
+        for p in range(bounds[c], bounds[c + 1]):
+            if not _skip(coef, p):
+                acc += _pair_forces(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, g, w, part_s[c],
+                                    force_i)
+        part_d[c] = acc
     diss = 0.0
-    for p in range(pi.shape[0]):
-        if coef[p, 0] == 0.0 and coef[p, 1] == 0.0 and coef[p, 2] == 0.0:
-            continue
-        i, j = pi[p], pj[p]
-        r = dist[p]
-        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
-        nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
-        ell = coef[p, 3] + coef[p, 4]
-        affine_mode_velocities(nx, ny, nz, ell, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
-        for k in range(nrow):
-            s = w[k]
-            for b in range(dof):
-                s += g[k, b] * vel[i, b] + g[k, dof + b] * vel[j, b]
-            w[k] = s
-            diss += s * s
-        f0 = 0.0
-        f1 = 0.0
-        f2 = 0.0
-        for k in range(nrow):
-            f0 -= g[k, 0] * w[k]
-            f1 -= g[k, 1] * w[k]
-            f2 -= g[k, 2] * w[k]
-        force_i[p, 0] += f0
-        force_i[p, 1] += f1
-        force_i[p, 2] += f2
-        f = (f0, f1, f2)
-        d = (ell * nx, ell * ny, ell * nz)
+    for c in range(nc):
+        diss += part_d[c]
         for a in range(3):
             for b in range(3):
-                stress[a, b] += 0.5 * (f[a] * d[b] + f[b] * d[a])
+                stress[a, b] += part_s[c, a, b]
     return diss
 
 

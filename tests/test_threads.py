@@ -1,0 +1,180 @@
+"""Both cores: the parallel kernels against their sequential forms, determinism for a given thread
+count, 1 and 2 threads agreeing to the solver tolerance, and ``run.threads`` at the scene edge."""
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+from sim_server.kernels.blocks import block_matvec, to_dense_np
+from sim_server.kernels.dilu import dilu_factor, pair_rows, unit_backward, unit_forward
+from sim_server.kernels.dilu_parts import (backward_levels, factor_levels_all, forward_levels, slab_levels)
+from sim_server.kernels.modes import assemble_modes, mode_matrix_np
+from sim_server.kernels.solve import PcgDilu
+from sim_server.simulation import build_engine
+
+from conftest import small_scene
+
+two_threads = pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two numba threads")
+
+
+@pytest.fixture
+def threads():
+    """Set numba's thread count inside a test; restored afterwards."""
+    before = numba.get_num_threads()
+    yield numba.set_num_threads
+    numba.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def sheared():
+    """The shipped steady-shear scene at N = 400 (two ranges of 200) after 15 steps, one thread."""
+    eng = build_engine(small_scene(**{"system.n": 400, "run.threads": 1}))
+    for _ in range(15):
+        eng.step()
+    return eng
+
+
+def _ordered(f, parts):
+    """The system of ``f`` in the slab-level order: ``(solver, diag, off, pi, pj, rhs)``."""
+    s = PcgDilu(parts=parts)
+    s._ordering(f)
+    n, d = f.diag.shape[0], f.dof
+    act = np.flatnonzero(f.coupled)
+    inv = s._inv
+    return s, f.diag[s._perm], f.off[act], inv[f.pi[act]], inv[f.pj[act]], f.rhs.reshape(n, d)[s._perm].ravel()
+
+
+@pytest.mark.parametrize("parts", [2, 3])
+def test_no_listed_pair_joins_two_ranges_of_one_level(sheared, parts):
+    f = sheared.frame
+    s = PcgDilu(parts=parts)
+    s._ordering(f)
+    n = f.diag.shape[0]
+    assert np.array_equal(np.sort(s._perm), np.arange(n))
+    bounds = s._bounds
+    assert bounds[0] == 0 and bounds[-1] == n and np.all(np.diff(bounds) >= 0)
+    rng = np.searchsorted(bounds, np.arange(n), side="right") - 1  # range of each new row
+    a, b = rng[s._inv[f.pi]], rng[s._inv[f.pj]]
+    same_level = a // parts == b // parts
+    assert np.all(a[same_level] == b[same_level])
+    assert np.diff(bounds)[:parts].min() > 0.25 * n / parts  # level 0 holds most rows
+
+
+def test_level_factor_and_sweeps_are_the_sequential_dilu_of_the_same_order(sheared, threads):
+    """Same rows in the same order: the factor is bit-identical to :func:`dilu_factor`; the sweeps
+    (gathering instead of scattering) agree to rounding."""
+    threads(2)
+    s, diag, off, pi, pj, _ = _ordered(sheared.frame, 2)
+    n, d = diag.shape[0], diag.shape[1]
+    lo_ptr, lo_col, up_ptr, up_row, lup, chol, cinv, lhat, khat = factor_levels_all(diag, off, pi, pj, s._bounds, 2)
+    rows = pair_rows(pi, pj, n)
+    ref = [np.empty_like(diag) for _ in range(3)] + [np.empty_like(off)]
+    assert dilu_factor(diag, off, pi, pj, *rows, ref[0], ref[1], ref[3], ref[2]) == -1
+    assert np.array_equal(chol, ref[0]) and np.array_equal(cinv, ref[1])
+    assert np.array_equal(khat, ref[2]) and np.array_equal(lhat, ref[3])
+    r = np.random.default_rng(5).normal(size=n * d)
+    y, y_ref = np.empty_like(r), np.empty_like(r)
+    forward_levels(lo_ptr, lo_col, lhat, r, y, s._bounds, 2)
+    unit_forward(lo_ptr, lo_col, lhat, r, y_ref)
+    assert np.abs(y - y_ref).max() <= 1e-12 * np.abs(y_ref).max()
+    backward_levels(up_ptr, up_row, lup, r, y, s._bounds, 2)
+    unit_backward(lo_ptr, lo_col, lhat, r, y_ref)
+    assert np.abs(y - y_ref).max() <= 1e-12 * np.abs(y_ref).max()
+
+
+@two_threads
+def test_parallel_solve_is_bit_identical_for_one_and_two_threads(sheared, threads):
+    """For a given ordering the sums do not depend on the thread count; and the solve reaches
+    the tolerance in the true residual."""
+    f = sheared.frame
+    out = []
+    for t in (1, 2, 2):
+        threads(t)
+        x = np.zeros(f.rhs.size)
+        it, res = PcgDilu(parts=2).solve(f, x, 1e-8, 2000)
+        out.append(x)
+    assert it > 0 and res <= 1e-8
+    assert np.array_equal(out[0], out[1]) and np.array_equal(out[1], out[2])
+    act = np.flatnonzero(f.coupled)
+    y = np.empty_like(x)
+    block_matvec(f.diag, f.off[act], f.pi[act], f.pj[act], x, y)
+    assert np.linalg.norm(f.rhs - y) <= 1e-8 * np.linalg.norm(f.rhs)
+
+
+@two_threads
+def test_assembly_is_bit_identical_across_thread_counts_and_matches_the_twin(threads):
+    """``assemble_modes`` on a random bidisperse cluster: 1 and 2 threads give the same bits, and
+    the dense matrix is the sum of the pairs' numpy-twin resistances."""
+    rng = np.random.default_rng(11)
+    n, dof = 30, 6
+    pos = rng.uniform(0, 6, size=(n, 3))
+    ii, jj = np.triu_indices(n, 1)
+    keep = np.linalg.norm(pos[jj] - pos[ii], axis=1) < 3.0
+    pi, pj = ii[keep].astype(np.int64), jj[keep].astype(np.int64)
+    sep = pos[pj] - pos[pi]
+    dist = np.linalg.norm(sep, axis=1)
+    coef = np.column_stack([rng.uniform(0.1, 5, pi.size), rng.uniform(0, 2, pi.size), rng.uniform(0, 1, pi.size),
+                            rng.uniform(0.5, 1.2, pi.size), rng.uniform(0.5, 1.2, pi.size)])
+    coef[::7, :3] = 0.0  # skipped pairs
+    out = []
+    for t in (1, 2):
+        threads(t)
+        diag, off, rhs = np.zeros((n, dof, dof)), np.zeros((pi.size, dof, dof)), np.zeros(n * dof)
+        assemble_modes(pi, pj, sep, dist, coef, dof, 0.7, -0.2, diag, off, rhs)
+        out.append((diag, off, rhs))
+    for a, b in zip(*out):
+        assert np.array_equal(a, b)
+    dense = np.zeros((n * dof, n * dof))
+    for p, (i, j) in enumerate(zip(pi, pj)):
+        m = mode_matrix_np(sep[p], coef[p], dof)
+        idx = np.r_[i * dof:(i + 1) * dof, j * dof:(j + 1) * dof]
+        dense[np.ix_(idx, idx)] += m
+    diag, off, _ = out[0]
+    assert np.abs(to_dense_np(diag, off, pi, pj) - dense).max() <= 1e-12 * np.abs(dense).max()
+
+
+def _engines(*thread_counts: int, n: int = 400):
+    """Engines of the shipped steady-shear scene (one packing: the same seed) per thread count."""
+    return [build_engine(small_scene(**{"system.n": n, "run.threads": t})) for t in thread_counts]
+
+
+@two_threads
+def test_one_and_two_threads_agree_to_the_solver_tolerance():
+    """Same packing, same scene: the first step's velocities differ by no more than two
+    solutions within ``tol`` of the same system can (``|dv| <= 2 tol |b| / lambda_min``, the
+    one-body drag bounding A from below), and after 10 steps positions and stress still agree
+    closely (the adaptive dt and the stick/slip states then follow slightly different velocities)."""
+    e1, e2 = _engines(1, 2)
+    ev1, ev2 = e1.step()[1], e2.step()[1]
+    assert (e1.threads, e1._pcg.parts, e2.threads, e2._pcg.parts) == (1, 1, 2, 2)
+    lam = np.linalg.eigvalsh(e1._one_body_diagonal()).min()
+    dv = np.linalg.norm(ev1.vel - ev2.vel)
+    assert 0 < dv <= 2 * e1.settings.tol * np.linalg.norm(e1.frame.rhs) / lam
+    for _ in range(9):
+        ev1, ev2 = e1.step()[1], e2.step()[1]
+    assert np.abs(e1.pos - e2.pos).max() <= 1e-5
+    s1, s2 = ev1.stress_hydro + ev1.stress_contact, ev2.stress_hydro + ev2.stress_contact
+    assert abs(s1[0, 1] - s2[0, 1]) <= 1e-3 * abs(s1[0, 1])
+
+
+@two_threads
+def test_a_thread_count_is_bit_identical_run_to_run():
+    e1, e2 = _engines(2, 2)
+    ev1 = [e1.step()[1] for _ in range(6)]
+    ev2 = [e2.step()[1] for _ in range(6)]
+    assert np.array_equal(e1.pos, e2.pos) and np.array_equal(e1.vel, e2.vel)
+    assert [ev.iterations for ev in ev1] == [ev.iterations for ev in ev2]
+    assert np.array_equal(ev1[-1].stress_contact, ev2[-1].stress_contact)
+    assert np.array_equal(ev1[-1].stress_hydro, ev2[-1].stress_hydro)
+
+
+def test_run_threads_is_checked():
+    from sim_server.scene_messages import SceneError
+
+    with pytest.raises(SceneError, match="threads"):
+        small_scene(**{"run.threads": -1})
+    with pytest.raises(ValueError, match="at most"):
+        build_engine(small_scene(**{"system.n": 20, "run.threads": numba.config.NUMBA_NUM_THREADS + 1}))
+    eng = build_engine(small_scene(**{"system.n": 20, "run.threads": 0}))
+    assert eng.threads == numba.config.NUMBA_NUM_THREADS

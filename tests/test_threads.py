@@ -9,7 +9,7 @@ import pytest
 from sim_server.kernels.blocks import block_matvec, to_dense_np
 from sim_server.kernels.dilu import dilu_factor, pair_rows, unit_backward, unit_forward
 from sim_server.kernels.dilu_parts import (backward_levels, factor_levels_all, forward_levels, slab_levels)
-from sim_server.kernels.modes import assemble_modes, mode_matrix_np
+from sim_server.kernels.modes import CHUNK, assemble_modes, mode_matrix_np
 from sim_server.kernels.solve import PcgDilu
 from sim_server.simulation import build_engine
 
@@ -104,11 +104,12 @@ def test_parallel_solve_is_bit_identical_for_one_and_two_threads(sheared, thread
 
 @two_threads
 def test_assembly_is_bit_identical_across_thread_counts_and_matches_the_twin(threads):
-    """``assemble_modes`` on a random bidisperse cluster: 1 and 2 threads give the same bits, and
-    the dense matrix is the sum of the pairs' numpy-twin resistances."""
+    """``assemble_modes`` on a random cluster with enough pairs for its parallel form: 1 thread
+    (the sequential loop) and 2 threads give the same bits, and the dense matrix is the sum of the
+    pairs' numpy-twin resistances."""
     rng = np.random.default_rng(11)
-    n, dof = 30, 6
-    pos = rng.uniform(0, 6, size=(n, 3))
+    n, dof = 120, 6
+    pos = rng.uniform(0, 8, size=(n, 3))
     ii, jj = np.triu_indices(n, 1)
     keep = np.linalg.norm(pos[jj] - pos[ii], axis=1) < 3.0
     pi, pj = ii[keep].astype(np.int64), jj[keep].astype(np.int64)
@@ -117,6 +118,7 @@ def test_assembly_is_bit_identical_across_thread_counts_and_matches_the_twin(thr
     coef = np.column_stack([rng.uniform(0.1, 5, pi.size), rng.uniform(0, 2, pi.size), rng.uniform(0, 1, pi.size),
                             rng.uniform(0.5, 1.2, pi.size), rng.uniform(0.5, 1.2, pi.size)])
     coef[::7, :3] = 0.0  # skipped pairs
+    assert pi.size >= 2 * CHUNK
     out = []
     for t in (1, 2):
         threads(t)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit, prange
 
 N_MODES = 7  # rows of the mode operator: 1 squeeze + 3 shear + 3 rolling
 
@@ -142,15 +142,58 @@ def _pair_blocks(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, g, w, off, o
                 off[p, a, b - dof] += m_ab
 
 
-@njit(parallel=True, cache=True)
-def assemble_modes(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs):
+@njit(cache=True)
+def _assemble_sequential(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs):
+    """:func:`assemble_modes` in one loop over the pairs (the same sums in the same order)."""
+    g = np.empty((N_MODES, 2 * dof))
+    w = np.empty(N_MODES)
+    for p in range(pi.shape[0]):
+        if _skip(coef, p):
+            continue
+        i, j = pi[p], pj[p]
+        r = dist[p]
+        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
+        nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
+        ell = coef[p, 3] + coef[p, 4]
+        affine_mode_velocities(nx, ny, nz, ell, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
+        for a in range(2 * dof):
+            s = 0.0
+            for k in range(nrow):
+                s += g[k, a] * w[k]
+            if a < dof:
+                rhs[i * dof + a] -= s
+            else:
+                rhs[j * dof + a - dof] -= s
+            for b in range(2 * dof):
+                m_ab = 0.0
+                for k in range(nrow):
+                    m_ab += g[k, a] * g[k, b]
+                if a < dof and b < dof:
+                    diag[i, a, b] += m_ab
+                elif a >= dof and b >= dof:
+                    diag[j, a - dof, b - dof] += m_ab
+                elif a < dof and b >= dof:
+                    off[p, a, b - dof] += m_ab
+
+
+def assemble_modes(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs) -> None:
     """Add every pair's resistance: i-i and j-j blocks to ``diag`` (n, dof, dof), the i-j block to
     ``off`` (m, dof, dof) (j-i is its transpose), and ``-M U_inf`` to ``rhs`` (n * dof,).
     Pairs with all three ``beta`` zero are skipped.
 
-    In parallel and race-free: the pairs' blocks are computed chunk by chunk, then every particle
-    adds its pairs' blocks in ascending pair order (the order of a sequential loop over the pairs,
-    so the sums are bit-identical to it whatever the thread count)."""
+    With several numba threads and enough pairs, :func:`_assemble_parallel`; else the sequential
+    loop :func:`_assemble_sequential` (no scratch arrays). Both give the same bits."""
+    if get_num_threads() > 1 and pi.shape[0] >= 2 * CHUNK:
+        _assemble_parallel(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs)
+    else:
+        _assemble_sequential(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs)
+
+
+@njit(parallel=True, cache=True)
+def _assemble_parallel(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs):
+    """:func:`assemble_modes` in parallel and race-free: the pairs' blocks are computed chunk by
+    chunk, then every particle adds its pairs' blocks in ascending pair order (the order of a
+    sequential loop over the pairs, so the sums are bit-identical to it whatever the thread count)."""
     m, n = pi.shape[0], diag.shape[0]
     own = np.empty((m, 2, dof, dof))
     vec = np.empty((m, 2, dof))

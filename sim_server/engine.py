@@ -39,8 +39,8 @@ from .neighbours import PairList
 
 #: a step is redone when its solved speeds move something farther than REJECT x disp_max
 REJECT = 2.0
-#: fewest particles per range of the parallel D-ILU order (:mod:`.kernels.dilu_parts`): thinner
-#: slabs leave most particles on the slab boundaries, where the sweeps wait for each other
+#: fewest particles per thread (and per range of the parallel D-ILU order, :mod:`.kernels.dilu_parts`):
+#: thinner slabs leave most particles on the slab boundaries, where the sweeps wait for each other
 ROWS_PER_PART = 200
 
 
@@ -122,10 +122,11 @@ class Engine:
         self.solver_failures = 0
         if settings.solver not in SOLVERS:
             raise ValueError(f"unknown solver {settings.solver!r}: one of {', '.join(SOLVERS)}")
-        self.threads = resolve_threads(settings.threads)
+        # at most one thread per ROWS_PER_PART particles: below that a parallel region costs more
+        # than its share of the work, and the D-ILU order has one range per thread
+        self.threads = min(resolve_threads(settings.threads), max(1, self.n // ROWS_PER_PART))
         self._use_threads()
-        parts = max(1, min(self.threads, self.n // ROWS_PER_PART))
-        self._pcg, self._ldl = PcgDilu(parts=parts), ReusedLDL()  # each keeps its analysis while the pair list lives
+        self._pcg, self._ldl = PcgDilu(parts=self.threads), ReusedLDL()  # each keeps its analysis while the pair list lives
         self._dt_next = self.dt_cap()
         self.rejected_steps = 0
         self.friction_unconverged = 0

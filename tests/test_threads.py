@@ -179,4 +179,6 @@ def test_run_threads_is_checked():
     with pytest.raises(ValueError, match="at most"):
         build_engine(small_scene(**{"system.n": 20, "run.threads": numba.config.NUMBA_NUM_THREADS + 1}))
     eng = build_engine(small_scene(**{"system.n": 20, "run.threads": 0}))
+    assert eng.threads == 1  # at most one thread per ROWS_PER_PART particles
+    eng = build_engine(small_scene(**{"system.n": 200 * numba.config.NUMBA_NUM_THREADS, "run.threads": 0}))
     assert eng.threads == numba.config.NUMBA_NUM_THREADS

@@ -3,7 +3,7 @@ effects`` (cost of each physical effect), on scene steady-shear.
 
 ::
 
-    shearloop bench step [--n 250,500,1000,2000] [--phi 0.55] [--steps K] [--lfdem] [--plot FILE]
+    shearloop bench step [--n 250,500,1000,2000] [--threads 1,2] [--phi 0.55] [--steps K] [--lfdem] [--plot FILE]
     shearloop bench effects [--n 500] [--phi 0.55] [--steps K]
 
 The timing itself (warm-up, interleaved step timers, the tables' cells) is :mod:`shearloop.bench.timing`.

@@ -58,6 +58,16 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown CPU"
 
 
+def _layer() -> str:
+    """numba's threading layer (after a first parallel run; "not started yet" before)."""
+    import numba
+
+    try:
+        return numba.threading_layer()
+    except ValueError:
+        return "not started yet"
+
+
 def machine_lines() -> list[str]:
     """Lines describing the machine and the numeric stack (printed at the top of every bench)."""
     import numba
@@ -71,7 +81,8 @@ def machine_lines() -> list[str]:
         f"machine: {platform.platform()} ({platform.machine()}), {_cpu_model()}, "
         f"{os.cpu_count()} CPUs ({usable} usable by this process)",
         f"python {platform.python_version()}, numpy {np.__version__}, numba {numba.__version__} "
-        f"(NUMBA_NUM_THREADS={threads}; the engine kernels are serial)",
+        f"(NUMBA_NUM_THREADS={threads}, threading layer {_layer()}, "
+        f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}; the engine's threads: run.threads)",
     ]
 
 

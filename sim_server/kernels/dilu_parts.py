@@ -84,6 +84,17 @@ def upper_rows(lo_ptr, lo_col, lhat):
     return up_ptr, up_row, lup
 
 
+#: a level's ranges run in parallel only with at least this many rows per range on average: a
+#: parallel region costs about as much as sweeping 100-200 rows (10-20 us with sleeping threads)
+MIN_PARALLEL_ROWS = 128
+
+
+@njit(cache=True)
+def _wide(bounds, lev, parts):
+    """Whether level ``lev`` has enough rows to be worth its threads."""
+    return bounds[(lev + 1) * parts] - bounds[lev * parts] >= MIN_PARALLEL_ROWS * parts
+
+
 @njit(parallel=True, cache=True)
 def factor_levels(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, bounds, parts):
     """:func:`.dilu.factor_rows` level by level, the ranges of a level at once; the first bad row
@@ -156,70 +167,77 @@ def _sum_ordered(part):
     return acc
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def dot_ranges(a, b, bounds, d):
-    """``a . b`` as range-by-range partial sums added in range order (deterministic)."""
-    nr = bounds.shape[0] - 1
-    part = np.empty(nr)
-    for g in prange(nr):
-        acc = 0.0
+    """``a . b`` as range-by-range partial sums added in range order (deterministic; a dot product
+    is too short for a parallel region)."""
+    acc = 0.0
+    for g in range(bounds.shape[0] - 1):
+        s = 0.0
         for k in range(bounds[g] * d, bounds[g + 1] * d):
-            acc += a[k] * b[k]
-        part[g] = acc
-    return _sum_ordered(part)
+            s += a[k] * b[k]
+        acc += s
+    return acc
+
+
+@njit(cache=True)
+def _cgb_range(g, up_ptr, up_row, lup, rp, beta, first, p, t, bounds):
+    """Range ``g`` of :func:`_cg_backward`."""
+    d = lup.shape[1]
+    for e in range(bounds[g] * d, bounds[g + 1] * d):
+        p[e] = rp[e] if first else rp[e] + beta * p[e]
+    _backward_range(bounds[g], bounds[g + 1], d, up_ptr, up_row, lup, p, t)
 
 
 @njit(parallel=True, cache=True)
 def _cg_backward(up_ptr, up_row, lup, rp, beta, first, p, t, bounds, parts):
     """``p = rp + beta p`` (``rp`` when ``first``) and ``t = Phat^-T p``, levels descending."""
-    d = lup.shape[1]
     for lev in range((bounds.shape[0] - 1) // parts - 1, -1, -1):
-        for c in prange(parts):
-            g = lev * parts + c
-            for e in range(bounds[g] * d, bounds[g + 1] * d):
-                p[e] = rp[e] if first else rp[e] + beta * p[e]
-            _backward_range(bounds[g], bounds[g + 1], d, up_ptr, up_row, lup, p, t)
+        if _wide(bounds, lev, parts):
+            for c in prange(parts):
+                _cgb_range(lev * parts + c, up_ptr, up_row, lup, rp, beta, first, p, t, bounds)
+        else:
+            for c in range(parts):
+                _cgb_range(lev * parts + c, up_ptr, up_row, lup, rp, beta, first, p, t, bounds)
 
 
 @njit(cache=True)
-def _khat_range(r0, r1, d, khat, p, t, u):
-    """``u_i = p_i - Khat_i t_i`` for rows ``r0 .. r1-1``."""
+def _cgf_range(g, lo_ptr, lo_col, lhat, khat, p, t, u, z, q, part, bounds):
+    """Range ``g`` of :func:`_cg_forward`."""
+    d = lhat.shape[1]
+    r0, r1 = bounds[g], bounds[g + 1]
     for i in range(r0, r1):
         for a in range(d):
             s = p[i * d + a]
             for b in range(d):
                 s -= khat[i, a, b] * t[i * d + b]
             u[i * d + a] = s
-
-
-@njit(cache=True)
-def _sum_and_dot(r0, r1, z, t, p, q):
-    """``q = z + t`` on entries ``r0 .. r1-1``; returns their share of ``p . q``."""
+    _forward_range(r0, r1, d, lo_ptr, lo_col, lhat, u, z)
     acc = 0.0
-    for e in range(r0, r1):
+    for e in range(r0 * d, r1 * d):
         q[e] = z[e] + t[e]
         acc += p[e] * q[e]
-    return acc
+    part[g] = acc
 
 
 @njit(parallel=True, cache=True)
 def _cg_forward(lo_ptr, lo_col, lhat, khat, p, t, u, z, q, part, bounds, parts):
     """``z = Phat^-1 (p - Khat t)``, ``q = z + t``, levels ascending; ``part[g]`` gets range
     ``g``'s share of ``p . q``."""
-    d = lhat.shape[1]
     for lev in range((bounds.shape[0] - 1) // parts):
-        for c in prange(parts):
-            g = lev * parts + c
-            r0, r1 = bounds[g], bounds[g + 1]
-            _khat_range(r0, r1, d, khat, p, t, u)
-            _forward_range(r0, r1, d, lo_ptr, lo_col, lhat, u, z)
-            part[g] = _sum_and_dot(r0 * d, r1 * d, z, t, p, q)
+        if _wide(bounds, lev, parts):
+            for c in prange(parts):
+                _cgf_range(lev * parts + c, lo_ptr, lo_col, lhat, khat, p, t, u, z, q, part, bounds)
+        else:
+            for c in range(parts):
+                _cgf_range(lev * parts + c, lo_ptr, lo_col, lhat, khat, p, t, u, z, q, part, bounds)
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def _cg_update(alpha, p, q, y, rp, part, bounds, d):
-    """``y += alpha p``, ``rp -= alpha q``; ``part[g]`` gets range ``g``'s share of ``rp . rp``."""
-    for g in prange(bounds.shape[0] - 1):
+    """``y += alpha p``, ``rp -= alpha q``; ``part[g]`` gets range ``g``'s share of ``rp . rp``
+    (sequential: three vector updates are too short for a parallel region)."""
+    for g in range(bounds.shape[0] - 1):
         acc = 0.0
         for k in range(bounds[g] * d, bounds[g + 1] * d):
             y[k] += alpha * p[k]

@@ -208,10 +208,11 @@ def test_bench_step_table(tmp_path, capsys):
     assert rc == 0, err
     assert out.startswith("machine: ") and "numba" in out and "numpy" in out
     head = header_cells(out, "median ms/step")
-    assert head[:3] == ["N", "pairs listed", "median ms/step"]
+    assert head[:4] == ["N", "threads", "pairs listed", "median ms/step"]
     rows = table_rows(out, "median ms/step")
     assert [r[0] for r in rows] == ["40", "60"]
     col = {name: i for i, name in enumerate(head)}
+    assert [r[col["threads"]] for r in rows] == ["1", "1"]  # at most one thread per 200 particles
     for r in rows:
         assert len(r) == len(head)
         assert int(r[col["pairs listed"]]) > 0

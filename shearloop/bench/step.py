@@ -429,7 +429,7 @@ def cmd_bench_step(args: argparse.Namespace, out: TextIO | None = None) -> int:
     for line in thread_ratios(res.stats):
         print(line, file=out)
     exp = res.exponent
-    first = [s for s in res.stats if s.threads == res.stats[0].threads]
+    first = [s for s in res.stats if s.threads == res.stats[0].threads] if res.stats else []
     exp_cpu = fit_exponent([s.n for s in first], [s.median_cpu_ms for s in first])
     print(f"fitted scaling of median cost per step: ~ N^{exp:.2f} from wall time, ~ N^{exp_cpu:.2f} from CPU "
           f"time (log-log least squares over N = {', '.join(str(s.n) for s in first)}, "

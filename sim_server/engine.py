@@ -39,6 +39,23 @@ from .neighbours import PairList
 
 #: a step is redone when its solved speeds move something farther than REJECT x disp_max
 REJECT = 2.0
+#: fewest particles per thread (and per range of the parallel D-ILU order, :mod:`.kernels.dilu_parts`):
+#: thinner slabs leave most particles on the slab boundaries, where the sweeps wait for each other
+ROWS_PER_PART = 200
+
+
+def resolve_threads(threads: int) -> int:
+    """The kernels' thread count for ``run.threads``: 0 means every core numba may use
+    (``NUMBA_NUM_THREADS``, by default ``os.cpu_count()``); more than that is refused."""
+    import numba
+
+    most = numba.config.NUMBA_NUM_THREADS
+    if threads < 0:
+        raise ValueError(f"run.threads must be 0 (all cores) or positive, got {threads}")
+    if threads > most:
+        raise ValueError(f"run.threads = {threads}, but this process can run at most {most} numba threads "
+                         "(os.cpu_count() or NUMBA_NUM_THREADS)")
+    return threads or most
 
 
 @dataclass(frozen=True)
@@ -53,6 +70,7 @@ class StepSettings:
     skin: float = 0.3
     friction_passes: int = 8  # most solves of the stick/slip active set per evaluation
     friction_tolerance: float = 0.02  # fraction of contacts that may still switch when it stops
+    threads: int = 0  # numba threads of the kernels; 0: all the process may use (:func:`resolve_threads`)
 
 
 class Engine:
@@ -104,7 +122,11 @@ class Engine:
         self.solver_failures = 0
         if settings.solver not in SOLVERS:
             raise ValueError(f"unknown solver {settings.solver!r}: one of {', '.join(SOLVERS)}")
-        self._pcg, self._ldl = PcgDilu(), ReusedLDL()  # each keeps its analysis while the pair list lives
+        # at most one thread per ROWS_PER_PART particles: below that a parallel region costs more
+        # than its share of the work, and the D-ILU order has one range per thread
+        self.threads = min(resolve_threads(settings.threads), max(1, self.n // ROWS_PER_PART))
+        self._use_threads()
+        self._pcg, self._ldl = PcgDilu(parts=self.threads), ReusedLDL()  # each keeps its analysis while the pair list lives
         self._dt_next = self.dt_cap()
         self.rejected_steps = 0
         self.friction_unconverged = 0
@@ -122,6 +144,14 @@ class Engine:
         for e in self.effects:
             e.assemble(probe, 0.0)
         return probe.diag
+
+    def _use_threads(self) -> None:
+        """Give numba this engine's thread count; numba keeps it per calling thread, so
+        :meth:`step` sets it again (a service may step the engine from another thread)."""
+        import numba
+
+        if numba.get_num_threads() != self.threads:
+            numba.set_num_threads(self.threads)
 
     # -- geometry -------------------------------------------------------------------------------
     @property
@@ -151,6 +181,7 @@ class Engine:
         ``settings.friction_passes`` solves); the step then keeps the states it was solved with."""
         f = self.frame
         f.rate_xy, f.rate_zy = self.flow.rates(t)
+        f.pos, f.box = pos, self.box
         pair_geometry(pos, self.radii, self.box, le_shift(self.box, strain_xy, strain_zy),
                       f.pi, f.pj, f.sep, f.dist, f.gap)
         dt_matrix = dt if self.implicit else 0.0  # no solve: nothing implicit
@@ -258,6 +289,7 @@ class Engine:
         step (clipping to a shrinking cone plus the work of sliding forces, less spring energy gained).
         """
         s = self.settings
+        self._use_threads()
         self._update_pairs()
         cap = self.dt_cap()
         dt = min(self._dt_next, cap, self.flow.next_boundary(self.time) - self.time, t_limit - self.time)

@@ -58,6 +58,16 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown CPU"
 
 
+def _layer() -> str:
+    """numba's threading layer (after a first parallel run; "not started yet" before)."""
+    import numba
+
+    try:
+        return numba.threading_layer()
+    except ValueError:
+        return "not started yet"
+
+
 def machine_lines() -> list[str]:
     """Lines describing the machine and the numeric stack (printed at the top of every bench)."""
     import numba
@@ -71,7 +81,8 @@ def machine_lines() -> list[str]:
         f"machine: {platform.platform()} ({platform.machine()}), {_cpu_model()}, "
         f"{os.cpu_count()} CPUs ({usable} usable by this process)",
         f"python {platform.python_version()}, numpy {np.__version__}, numba {numba.__version__} "
-        f"(NUMBA_NUM_THREADS={threads}; the engine kernels are serial)",
+        f"(NUMBA_NUM_THREADS={threads}, threading layer {_layer()}, "
+        f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}; the engine's threads: run.threads)",
     ]
 
 
@@ -113,6 +124,11 @@ class StepStats:
     @property
     def median_ms(self) -> float:
         return 1e3 * self.median_s
+
+    @property
+    def threads(self) -> int:
+        """The engine's numba threads (``run.threads`` resolved)."""
+        return int(self.extra.get("threads", 1))
 
     @property
     def median_cpu_ms(self) -> float:
@@ -200,7 +216,7 @@ class StepTimer:
                          rate=float(e.rate_ref), times=np.array(self.times), cpu=np.array(self.cpu),
                          dts=np.array(self.dts),
                          iters=np.array(self.iters, dtype=float), warmup_s=self.warmup_s,
-                         overrides=self.overrides)
+                         overrides=self.overrides, extra={"threads": int(getattr(e, "threads", 1))})
 
 
 def time_steps(engine, steps: int, warmup: int = 3, label: str = "", phi: float = math.nan,
@@ -268,11 +284,11 @@ def load_note(stats: Sequence[StepStats]) -> str:
     """One line on how much of a core the timed steps got (other processes inflate wall times)."""
     if not stats:
         return ""
-    wall = sum(float(np.sum(s.times)) for s in stats)
+    wall = sum(float(np.sum(s.times)) * s.threads for s in stats)
     cpu = sum(float(np.sum(s.cpu)) for s in stats)
     share = cpu / wall if wall > 0 else math.nan
-    line = (f"CPU share while timing: {share:.0%} of one core (process CPU time / wall time; "
-            f"CPU ms/step is the same steps in process CPU time)")
+    line = (f"CPU share while timing: {share:.0%} of the cores in use (process CPU time / (wall time x "
+            f"threads); CPU ms/step is the same steps in process CPU time, all threads together)")
     if share < 0.9:
         line += ("; WARNING: the machine was busy (other processes competing for the cores), so the wall "
                  "times above are inflated; CPU ms/step is the better guide")

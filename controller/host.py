@@ -13,7 +13,9 @@ What it does, for session ``S`` (keys from :mod:`protocols.wire`)::
 Bumpless start: before its first command the host calls ``plugin.load_state`` with the omega
 the actuator is actually applying (the first sample's ``omega``; the last command of a
 controller it takes over from; the status reply if no sample has arrived), plus the previous
-controller's last ``filtered`` telemetry, so the first command equals the applied omega.
+controller's last ``filtered`` telemetry, so the first command equals the applied omega. A run's
+tick-0 sample is held (up to :data:`START_EVENT_WAIT_S`) until that run's ``started`` event, which
+may arrive after it, has configured the plugin with the limits: lockstep stays deterministic.
 
 Swapping controllers while a session runs (the supported way): start a second host. The
 newcomer declares its token, then waits (``takeover_timeout_s``) until each incumbent has
@@ -70,6 +72,7 @@ from .host_config import (
     QUEUE_BYTES,
     QUEUE_CAP,
     SAMPLE_AHEAD,
+    START_EVENT_WAIT_S,
     STATUS_RECHECK_S,
     UNCHECKED_AHEAD,
     HostConfig,
@@ -130,6 +133,8 @@ class ControllerHost:
         self._yield_t0 = 0.0
         self._yielded: set[str] = set()     # incumbents that announced their yield
         self._new_run = False               # a "started" event came after samples: ticks restart
+        self._start_seen = False            # this run's "started" event (its limits) is adopted
+        self._start_wait: tuple[wire.StressSample, float] | None = None  # tick 0 held for it, deadline
         self.bad_samples = 0
         self.status_log = StatusLog(self._log)  # one regulation line every few seconds
 
@@ -324,6 +329,7 @@ class ControllerHost:
             try:
                 kind, data = self._get(0.1)
             except queue.Empty:
+                self._release_start_wait(timed_out=True)
                 self._maybe_finish()
                 idle = time.monotonic() - last_rx
                 if self.cfg.idle_timeout_s is not None and idle > self.cfg.idle_timeout_s:
@@ -336,6 +342,7 @@ class ControllerHost:
                 last_rx = time.monotonic()
                 warned = False
             self._handle(kind, data, serving=True)
+            self._release_start_wait(timed_out=True)
             self._maybe_finish()
             if self._yielding is not None and time.monotonic() - self._yield_t0 > 2 * self.cfg.takeover_timeout_s + 1:
                 # a token that never commands (a stale or hostile peer) must not end the session's control
@@ -398,8 +405,10 @@ class ControllerHost:
                     self._log("ignored a 'finished' event: the server's status says it still runs")
             elif ev.session == self.cfg.session and ev.kind == "started":
                 self._adopt_limits(ev.detail)
+                self._start_seen = True
                 if self.last_sample is not None:
                     self._new_run = True
+                self._release_start_wait(timed_out=False)
         elif kind == "command":
             try:
                 cmd = wire.decode(data, wire.ActuatorCommand)
@@ -447,9 +456,23 @@ class ControllerHost:
                 self._tick_ref = sample.tick
             if serving and self._yielding is None:
                 self._held = None
+                if sample.tick > 0:
+                    self._start_wait = None  # realtime went on: tick 0 is past, its answer moot
+                elif not self._start_seen:
+                    self._start_wait = (sample, time.monotonic() + START_EVENT_WAIT_S)  # see START_EVENT_WAIT_S
+                    return
                 self._on_sample(sample)
             elif self._held is None or sample.tick > self._held.tick:
                 self._held = sample  # answered once serving starts, unless someone else did
+
+    def _release_start_wait(self, timed_out: bool) -> None:
+        """Answer the tick-0 sample held for the ``started`` event (now, or once its wait is over)."""
+        if self._start_wait is None or (timed_out and time.monotonic() < self._start_wait[1]):
+            return
+        sample, self._start_wait = self._start_wait[0], None
+        if timed_out:
+            self._log(f"no 'started' event {START_EVENT_WAIT_S:g} s after tick 0; answering it without the limits")
+        self._on_sample(sample)
 
     def _begin_yield(self, newcomer: str) -> None:
         """Stop commanding; announce it (telemetry ``terms.handover = "yielded"``); leave once the newcomer commands."""
@@ -502,6 +525,8 @@ class ControllerHost:
 
     def _on_sample(self, sample: wire.StressSample) -> None:
         prev = self.last_sample
+        if sample.tick == 0:
+            self._start_seen = False  # a run's tick 0 uses up its "started" event; the next run has its own
         if prev is not None and sample.tick <= prev.tick:
             if not self._new_run:
                 return  # duplicate or out of order

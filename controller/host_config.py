@@ -14,7 +14,8 @@ from protocols import checks, wire
 from .plugin import Measurement
 
 __all__ = ["HostConfig", "measurement_from_sample", "finite_or_none", "json_terms", "SAMPLE_AHEAD",
-           "UNCHECKED_AHEAD", "FOREIGN_AHEAD", "QUEUE_CAP", "QUEUE_BYTES", "STATUS_RECHECK_S", "FINISH_GRACE_S"]
+           "UNCHECKED_AHEAD", "FOREIGN_AHEAD", "QUEUE_CAP", "QUEUE_BYTES", "STATUS_RECHECK_S", "FINISH_GRACE_S",
+           "START_EVENT_WAIT_S"]
 
 SAMPLE_AHEAD = 1
 """Ticks a sample may lie after the last trusted one before the server's status must confirm it."""
@@ -33,6 +34,13 @@ STATUS_RECHECK_S = 0.1
 FINISH_GRACE_S = 1.0
 """After a confirmed 'finished' event, how long the host waits for the run's last sample (which
 travels on another key and may arrive after the event) to answer it before it exits."""
+
+START_EVENT_WAIT_S = 1.0
+"""How long the host holds a run's tick-0 sample for that run's ``started`` event (published before
+it, on another key, so it may arrive after it). The event carries the actuator limits the plugin
+is configured with (anti-windup, rate limit); answering tick 0 before them gave a lockstep run a
+different trajectory in some runs. Well under the lockstep command timeout (5-10 s in the scenes);
+if no event comes (a host started mid-run), tick 0 is answered without them."""
 
 
 @dataclass(frozen=True)

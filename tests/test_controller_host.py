@@ -138,6 +138,56 @@ def test_host_answers_samples_with_commands_and_telemetry_and_exits_cleanly(tmp_
         z.close()
 
 
+def test_tick_zero_waits_for_the_started_event_that_configures_the_plugin(tmp_path):
+    """The server publishes ``started`` (actuator limits) before tick 0, on another key: when tick 0
+    arrives first, the host answers it only once the event has configured the plugin (else a
+    lockstep run's trajectory depended on which message won the race); without any event it
+    answers after START_EVENT_WAIT_S."""
+    from controller.host_config import START_EVENT_WAIT_S
+
+    ep = loopback_endpoint()
+    z = zenoh.open(zenoh.Config.from_json5(zenoh_config_json5(listen=[ep])))
+    cmds, alive = queue.Queue(), queue.Queue()
+    host = None
+    try:
+        subs = [z.declare_subscriber(wire.actuator_key(S), lambda s: cmds.put((time.monotonic(),
+                                                                               wire.decode(s.payload.to_bytes())))),
+                z.liveliness().declare_subscriber(wire.controller_alive_glob(S), lambda s: alive.put(s.kind))]
+        stress = z.declare_publisher(wire.stress_key(S), encoding=zenoh.Encoding(wire.ENCODING))
+        host = spawn_host(tmp_path, "hostW", ep, "--plugin", "pid")
+        assert get(alive, 20.0) == zenoh.SampleKind.PUT
+        time.sleep(0.3)
+        stress.put(wire.encode(sample(0, 900.0, omega=0.0)))
+        with pytest.raises(queue.Empty):
+            cmds.get(timeout=0.5 * START_EVENT_WAIT_S)  # held: no started event yet
+        ev = wire.Event(session=S, seq=0, time=0.0, kind="started", message="run",
+                        detail={"omega_min": 0.0, "omega_max": 12.0, "max_step": 2.0, "interval": 0.1})
+        t_ev = time.monotonic()
+        z.put(wire.events_key(S), wire.encode(ev))
+        t_cmd, c0 = get(cmds)
+        assert c0.tick == 1 and t_cmd >= t_ev
+        log = log_of(host)
+        assert log.index("actuator limits from the server") < log.index("took over at tick 0")
+        assert "no 'started' event" not in log
+        host.send_signal(signal.SIGTERM)
+        assert host.wait(timeout=10) == 0, log_of(host)
+        # a host that never gets the event (started mid-run, lost message) still answers tick 0
+        host = spawn_host(tmp_path, "hostX", ep, "--plugin", "pid")
+        while get(alive, 20.0) != zenoh.SampleKind.PUT:
+            pass
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        stress.put(wire.encode(sample(0, 900.0, omega=0.0)))
+        t_cmd, c0 = get(cmds)
+        assert c0.tick == 1 and c0.source == "hostX" and t_cmd - t0 >= 0.9 * START_EVENT_WAIT_S
+        assert "no 'started' event" in log_of(host)
+        for d in subs + [stress]:
+            d.undeclare()
+    finally:
+        kill(host)
+        z.close()
+
+
 def test_host_exits_on_idle_timeout_and_rejects_bad_arguments(tmp_path):
     ep = loopback_endpoint()
     host = spawn_host(tmp_path, "idle", ep, "--plugin", "pid", "--idle-timeout", "1.0", "--listen", ep)

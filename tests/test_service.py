@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import pytest
 
 from protocols import wire
 from sim_server.failsafe import Limits, Supervisor
-from svc_helpers import Listener, endpoint, log_of, start_server, start_tiny, stop
+from svc_helpers import Listener, _spawn, endpoint, log_of, start_server, start_tiny, stop
 
 SID = "test-svc"
 
@@ -160,14 +161,18 @@ def test_bad_commands_are_rejected_and_the_run_goes_on(tmp_path):
 
 
 def _lockstep_stream(tmp_path, tag: str, *extra: str, snapshots: list | None = None,
-                     events: list | None = None) -> list[bytes]:
+                     events: list | None = None, pid: bool = False) -> list[bytes]:
     ep = endpoint()
     srv = ctl = lst = None
     try:
         srv = start_server(tmp_path, SID, ep, "--wait-controller", "60", *extra, name=f"server-{tag}")
         lst = Listener(SID, ep)
         lst.wait_alive(30)
-        ctl = start_tiny(tmp_path, SID, ep, "--setpoint", "300", "--gain", "4", name=f"tiny-{tag}")
+        if pid:  # the real host and its default plugin, as `shearloop run` starts them
+            ctl = _spawn([sys.executable, "-m", "controller.command", "controller", "--plugin", "pid",
+                          "--session", SID, "--connect", ep, "--id", f"pid-{tag}"], tmp_path / f"pid-{tag}.log")
+        else:
+            ctl = start_tiny(tmp_path, SID, ep, "--setpoint", "300", "--gain", "4", name=f"tiny-{tag}")
         lst.wait_for(lambda l: "finished" in l.kinds(), 120, "finished event")
         assert srv.wait(10) == 0, log_of(srv)
         assert not {"failsafe_entered", "command_rejected"} & set(lst.kinds()), lst.kinds()
@@ -203,6 +208,16 @@ def test_lockstep_is_deterministic_on_the_noisy_surrogate(tmp_path):
     a = _lockstep_stream(tmp_path, "a", "--duration", "2")
     b = _lockstep_stream(tmp_path, "b", "--duration", "2")
     assert len(a) == 40 and a == b
+
+
+def test_lockstep_is_deterministic_with_the_pid_host_on_the_surrogate(tmp_path):
+    """`shearloop run --scene extruder-surrogate`'s loop: the pid plugin configured from the
+    ``started`` event's limits. Its tick-0 sample used to overtake that event in some runs (2 of
+    6 on a loaded machine), giving another trajectory; three runs must give the same samples."""
+    runs = [_lockstep_stream(tmp_path, t, "--duration", "6", pid=True) for t in "abc"]
+    assert len(runs[0]) == 120 and runs[0] == runs[1] == runs[2]
+    omegas = [json.loads(x)["omega"] for x in runs[0]]
+    assert max(omegas) > 0.5  # the controller acted
 
 
 def test_failsafe_on_controller_death_and_takeover(tmp_path):

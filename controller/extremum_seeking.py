@@ -26,6 +26,7 @@ from typing import Any, Mapping
 
 from .filters import MedianEma, clamp, limit_output
 from .plugin import (
+    MEDIAN_K_MAX,
     OUTPUT_LIMIT_PARAMS,
     Actuation,
     Measurement,
@@ -51,7 +52,7 @@ ES_PARAMS: dict[str, ParamSpec] = {
     "hp_strain": ParamSpec(math.nan, optional_finite, "high-pass strain constant (null: the dither period)"),
     "lp_strain": ParamSpec(math.nan, optional_finite, "gradient low-pass strain constant (null: 2 dither periods)"),
     **OUTPUT_LIMIT_PARAMS,
-    "median_k": ParamSpec(3, integer(1), "running-median length on W (1: off)"),
+    "median_k": ParamSpec(3, integer(1, MEDIAN_K_MAX), f"running-median length on W (1: off; at most {MEDIAN_K_MAX})"),
     "filter_strain": ParamSpec(0.1, non_negative, "EMA strain constant on W (0: off)"),
 }
 

@@ -45,6 +45,7 @@ __all__ = [
     "ParamError",
     "OUTPUT_LIMIT_PARAMS",
     "MEDIAN_K",
+    "MEDIAN_K_MAX",
     "SETPOINT_OVERRIDE",
     "check_output_limits",
     "handover_omega",
@@ -229,9 +230,9 @@ def probability(where: str, v: Any) -> float:
     return checks.unit_interval(where, v, text=True)
 
 
-def integer(lo: int = 1) -> Validator:
-    """The validator of a whole number >= ``lo``."""
-    return lambda where, v: checks.integer(where, v, lo)
+def integer(lo: int = 1, hi: int | None = None) -> Validator:
+    """The validator of a whole number >= ``lo`` (and <= ``hi``: a size the plugin allocates)."""
+    return lambda where, v: checks.integer(where, v, lo, hi=hi)
 
 
 def choice(*options: str) -> Validator:
@@ -265,7 +266,10 @@ def handover_omega(owner: str, state: Mapping[str, Any]) -> float:
 
 
 #: Rows the shipped plugins' tables share where the row is the same (key, default, check, help).
-MEDIAN_K = ParamSpec(3, integer(1), "running-median length (1: off)")
+MEDIAN_K_MAX = 1001
+"""Longest running median a plugin accepts (its filter keeps k floats, and ``--param`` comes from
+outside): 1001 samples is 500 ticks of delay, far past any useful filter."""
+MEDIAN_K = ParamSpec(3, integer(1, MEDIAN_K_MAX), f"running-median length (1: off; at most {MEDIAN_K_MAX})")
 SETPOINT_OVERRIDE = ParamSpec(math.nan, optional_finite, "set point override (null: the measurement's)")
 
 

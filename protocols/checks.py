@@ -109,10 +109,10 @@ def open_interval(where: str, v: Any, lo: float, hi: float) -> float:
     return f
 
 
-def integer(where: str, v: Any, lo: int = 1, *, strict: bool = False) -> int:
-    """A whole number ``>= lo``, as an ``int``; a bool is not one. A whole float such as ``2.0`` is one
-    (values that came through JSON), unless ``strict`` (a count or a seed that is an ``int`` where it
-    comes from)."""
+def integer(where: str, v: Any, lo: int = 1, *, strict: bool = False, hi: int | None = None) -> int:
+    """A whole number ``>= lo`` (and ``<= hi`` if given: a size that is allocated), as an ``int``; a
+    bool is not one. A whole float such as ``2.0`` is one (values that came through JSON), unless
+    ``strict`` (a count or a seed that is an ``int`` where it comes from)."""
     n = None
     if isinstance(v, numbers.Integral) and not isinstance(v, bool):
         n = int(v)
@@ -121,6 +121,8 @@ def integer(where: str, v: Any, lo: int = 1, *, strict: bool = False) -> int:
         n = int(v)
     if n is None or n < lo:
         raise ValueError(f"{where} must be an integer >= {lo}, got {v!r}")
+    if hi is not None and n > hi:
+        raise ValueError(f"{where} must be an integer <= {hi}, got {v!r}")
     return n
 
 

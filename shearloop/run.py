@@ -246,6 +246,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     except SceneError as e:
         print(f"shearloop: error: run: {e}", file=sys.stderr)
         return 2
+    if args.controller_cmd is None:  # the plugin and its --param checked here, before any process starts
+        from controller import registry
+        from controller.command import parse_params
+
+        try:
+            registry.load(args.controller, parse_params(args.params))
+        except (ValueError, LookupError) as e:
+            print(f"shearloop: error: run: {e}", file=sys.stderr)
+            return 2
     duration = args.duration if args.duration is not None else scene.run.strain
     total = max(1, int(round(duration / scene.control.interval)))
     session = f"run-{uuid.uuid4().hex[:8]}"

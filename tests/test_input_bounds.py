@@ -81,3 +81,23 @@ def test_sigint_stops_a_long_packing_within_a_second():
         if p.poll() is None:
             p.kill()
             p.wait(5)
+
+
+def test_plugin_sizes_are_bounded_before_anything_starts(capsys):
+    """``--param median_k=1000000000`` made the filter allocate k floats; now one line, exit 2,
+    from the plugin's table (every plugin that keeps a median) and from `run` before it spawns."""
+    from controller import registry
+    from controller.plugin import MEDIAN_K_MAX, ParamError
+
+    for name in ("pid", "gain-scheduled", "extremum-seeking"):
+        with pytest.raises(ParamError, match=rf"{name}: parameter 'median_k' must be an integer <= {MEDIAN_K_MAX}, "
+                                             r"got 1000000000$"):
+            registry.load(name, {"median_k": 1000000000})
+        plugin = registry.load(name, {"median_k": MEDIAN_K_MAX})  # the bound itself is accepted
+        assert plugin.state()["plugin"] == name
+    t0 = time.monotonic()
+    rc, _, err = run_cli(capsys, "run", "--scene", "extruder-surrogate", "--record-dir", "",
+                         "--param", "median_k=1000000000")
+    line = _one_error_line(err)
+    assert rc == 2 and f"median_k' must be an integer <= {MEDIAN_K_MAX}" in line
+    assert time.monotonic() - t0 < 5  # refused at the edge: no server waiting for a controller

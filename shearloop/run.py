@@ -246,12 +246,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     except SceneError as e:
         print(f"shearloop: error: run: {e}", file=sys.stderr)
         return 2
-    if args.controller_cmd is None:  # the plugin and its --param checked here, before any process starts
+    # the scene's parameters for this plugin (its gains for this plant), then the --param given
+    params = [f"{k}={json.dumps(v)}" for k, v in scene.control.controller_params.get(args.controller, {}).items()]
+    params += args.params
+    if args.controller_cmd is None:  # the plugin and its parameters checked here, before any process starts
         from controller import registry
         from controller.command import parse_params
 
         try:
-            registry.load(args.controller, parse_params(args.params))
+            registry.load(args.controller, parse_params(params))
         except (ValueError, LookupError) as e:
             print(f"shearloop: error: run: {e}", file=sys.stderr)
             return 2
@@ -266,7 +269,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     template = args.controller_cmd or DEFAULT_CONTROLLER_CMD
     ctl_argv = shlex.split(template.format(python=shlex.quote(sys.executable), plugin=args.controller,
                                            session=session, connect=ep))
-    ctl_argv += [a for p in args.params for a in ("--param", p)]
+    ctl_argv += [a for p in params for a in ("--param", p)]
     procs: list[subprocess.Popen] = []
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \

@@ -17,6 +17,7 @@ from pydantic import (
     Field,
     PlainValidator,
     StrictBool,
+    StrictFloat,
     StrictInt,
     StrictStr,
     field_validator,
@@ -248,6 +249,10 @@ class ControlConfig(StrictModel):
     * ``steady_shear_eta``: the steady-shear eta_r (= dissipation per strain W_SS) at this
       phi, if known, to compare the controlled run's dissipation with (the surrogate plant
       knows its own).
+    * ``controller_params``: plugin parameters per plugin name, e.g. ``{ pid = { kp = 0.06 } }``:
+      the gains suit this plant's eta_r scale (the plugins' defaults suit the surrogate's).
+      ``shearloop run`` passes those of the plugin it starts (its ``--param`` win); the
+      server does not read them, and a controller started on its own uses its ``--param``.
     """
 
     interval: number(gt=0) = 0.05
@@ -263,6 +268,7 @@ class ControlConfig(StrictModel):
     physical_rate: number(gt=0) = 1.0
     snapshot_every: integer(ge=0) = 10
     steady_shear_eta: Optional[number(gt=0)] = None
+    controller_params: dict[str, dict[str, Union[StrictBool, StrictInt, StrictFloat, StrictStr]]] = {}
 
     @model_validator(mode="after")
     def _consistent(self) -> "ControlConfig":

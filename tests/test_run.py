@@ -105,6 +105,28 @@ def test_default_scene_is_the_particle_engine():
     assert ctl.snapshot_every >= 1
 
 
+def test_the_scenes_controller_params_reach_the_plugin(capsys):
+    """`[control] controller_params.<plugin>`: `shearloop run` loads the plugin with them (then its
+    --param): the default scene's pid gains are its plant's, not the plugin's defaults; a bad one
+    in the scene is refused before anything starts, like a bad --param."""
+    from controller import registry
+    from controller.pid import PID_PARAMS
+    from shearloop.cli import main
+    from sim_server.scene import load_scene
+
+    gains = load_scene("extruder-live").control.controller_params["pid"]
+    assert gains["kp"] != PID_PARAMS["kp"].default and gains["ki"] != PID_PARAMS["ki"].default
+    assert registry.load("pid", gains).state()["plugin"] == "pid"
+    rc = main(["run", "--scene", "extruder-surrogate", "--record-dir", "",
+               "--set", "control.controller_params.pid.median_k=1000000000"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "parameter 'median_k' must be an integer <= 1001" in err, err
+    rc = main(["run", "--scene", "extruder-surrogate", "--record-dir", "", "--param", "kp=-1",
+               "--set", "control.controller_params.pid.kp=0.02"])  # --param wins over the scene
+    err = capsys.readouterr().err
+    assert rc == 2 and "parameter 'kp' must be >= 0, got -1" in err, err
+
+
 def test_run_view_web_prints_the_full_address_and_stops_the_viewer(tmp_path):
     web, grpc = _free_port(), _free_port()
     r = subprocess.run([sys.executable, "-m", "shearloop.run", "--scene", "extruder-surrogate", "--duration", "2",

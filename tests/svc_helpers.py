@@ -50,6 +50,13 @@ def start_tiny(tmp: Path, session: str, connect: str, *extra: str, name: str = "
     return _spawn(argv, tmp / f"{name}.log")
 
 
+def start_controller(tmp: Path, session: str, connect: str, plugin: str = "pid", name: str = "ctl") -> subprocess.Popen:
+    """The real controller host with ``plugin`` and its defaults, as `shearloop run` starts it."""
+    argv = [sys.executable, "-m", "controller.command", "controller", "--plugin", plugin, "--session", session,
+            "--connect", connect, "--id", name]
+    return _spawn(argv, tmp / f"{name}.log")
+
+
 def stop(*procs: subprocess.Popen | None, timeout: float = 10.0) -> None:
     """Terminate (SIGTERM, then SIGKILL after ``timeout``) each process that still runs."""
     for p in procs:

@@ -2,13 +2,12 @@
 from __future__ import annotations
 
 import json
-import sys
 
 import pytest
 
 from protocols import wire
 from sim_server.failsafe import Limits, Supervisor
-from svc_helpers import Listener, _spawn, endpoint, log_of, start_server, start_tiny, stop
+from svc_helpers import Listener, endpoint, log_of, start_controller, start_server, start_tiny, stop
 
 SID = "test-svc"
 
@@ -169,8 +168,7 @@ def _lockstep_stream(tmp_path, tag: str, *extra: str, snapshots: list | None = N
         lst = Listener(SID, ep)
         lst.wait_alive(30)
         if pid:  # the real host and its default plugin, as `shearloop run` starts them
-            ctl = _spawn([sys.executable, "-m", "controller.command", "controller", "--plugin", "pid",
-                          "--session", SID, "--connect", ep, "--id", f"pid-{tag}"], tmp_path / f"pid-{tag}.log")
+            ctl = start_controller(tmp_path, SID, ep, "pid", name=f"pid-{tag}")
         else:
             ctl = start_tiny(tmp_path, SID, ep, "--setpoint", "300", "--gain", "4", name=f"tiny-{tag}")
         lst.wait_for(lambda l: "finished" in l.kinds(), 120, "finished event")

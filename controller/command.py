@@ -156,7 +156,8 @@ def cmd_controller(args: argparse.Namespace) -> int:
         if args.setpoint is not None:
             checks.positive("--setpoint", args.setpoint)  # before the plugin loads
         plugin = registry.load(args.plugin, params)  # unknown plugin / bad params: one line, status 2
-        cfg = HostConfig(plugin=args.plugin, session=args.session, controller_id=args.controller_id,
+        # params: what the user gave (--param, --params-json); they win over a scene's announced ones
+        cfg = HostConfig(plugin=args.plugin, session=args.session, params=params, controller_id=args.controller_id,
                          setpoint=args.setpoint, connect=tuple(args.connect), listen=tuple(args.listen),
                          zenoh_config=args.zenoh_config, max_ticks=args.max_ticks, idle_timeout_s=args.idle_timeout,
                          takeover_timeout_s=args.takeover_timeout, yield_to_newcomer=not args.no_yield,

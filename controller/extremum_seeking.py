@@ -75,6 +75,11 @@ class ExtremumSeeking:
         self._fresh = True
         self._terms: dict[str, float] = {}
 
+    @property
+    def params(self) -> dict[str, Any]:
+        """The current parameters (a copy)."""
+        return dict(self._p)
+
     def configure(self, params: Mapping[str, Any]) -> None:
         new = {**self._p, **validate_params("extremum-seeking", ES_PARAMS, params)}
         check_output_limits("extremum-seeking", new)

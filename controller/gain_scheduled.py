@@ -120,6 +120,11 @@ class GainScheduledPI:
         self._terms: dict[str, float] = {}
         self._refresh()
 
+    @property
+    def params(self) -> dict[str, Any]:
+        """The current parameters (a copy)."""
+        return dict(self._p)
+
     def configure(self, params: Mapping[str, Any]) -> None:
         new = {**self._p, **validate_params("gain-scheduled", GS_PARAMS, params)}
         check_output_limits("gain-scheduled", new)

@@ -37,13 +37,13 @@ tick and the session's end only from the server. A sample more than :data:`SAMPL
 after the last one it trusts is answered only if the server's ``sim/status`` reply confirms that
 tick (queried at most every :data:`STATUS_RECHECK_S`; without any reply, up to
 :data:`UNCHECKED_AHEAD` ticks ahead); a ``finished`` event ends the host only if
-the server's status says ``finished`` / ``error`` (or no server answers any more); the limits of
-a ``started`` event are adopted only if they are finite, ordered and positive. Commands and
-telemetry of other peers count for the hand-over only when their sender holds a controller
-liveliness token, and a command only for a tick at most :data:`FOREIGN_AHEAD` after the last
-trusted sample. Every callback only queues (bounded per kind: :data:`QUEUE_CAP`, and in bytes:
-:data:`QUEUE_BYTES`; the rest are dropped and counted), and any failure while handling a message is counted and logged, never
-raised.
+the server's status says ``finished`` / ``error`` (or no server answers any more); the limits of a
+``started`` event are adopted only if they are finite, ordered and positive, its scene parameters as
+:mod:`controller.scene_params` says (``--param`` win). Commands and telemetry of other peers count for
+the hand-over only when their sender holds a controller liveliness token, and a command only for a
+tick at most :data:`FOREIGN_AHEAD` after the last trusted sample. Every callback only queues (bounded
+per kind: :data:`QUEUE_CAP`, and in bytes: :data:`QUEUE_BYTES`; the rest are dropped and counted), and
+any failure while handling a message is counted and logged, never raised.
 
 Peers can vanish: the status query and the hand-over wait have timeouts; if the server stops
 publishing, the host keeps waiting (it logs once after ``stall_warn_s``) and exits after
@@ -81,6 +81,7 @@ from .host_config import (
     measurement_from_sample,
 )
 from .plugin import ControllerPlugin
+from .scene_params import apply_announced
 from .status_log import StatusLog
 
 __all__ = ["HostConfig", "ControllerHost", "run_host", "measurement_from_sample", "SAMPLE_AHEAD",
@@ -404,6 +405,9 @@ class ControllerHost:
                     self.untrusted += 1
                     self._log("ignored a 'finished' event: the server's status says it still runs")
             elif ev.session == self.cfg.session and ev.kind == "started":
+                if line := apply_announced(self.plugin, self.plugin_name,  # the scene's gains; --param win
+                                           ev.detail.get("controller_params"), self.cfg.params):
+                    self._log(line)
                 self._adopt_limits(ev.detail)
                 self._start_seen = True
                 if self.last_sample is not None:

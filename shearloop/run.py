@@ -246,10 +246,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     except SceneError as e:
         print(f"shearloop: error: run: {e}", file=sys.stderr)
         return 2
-    # the scene's parameters for this plugin (its gains for this plant), then the --param given
+    # the scene's parameters for this plugin (its gains for this plant: the server announces them and
+    # the controller applies them), then the --param given: checked together here, before any process
+    # starts, so a bad one is an error now; only the --param go on the controller's command line
     params = [f"{k}={json.dumps(v)}" for k, v in scene.control.controller_params.get(args.controller, {}).items()]
     params += args.params
-    if args.controller_cmd is None:  # the plugin and its parameters checked here, before any process starts
+    if args.controller_cmd is None:
         from controller import registry
         from controller.command import parse_params
 
@@ -269,7 +271,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     template = args.controller_cmd or DEFAULT_CONTROLLER_CMD
     ctl_argv = shlex.split(template.format(python=shlex.quote(sys.executable), plugin=args.controller,
                                            session=session, connect=ep))
-    ctl_argv += [a for p in params for a in ("--param", p)]
+    ctl_argv += [a for p in args.params for a in ("--param", p)]
     procs: list[subprocess.Popen] = []
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \

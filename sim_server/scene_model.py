@@ -224,6 +224,20 @@ class RunConfig(StrictModel):
     stress_split: StrictBool = False
 
 
+def _check_controller_params(table: dict) -> None:
+    """``controller_params`` must encode on the wire (finite numbers) and stay small (it is announced)."""
+    if len(table) > 16:
+        raise ValueError(f"controller_params: {len(table)} plugins, at most 16")
+    for plugin, params in table.items():
+        if len(params) > 64:
+            raise ValueError(f"controller_params.{plugin}: {len(params)} parameters, at most 64")
+        for k, v in params.items():
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"controller_params.{plugin}.{k}: must be finite, got {v}")
+            if isinstance(v, str) and len(v) > 256:
+                raise ValueError(f"controller_params.{plugin}.{k}: string longer than 256 characters")
+
+
 class ControlConfig(StrictModel):
     """Closed-loop control settings (``[control]``; only with ``protocol.name = "controlled"``).
 
@@ -251,8 +265,9 @@ class ControlConfig(StrictModel):
       knows its own).
     * ``controller_params``: plugin parameters per plugin name, e.g. ``{ pid = { kp = 0.06 } }``:
       the gains suit this plant's eta_r scale (the plugins' defaults suit the surrogate's).
-      ``shearloop run`` passes those of the plugin it starts (its ``--param`` win); the
-      server does not read them, and a controller started on its own uses its ``--param``.
+      The server announces the whole table in its ``started`` event; each controller host
+      applies the entry of the plugin it runs (its own ``--param`` win; docs/wire.md). At most
+      16 plugins of 64 parameters, finite numbers, strings of at most 256 characters.
     """
 
     interval: number(gt=0) = 0.05
@@ -280,6 +295,7 @@ class ControlConfig(StrictModel):
             raise ValueError(f"safe_omega ({self.safe_omega}) must lie in [omega_min, omega_max]")
         if self.initial_omega is not None and not self.omega_min <= self.initial_omega <= self.omega_max:
             raise ValueError(f"initial_omega ({self.initial_omega}) must lie in [omega_min, omega_max]")
+        _check_controller_params(self.controller_params)
         if self.setpoint_schedule is not None:
             sched = self.setpoint_schedule
             if not sched:

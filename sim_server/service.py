@@ -424,7 +424,8 @@ def main(config: ServiceConfig) -> int:
                   steady_shear_dissipation=run.plant.steady_shear_dissipation, omega=sup.omega,
                   gamma0=sup.gamma0, omega_min=ctl.omega_min, omega_max=ctl.omega_max, max_step=ctl.max_step,
                   failsafe=ctl.failsafe, safe_omega=ctl.safe_omega, command_timeout_s=ctl.command_timeout_s,
-                  physical_rate=ctl.physical_rate, kn=run.plant.contact_stiffness)
+                  physical_rate=ctl.physical_rate, kn=run.plant.contact_stiffness,
+                  controller_params=ctl.controller_params)  # the controller host applies its plugin's
         sup.last_accepted_wall = wall0 = time.monotonic()
         pace: dict = {}
         for tick in range(n_ticks):

@@ -299,3 +299,71 @@ def test_in_process_swap_at_a_tick_boundary_is_bumpless():
         host.stop()
         th.join(timeout=10)
         z.close()
+
+
+def _run_with_announced_params(tmp: Path, z, ep: str, name: str, *extra: str) -> tuple[dict, subprocess.Popen]:
+    """One host against a scripted server: a hostile ``started`` event (bare NaN), then a started event
+    with the scene's parameters, ticks 0 and 1; returns the pid's telemetry terms of tick 1 and the host."""
+    cmds, tel, alive = queue.Queue(), queue.Queue(), queue.Queue()
+    subs = [z.declare_subscriber(wire.actuator_key(S), lambda s: cmds.put(wire.decode(s.payload.to_bytes()))),
+            z.declare_subscriber(wire.telemetry_key(S), lambda s: tel.put(wire.decode(s.payload.to_bytes()))),
+            z.liveliness().declare_subscriber(wire.controller_alive_glob(S), lambda s: alive.put(s.kind))]
+    host = spawn_host(tmp, name, ep, "--plugin", "pid", *extra)
+    try:
+        while get(alive, 20.0) != zenoh.SampleKind.PUT:
+            pass
+        time.sleep(0.3)
+        limits = {"omega_min": 0.0, "omega_max": 12.0, "max_step": 2.0, "interval": 0.05}
+        bad = wire.encode(wire.Event(session=S, seq=0, time=0.0, kind="started", message="run",
+                                     detail={**limits, "controller_params": {"pid": {"kp": 999.0}}}))
+        z.put(wire.events_key(S), bad.replace(b"999.0", b"NaN"))  # not JSON: the whole event is refused
+        table = {"pid": {"kp": 0.03, "ki": 0.5, "filter_strain": 0.1,
+                         "kd": "NaN", "b": [1], "tt": True, "bogus": 1.0},  # refused x3, unknown
+                 "extremum-seeking": {"kp": -5.0, "amplitude": "x"}}       # another plugin's: not looked at
+        z.put(wire.events_key(S), wire.encode(wire.Event(session=S, seq=1, time=0.0, kind="started", message="run",
+                                                         detail={**limits, "controller_params": table})))
+        z.put(wire.stress_key(S), wire.encode(sample(0, 300.0, omega=1.0)))
+        assert get(cmds).tick == 1
+        z.put(wire.stress_key(S), wire.encode(sample(1, 300.0, omega=1.0)))
+        while (t := get(tel)).tick != 1 or t.controller != name:
+            pass
+        assert host.poll() is None, log_of(host)  # the hostile values did not end it
+        return t.terms, host
+    finally:
+        for d in subs:
+            d.undeclare()
+
+
+def test_host_adopts_the_scenes_params_from_the_started_event_and_param_wins(tmp_path):
+    """`[control.controller_params.<plugin>]`, announced by the server in `started`: a host started
+    without --param runs the scene's gains (the pid's telemetry reports the kp / ki it used); a
+    --param of the host's own command line wins; a hostile value (NaN as text, wrong type, unknown
+    name, a bare NaN that makes the event invalid JSON) is refused with a log line, the current value
+    is kept, and the host goes on answering."""
+    from controller.pid import PID_PARAMS
+
+    ep = loopback_endpoint()
+    z = zenoh.open(zenoh.Config.from_json5(zenoh_config_json5(listen=[ep])))
+    hosts = []
+    try:
+        terms, h = _run_with_announced_params(tmp_path, z, ep, "hostP")
+        hosts.append(h)
+        assert terms["kp"] == 0.03 and terms["ki"] == 0.5  # the scene's, not the defaults (0.0073, 0.03)
+        assert terms["kd"] == PID_PARAMS["kd"].default == 0.0  # "NaN" refused: the default kept
+        # filter_strain 0.1 applied: the EMA of a constant 300 stays 300, so check the log instead
+        log = log_of(h)
+        assert "applied kp=0.03, ki=0.5, filter_strain=0.1" in log, log
+        assert "ignored unknown 'bogus'" in log and "kd='NaN'" in log and "b=[1]" in log and "tt=True" in log, log
+        assert "kp=999" not in log and "kp=-5" not in log
+        assert log.index("parameters from the 'started' event") < log.index("took over at tick 0")
+        h.send_signal(signal.SIGTERM)
+        assert h.wait(timeout=10) == 0, log_of(h)
+        terms, h = _run_with_announced_params(tmp_path, z, ep, "hostQ", "--param", "kp=0.05")
+        hosts.append(h)
+        assert terms["kp"] == 0.05 and terms["ki"] == 0.5  # --param wins; the rest is the scene's
+        assert "--param kept kp=0.05" in log_of(h) and "applied ki=0.5, filter_strain=0.1" in log_of(h)
+        h.send_signal(signal.SIGTERM)
+        assert h.wait(timeout=10) == 0, log_of(h)
+    finally:
+        kill(*hosts)
+        z.close()

@@ -13,6 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 TINY = f"{{python}} {ROOT / 'tests' / 'tiny_controller.py'} --session {{session}} --connect {{connect}} --gain 1"
 
@@ -112,7 +114,7 @@ def test_the_scenes_controller_params_reach_the_plugin(capsys):
     from controller import registry
     from controller.pid import PID_PARAMS
     from shearloop.cli import main
-    from sim_server.scene import load_scene
+    from sim_server.scene import SceneError, load_scene
 
     gains = load_scene("extruder-live").control.controller_params["pid"]
     assert gains["kp"] != PID_PARAMS["kp"].default and gains["ki"] != PID_PARAMS["ki"].default
@@ -125,6 +127,8 @@ def test_the_scenes_controller_params_reach_the_plugin(capsys):
                "--set", "control.controller_params.pid.kp=0.02"])  # --param wins over the scene
     err = capsys.readouterr().err
     assert rc == 2 and "parameter 'kp' must be >= 0, got -1" in err, err
+    with pytest.raises(SceneError, match="controller_params.pid.kp: must be finite"):  # announced on the wire
+        load_scene("extruder-surrogate", ["control.controller_params.pid.kp=nan"])
 
 
 def test_run_view_web_prints_the_full_address_and_stops_the_viewer(tmp_path):

@@ -329,3 +329,28 @@ def test_lockstep_rejected_answer_holds_without_failsafe(tmp_path):
         if lst:
             lst.close()
         stop(ctl, srv)
+
+
+def test_started_event_announces_the_scenes_controller_params_and_a_plain_controller_applies_them(tmp_path):
+    """The compose path: `shearloop controller --plugin pid` with no --param, against a real server
+    whose scene carries `[control.controller_params.pid]`: the `started` event announces the table
+    and the controller runs with the scene's gains (its log says which applied)."""
+    ep = endpoint()
+    srv = ctl = lst = None
+    try:
+        srv = start_server(tmp_path, SID, ep, "--mode", "lockstep", "--wait-controller", "60", "--duration", "0.2",
+                           "--set", "control.controller_params.pid.kp=0.02",
+                           "--set", "control.controller_params.pid.ki=0.4", name="server-gains")
+        lst = Listener(SID, ep)
+        lst.wait_alive(30)
+        ctl = start_controller(tmp_path, SID, ep, "pid", name="pid-gains")
+        lst.wait_for(lambda l: "finished" in l.kinds(), 120, "finished event")
+        assert srv.wait(10) == 0, log_of(srv)
+        started = next(e for e in lst.events if e.kind == "started")
+        assert started.detail["controller_params"] == {"pid": {"kp": 0.02, "ki": 0.4}}
+        assert ctl.wait(15) == 0, log_of(ctl)
+        assert "parameters from the 'started' event: applied kp=0.02, ki=0.4" in log_of(ctl), log_of(ctl)
+    finally:
+        if lst:
+            lst.close()
+        stop(ctl, srv)

@@ -66,26 +66,16 @@ from protocols.actuator import ActuatorLimits, omega_in_domain
 from protocols.status_query import status_replies
 
 from . import registry
-from .host_config import (
-    FINISH_GRACE_S,
-    FOREIGN_AHEAD,
-    QUEUE_BYTES,
-    QUEUE_CAP,
-    SAMPLE_AHEAD,
-    START_EVENT_WAIT_S,
-    STATUS_RECHECK_S,
-    UNCHECKED_AHEAD,
-    HostConfig,
-    finite_or_none,
-    json_terms,
-    measurement_from_sample,
-)
+from .host_config import (FINISH_GRACE_S, FOREIGN_AHEAD, QUEUE_BYTES, QUEUE_CAP, SAMPLE_AHEAD, START_EVENT_WAIT_S,
+                          STATUS_RECHECK_S, UNCHECKED_AHEAD, HostConfig, finite_or_none, json_terms,
+                          measurement_from_sample)
 from .plugin import ControllerPlugin
 from .scene_params import apply_announced
 from .status_log import StatusLog
 
 __all__ = ["HostConfig", "ControllerHost", "run_host", "measurement_from_sample", "SAMPLE_AHEAD",
            "UNCHECKED_AHEAD", "FOREIGN_AHEAD", "QUEUE_CAP", "QUEUE_BYTES", "STATUS_RECHECK_S"]
+
 
 class ControllerHost:
     """Runs one plugin against one session (see the module docstring). Use :meth:`run`."""

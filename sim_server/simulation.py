@@ -55,6 +55,7 @@ the classification of each step as primary (``rate_xy != 0``) or not is exact fo
 """
 from __future__ import annotations
 
+import copy
 import math
 import time as _time
 from dataclasses import dataclass, field
@@ -117,13 +118,28 @@ def build_engine(scene: Scene, positions=None, radii=None, box=None) -> Engine:
     if positions is None:
         pk = random_packing(sysc.n, sysc.phi, sysc.size_ratio, sysc.mixture, sysc.seed)
         positions, radii, box = pk.positions, pk.radii, pk.box
-    rc = scene.run
-    settings = StepSettings(disp_max=rc.disp_max, integrator=rc.integrator, solver=rc.solver,
-                            tol=rc.tol, max_iter=rc.max_iter, friction_passes=rc.friction_passes,
-                            friction_tolerance=rc.friction_tolerance, threads=rc.threads)
     rate = float(scene.protocol.params["rate"])
     return Engine(positions, radii, box, build_effects(scene), scene.rotation,
-                  make_flow(scene.protocol.name, **scene.protocol.params), settings, rate_ref=rate)
+                  make_flow(scene.protocol.name, **scene.protocol.params), step_settings(scene), rate_ref=rate)
+
+
+def step_settings(scene: Scene) -> StepSettings:
+    """The engine's step and solver settings from the scene's ``[run]`` table."""
+    rc = scene.run
+    return StepSettings(disp_max=rc.disp_max, integrator=rc.integrator, solver=rc.solver,
+                        tol=rc.tol, max_iter=rc.max_iter, friction_passes=rc.friction_passes,
+                        friction_tolerance=rc.friction_tolerance, threads=rc.threads)
+
+
+def continued(engine: Engine, scene: Scene) -> Engine:
+    """A copy of ``engine`` (state, springs, clock) that goes on under ``scene``'s protocol, reference
+    rate and step settings: paired comparisons (rate, step size) from one preshorn state. The
+    effects and their parameters stay the engine's; ``scene`` should differ only in protocol and run."""
+    eng = copy.deepcopy(engine)
+    eng.flow = make_flow(scene.protocol.name, **scene.protocol.params)
+    eng.rate_ref = float(scene.protocol.params["rate"])
+    eng.settings = step_settings(scene)
+    return eng
 
 
 @dataclass

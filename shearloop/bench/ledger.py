@@ -4,13 +4,17 @@ Each setting is one run from the same packing (steady shear by default, N = 60, 
 shipped contact settings), preshear then a measured stretch; the table gives eta_r (time mean of
 the stretch), the sliding fraction, and where the power P put into the particles goes
 (:mod:`sim_server.ledger`), with the cost: steps, velocity solves and CG iterations per unit strain.
-A passive contact model has ``(P - D_lub - D_drag - dE/dt) / P >= 0`` and a remainder near zero.
+``--paired``: one preshear (the base settings), then every case continues from a copy of that state
+(:func:`sim_server.simulation.continued`), and eta_r gets a block error (blocks of ``--block``
+strain after the first ``--block``): the comparison for rate independence and step convergence
+near jamming, where separate preshears add the packings' own scatter. A passive contact model has ``(P - D_lub - D_drag - dE/dt) / P >= 0`` and a remainder near zero.
 """
 from __future__ import annotations
 
 import argparse
 import time
 
+import numpy as np
 from tqdm import tqdm
 
 
@@ -19,17 +23,46 @@ CASES = [("shipped, rate 1", []), ("shipped, rate 0.1", ["protocol.rate=0.1"]),
          ("disp_max / 4", ["run.disp_max=2.5e-4"]), ("kn = auto", ["physics.contacts.kn=auto"])]
 
 
-def measure(scene: str, base: list[str], cases, progress=None) -> list[dict]:
-    from sim_server.scene import load_scene
-    from sim_server.simulation import simulate
+def block_eta(rows: list[dict], block: float) -> tuple[float, float]:
+    """Mean and standard error of eta_r over consecutive ``block``-strain blocks of ``rows`` (each
+    block's integral of sigma_xy dt over its integral of rate_xy dt; a last partial block dropped)."""
+    blocks, work, shear = [], 0.0, 0.0
+    for r in rows:
+        work += r["sigma_xy"] * r["duration"]
+        shear += r["rate_xy"] * r["duration"]
+        if shear >= block * (1 - 1e-9):
+            blocks.append(work / shear)
+            work = shear = 0.0
+    if len(blocks) < 2:
+        return (blocks[0] if blocks else float("nan")), float("nan")
+    b = np.array(blocks)
+    return float(b.mean()), float(b.std(ddof=1) / np.sqrt(b.size))
 
+
+def measure(scene: str, base: list[str], cases, progress=None, paired: bool = False, block: float = 0.1) -> list[dict]:
+    from sim_server.scene import load_scene
+    from sim_server.simulation import build_engine, continued, preshear, simulate
+
+    start = None
+    if paired:
+        first = load_scene(scene, base)
+        start = build_engine(first)
+        preshear(start, first)
     out = []
     for label, sets in cases:
-        sc = load_scene(scene, [*base, *sets])
+        sc = load_scene(scene, [*base, *sets, *(["run.preshear=0"] if paired else [])])
         t0 = time.perf_counter()
-        res = simulate(sc)
+        res = simulate(sc, engine=continued(start, sc) if paired else None)
         wall = time.perf_counter() - t0
         rows = res.rows[1:]
+        skip = 0
+        if paired:  # the first block of the continued run is the change of setting's transient
+            acc = 0.0
+            while skip < len(res.rows) and acc < block * (1 - 1e-9):
+                acc += res.rows[skip]["rate_xy"] * res.rows[skip]["duration"]
+                skip += 1
+            rows = res.rows[skip:]
+        eta_sem = block_eta(rows, block)[1]
         strain = sum(abs(r["rate_xy"]) * r["duration"] for r in rows)
         t = sum(r["duration"] for r in rows)
         e = res.summary["energy"] or {}
@@ -43,6 +76,7 @@ def measure(scene: str, base: list[str], cases, progress=None) -> list[dict]:
             "remainder_p": e.get("remainder", 0) / p, "max_overlap": res.summary["max_overlap"],
             "steps": sum(r["steps"] for r in rows) / strain, "solves": sum(r["solver_passes"] for r in rows) / strain,
             "cg": sum(r["cg_iterations"] for r in rows) / strain, "wall_s": wall,
+            "eta_sem": eta_sem if paired else float("nan"),
         })
         if progress:
             progress()
@@ -55,16 +89,18 @@ def run(args: argparse.Namespace) -> int:
     cases = CASES if not args.case else [(c, c.split()) for c in args.case]
     print(f"energy ledger, scene {args.scene}: {' '.join(base)}")
     with tqdm(total=len(cases), desc="runs", unit="run") as bar:
-        rows = measure(args.scene, base, cases, bar.update)
-    head = (f"{'case':<20} {'kn':>8} {'eta_r':>8} {'sliding':>8} {'contacts/P':>10} {'D_slide/P':>9} "
+        rows = measure(args.scene, base, cases, bar.update, paired=args.paired, block=args.block)
+    head = (f"{'case':<20} {'kn':>8} {'eta_r':>8} {'± sem':>6} {'sliding':>8} {'contacts/P':>10} {'D_slide/P':>9} "
             f"{'D_num/P':>8} {'remain/P':>9} {'overlap':>8} {'steps/γ':>8} {'solves/γ':>9} {'CG it/γ':>9} {'wall s':>7}")
     print(head)
     for r in rows:
-        print(f"{r['case']:<20} {r['kn']:>8.3g} {r['eta_r']:>8.1f} {r['sliding']:>8.3f} {r['contacts_net']:>+10.4f} "
+        print(f"{r['case']:<20} {r['kn']:>8.3g} {r['eta_r']:>8.1f} {r['eta_sem']:>6.0f} {r['sliding']:>8.3f} {r['contacts_net']:>+10.4f} "
               f"{r['sliding_p']:>9.4f} {r['numerical_p']:>8.4f} {r['remainder_p']:>+9.5f} {r['max_overlap']:>8.4f} "
               f"{r['steps']:>8.0f} {r['solves']:>9.0f} {r['cg']:>9.3g} {r['wall_s']:>7.1f}")
     print("contacts/P: (P - D_lub - D_drag - dE/dt) / P, the contacts' own dissipation; < 0 would mean they "
-          "create energy. γ: unit strain of the measured stretch.")
+          "create energy. γ: unit strain of the measured stretch."
+          + (f" Paired: every case continues one preshorn state; sem from {args.block:g}-strain blocks after the first."
+             if args.paired else " sem: with --paired only."))
     return 0
 
 
@@ -77,6 +113,9 @@ def register(subparsers) -> None:
     p.add_argument("--strain", type=float, default=0.4)
     p.add_argument("--case", action="append", default=[], metavar="'KEY=VALUE ...'",
                    help="a setting to run (overrides separated by spaces); repeatable; default: the four built in")
+    p.add_argument("--paired", action="store_true",
+                   help="one preshear, every case continued from it; eta_r with a block error")
+    p.add_argument("--block", type=float, default=0.1, help="strain per block of the error (--paired)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="extra scene override for every run")
     p.set_defaults(func=run)

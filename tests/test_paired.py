@@ -1,0 +1,50 @@
+"""Paired comparisons from one preshorn state: :func:`sim_server.simulation.continued` and the
+block error of ``shearloop bench ledger --paired``."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from shearloop.bench.ledger import block_eta
+from sim_server.simulation import build_engine, continued, preshear, simulate
+
+from conftest import small_scene
+
+SETS = {"system.n": 24, "system.phi": 0.45, "run.sample_every": 0.01}
+
+
+def test_continued_copy_goes_on_exactly_as_the_original_and_leaves_it_untouched():
+    scene = small_scene(**SETS, **{"run.preshear": 0.02})
+    start = build_engine(scene)
+    preshear(start, scene)
+    pos0, steps0 = start.pos.copy(), start.steps
+    go_on = small_scene(**SETS, **{"run.preshear": 0.0, "run.strain": 0.02})
+    a = simulate(go_on, engine=continued(start, go_on)).rows
+    b = simulate(go_on, engine=continued(start, go_on)).rows
+    assert [r["sigma_xy"] for r in a] == [r["sigma_xy"] for r in b]  # deterministic, independent copies
+    np.testing.assert_array_equal(start.pos, pos0)
+    assert start.steps == steps0
+
+
+def test_continued_copy_takes_the_new_rate_and_step():
+    scene = small_scene(**SETS, **{"run.preshear": 0.02})
+    start = build_engine(scene)
+    preshear(start, scene)
+    slow = small_scene(**SETS, **{"run.preshear": 0.0, "run.strain": 0.01, "protocol.rate": 0.1,
+                                  "run.disp_max": 2.5e-4})
+    eng = continued(start, slow)
+    assert eng.rate_ref == 0.1 and eng.settings.disp_max == 2.5e-4
+    rows = simulate(slow, engine=eng).rows
+    assert all(math.isclose(r["rate_xy"], 0.1) for r in rows)
+    assert math.isclose(rows[-1]["time"], 0.01 / 0.1)  # 0.01 strain at rate 0.1
+
+
+def test_block_eta_is_the_mean_and_error_of_block_viscosities():
+    rng = np.random.default_rng(0)
+    sig = rng.uniform(1, 3, 40)
+    rows = [{"sigma_xy": s, "rate_xy": 0.5, "duration": 0.1} for s in sig]  # 0.05 strain per row
+    mean, sem = block_eta(rows, block=0.2)  # 4 rows a block, 10 blocks
+    blocks = sig.reshape(10, 4).mean(axis=1) / 0.5
+    assert math.isclose(mean, blocks.mean()) and math.isclose(sem, blocks.std(ddof=1) / math.sqrt(10))
+    assert math.isnan(block_eta(rows[:5], block=0.2)[1])  # one full block: no error

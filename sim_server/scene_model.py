@@ -222,9 +222,10 @@ class RunConfig(StrictModel):
     #: LF_DEM's stress split by velocity source at each sample window's end (one more solve per
     #: window; :mod:`sim_server.stress_split`); needs lubrication
     stress_split: StrictBool = False
-    #: numba threads of the engine's kernels; 0 (default): every core (os.cpu_count()). Results
-    #: are bit-identical run to run for a given count and agree to ``tol`` between counts
-    threads: integer(ge=0) = 0
+    #: numba threads of the engine's kernels; 0: every core (os.cpu_count()). Default 1: two
+    #: threads were slower than one on every measurement here (README, *Both cores*). Results are
+    #: bit-identical run to run for a given count and agree to ``tol`` between counts
+    threads: integer(ge=0) = 1
 
 
 def _check_controller_params(table: dict) -> None:

@@ -86,6 +86,7 @@ class RunSpec:
     init: str | None = None
     discard: float = 0.5
     threshold: float = M.IRREVERSIBILITY_THRESHOLD
+    blocks: int | str = "auto"  # block count of the error bars (measure_rows); "auto": largest SEM over 4-10
 
     def all_overrides(self) -> list[str]:
         out = list(self.overrides) + [f"{k}={v}" for k, v in self.params]
@@ -264,7 +265,7 @@ def _execute(spec: RunSpec) -> dict:
     else:
         rows = simulate(scene, engine=engine).rows
         strain_run = rc.strain
-    meas.update(measure_rows(rows, spec.discard))
+    meas.update(measure_rows(rows, spec.discard, spec.blocks))
     meas.update(_g_of_h(engine))
     total = strain_run + rc.preshear
     steps = engine.steps - step0

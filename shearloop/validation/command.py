@@ -280,12 +280,35 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler instead of a local cluster")
     p.add_argument("--n", type=int, metavar="N", help="particle number (overrides the scale's)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    g = p.add_argument_group("paper scale (--scale paper; see shearloop.validation.paper)")
+    g.add_argument("--scale", choices=("quick", "full", "paper"), help="quick (= --quick), full (the default) or "
+                   "paper (N >= 500, 2 packings per point, 5 strain; point by point into --results)")
+    g.add_argument("--results", default="docs/reproduction", metavar="DIR",
+                   help="paper scale: results store, runs.csv, report.md and figures (default docs/reproduction)")
+    g.add_argument("--points", metavar="GROUPS", help="paper scale: comma-separated point groups (decade, "
+                   "fig1c-0.56, fig1d, finite-size, fig1c, fig3a, fig3b, other; default all, in that order)")
+    g.add_argument("--workers", type=int, default=1, metavar="K", help="paper scale: points in flight "
+                   "(local cluster workers; default 1)")
+    g.add_argument("--seeds", default="1,2", metavar="S1,S2", help="paper scale: packing seeds (default 1,2)")
+    g.add_argument("--strain", type=float, metavar="S", help="paper scale: protocol strain of every point "
+                   "(default 5; for trying the machinery)")
+    g.add_argument("--finish-by", metavar="HH:MM", help="paper scale: launch no point whose estimate ends after "
+                   "this UTC time")
+    g.add_argument("--probe", action="store_true", help="paper scale: calibrate the estimate with a short timed run")
+    g.add_argument("--report-only", action="store_true", help="paper scale: run nothing; regenerate report.md "
+                   "and the figures from DIR/runs.csv")
     p.set_defaults(func=cmd_validate)
     return p
 
 
 def cmd_validate(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | None = None) -> int:
     err = err or sys.stderr
+    if getattr(args, "scale", None) == "paper":
+        from .paper_command import cmd_paper
+
+        return cmd_paper(args, out=out, err=err)
+    if getattr(args, "scale", None) == "quick":
+        args.quick = True
     tiny = getattr(args, "tiny", False) or os.environ.get(TINY_ENV, "") not in ("", "0")
     plan = PLANS["tiny" if tiny else ("quick" if args.quick else "full")]
     if args.n is not None:

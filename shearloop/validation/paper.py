@@ -1,0 +1,175 @@
+"""``shearloop validate --scale paper``: the paper set on Dask, point by point, resumable.
+
+::
+
+    shearloop validate --scale paper [--results DIR] [--points GROUPS] [--workers K] [--scheduler ADDR]
+                       [--n N] [--strain S] [--seeds 1,2] [--finish-by HH:MM] [--probe] [--report-only]
+
+* The points (:mod:`.points`) are queued most valuable first; those with a record in the store
+  (:mod:`.store`, default ``docs/reproduction/``) are skipped, so rerunning the same command resumes.
+* Each point runs as one Dask task (:func:`shearloop.runner.execute`) on a ``LocalCluster`` of K
+  single-threaded worker processes, or on the workers of ``--scheduler``. K points are in flight at a
+  time; when one finishes its record is written atomically, the table is rewritten and the next
+  point is launched, unless ``--finish-by`` (UTC) would be passed by its estimated cost.
+* Before anything runs the expected duration is printed: the validate cost model
+  (:func:`shearloop.validation.command.estimate_seconds`) times a calibration factor, the median of
+  measured / modelled wall time over the records already in the store, or from ``--probe`` (a
+  short timed steady-shear run at the point set's N and top phi), else 1 (said so).
+* Progress: a tqdm bar in estimated seconds (rate and ETA), one line per finished point.
+* A point is the unit of resumption: the engine has no state/restore of its per-pair friction
+  springs, so a point killed midway is run again from its start next time (points are 1-2 h at
+  N = 500 on this machine class).
+* At the end (and with ``--report-only``, which runs nothing) ``report.md`` and the figures are
+  regenerated from ``DIR/runs.csv`` (:mod:`.paper_report`).
+"""
+from __future__ import annotations
+
+import datetime as dt
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Sequence, TextIO
+
+from shearloop.runner import RunSpec, execute
+
+from .command import _fmt_duration, estimate_seconds
+from .points import Point, point_cost
+from .store import Store, code_commit, machine_text, record_for, write_table
+
+__all__ = ["calibration_from_records", "probe_calibration", "run_points", "parse_finish_by"]
+
+
+def calibration_from_records(records: Sequence[dict]) -> float | None:
+    """Median measured / modelled wall time of finished points; None without records."""
+    ratios = []
+    for r in records:
+        spec = RunSpec(scene=r["scene"], params=tuple(r["params"].items()), overrides=tuple(r["set"]),
+                       strain=r["strain"], tag=r["tag"])
+        est = estimate_seconds(spec, int(r["N"]))
+        if est > 0 and math.isfinite(float(r.get("wall_s", math.nan))):
+            ratios.append(float(r["wall_s"]) / est)
+    return statistics.median(ratios) if ratios else None
+
+
+def probe_calibration(point: Point, strain: float = 0.03, err: TextIO | None = None) -> float:
+    """Measured / modelled seconds of a short steady-shear run like ``point`` (no preshear), in process."""
+    over = [o for o in point.spec.overrides if not o.startswith("run.preshear=")] + ["run.preshear=0.0"]
+    params = tuple((k, v) for k, v in point.spec.params if k in ("system.phi", "physics.contacts.mu"))
+    spec = RunSpec(scene="steady-shear", params=params, overrides=tuple(over), strain=strain, tag="SS")
+    res = execute(spec)
+    if not res.get("ok"):
+        raise ValueError(f"probe failed: {res.get('error')}")
+    est = estimate_seconds(spec, point.n)
+    if err is not None:
+        print(f"  probe: SS N = {point.n}, {dict(params)}, {strain:g} strain in {res['wall_s']:.1f} s "
+              f"(model {est:.1f} s; packing and compile included)", file=err)
+    return res["wall_s"] / est
+
+
+def parse_finish_by(text: str | None, now: float | None = None) -> float | None:
+    """``HH:MM`` (UTC, today or, if past, tomorrow) as a POSIX time; None for None."""
+    if not text:
+        return None
+    try:
+        hh, mm = (int(x) for x in text.split(":"))
+        if not (0 <= hh < 24 and 0 <= mm < 60):
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"--finish-by {text!r}: expected HH:MM (UTC)") from None
+    now = time.time() if now is None else now
+    today = dt.datetime.fromtimestamp(now, dt.timezone.utc)
+    t = today.replace(hour=hh, minute=mm, second=0, microsecond=0)
+    if t.timestamp() <= now - 12 * 3600:
+        t += dt.timedelta(days=1)
+    return t.timestamp()
+
+
+def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, scheduler: str | None = None,
+               calibration: float | None = None, finish_by: float | None = None, progress: bool = True,
+               err: TextIO | None = None) -> dict:
+    """Run the points without a record in ``results``; returns counts (done, skipped, failed, not_launched)."""
+    err = err or sys.stderr
+    store = Store(results)
+    todo = [p for p in points if not store.done(p)]
+    out = {"done": 0, "skipped": len(points) - len(todo), "failed": 0, "not_launched": 0, "wall_s": 0.0}
+    cal = calibration if calibration is not None else calibration_from_records(store.records())
+    cal_note = "calibrated" if cal is not None else "uncalibrated cost model"
+    cal = cal if cal is not None else 1.0
+    costs = {p.pid: point_cost(p, cal) for p in todo}
+    total = sum(costs.values())
+    print(f"shearloop validate: paper scale, {len(points)} points selected, {out['skipped']} already in "
+          f"{store.dir}, {len(todo)} to run; expected about {_fmt_duration(total / max(workers, 1))} with "
+          f"{workers} worker{'s' if workers > 1 else ''} ({cal_note}, factor {cal:.2f} on the validate cost model; "
+          f"largest point {_fmt_duration(max(costs.values(), default=0.0))})", file=err, flush=True)
+    if not todo:
+        return out
+    from dask.distributed import as_completed
+
+    from shearloop.sweep import _open_client
+
+    commit, machine = code_commit(), machine_text()
+    t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(total), desc="paper points", unit="est-s", file=err, dynamic_ncols=True,
+                   disable=None)
+    client, cluster = _open_client(workers, scheduler)
+    queue = list(todo)
+    flying: dict = {}
+    ac = as_completed()
+
+    def launch() -> None:
+        while queue and len(flying) < max(workers, 1):
+            p = queue.pop(0)
+            if finish_by is not None and time.time() + costs[p.pid] > finish_by:
+                out["not_launched"] += 1
+                continue
+            fut = client.submit(execute, p.spec, pure=False, key=f"shearloop-point-{p.pid}-{time.time_ns()}")
+            flying[fut] = p
+            ac.add(fut)
+
+    try:
+        launch()
+        for fut in ac:
+            p = flying.pop(fut)
+            try:
+                res = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a lost worker is reported, the point stays missing
+                res = {"ok": False, "error": f"{type(exc).__name__}: {exc}", "wall_s": math.nan}
+            if res.get("ok"):
+                store.write(record_for(p, res, commit, machine))
+                write_table(store.records(), store.root / "runs.csv")
+                out["done"] += 1
+                eta = res["measurements"].get("eta_r", math.nan)
+                line = (f"  done {p.pid}: eta_r {eta:.4g} ± {res['measurements'].get('eta_r_sem', math.nan):.2g}, "
+                        f"{res['wall_s']:.0f} s (estimated {costs[p.pid]:.0f} s; elapsed "
+                        f"{time.perf_counter() - t0:.0f} s)")
+            else:
+                out["failed"] += 1
+                line = f"  FAILED {p.pid}: {res.get('error')} (it stays missing; rerun to retry)"
+            (bar.write(line, file=err) if bar is not None else print(line, file=err, flush=True))
+            if bar is not None:
+                bar.update(round(costs[p.pid]))
+                bar.set_postfix_str(f"{out['done']}/{len(todo)} points", refresh=True)
+            launch()
+    except KeyboardInterrupt:
+        out["interrupted"] = True
+    finally:
+        if bar is not None:
+            bar.close()
+        for closer in (client, cluster):
+            if closer is not None:
+                try:
+                    closer.close(timeout=10)
+                except Exception:  # noqa: BLE001 - closing is best effort
+                    pass
+        out["wall_s"] = time.perf_counter() - t0
+    if out["not_launched"]:
+        print(f"shearloop validate: {out['not_launched']} points not launched (their estimate ends after "
+              f"--finish-by); rerun to continue", file=err)
+    return out
+

@@ -24,10 +24,22 @@ def _plt():
     return plt
 
 
-def _save(fig, path: Path) -> None:
-    """Write ``fig`` as a PNG and free it."""
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+def _save(fig, path: Path, limits: dict | None = None) -> None:
+    """Write ``fig`` as a PNG and free it; ``limits`` maps an axes index to ``(xlim, ylim)`` (None: automatic)."""
+    for i, (xlim, ylim) in (limits or {}).items():
+        if xlim is not None:
+            fig.axes[i].set_xlim(*xlim)
+        if ylim is not None:
+            fig.axes[i].set_ylim(*ylim)
+    try:
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+    except ValueError:  # a log axis with no positive data (an empty panel: nothing measured yet)
+        for ax in fig.axes:
+            ax.set_xscale("linear")
+            ax.set_yscale("linear")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
     _plt().close(fig)
 
 
@@ -42,7 +54,7 @@ def _omega_axis(oms: Sequence[float]) -> tuple[list[float], float]:
     return [o if o > 0 else ss_at for o in oms], ss_at
 
 
-def fig_1c(data: Data, plan, path: Path) -> None:
+def fig_1c(data: Data, plan, path: Path, limits: dict | None = None) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5.5, 4))
     xs, ss_at = _omega_axis(plan.omegas)
@@ -60,10 +72,10 @@ def fig_1c(data: Data, plan, path: Path) -> None:
     ax.set_ylabel("eta_r")
     ax.set_title(f"Fig 1C: SO, gamma0 = 0.01, N = {plan.n}")
     ax.legend(fontsize=7)
-    _save(fig, path)
+    _save(fig, path, limits)
 
 
-def fig_1d(data: Data, plan, path: Path) -> None:
+def fig_1d(data: Data, plan, path: Path, limits: dict | None = None) -> None:
     plt = _plt()
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(9, 3.8))
     for om, lab in ((0.0, "SS"), (plan.omega_hi, f"SO, omega = {plan.omega_hi:g}")):
@@ -83,7 +95,7 @@ def fig_1d(data: Data, plan, path: Path) -> None:
     ax2.set_xlabel("phi")
     ax2.set_ylabel("eta_SS - eta_SO")
     ax2.set_title("inset of 1D: difference")
-    _save(fig, path)
+    _save(fig, path, limits)
 
 
 def fig_1e(data: Data, plan, path: Path) -> None:
@@ -170,7 +182,7 @@ def fig_2c(data: Data, plan, path: Path) -> None:
     _save(fig, path)
 
 
-def fig_3a(data: Data, plan, path: Path) -> None:
+def fig_3a(data: Data, plan, path: Path, limits: dict | None = None) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5.5, 4))
     ns = sorted(plan.ao_ns)
@@ -192,10 +204,10 @@ def fig_3a(data: Data, plan, path: Path) -> None:
     ax.set_ylabel("eta_r (primary phases)")
     ax.set_title(f"Fig 3A: AO, gamma0 = Gamma = 0.01, phi = {plan.phi_ao:g}")
     ax.legend(fontsize=7)
-    _save(fig, path)
+    _save(fig, path, limits)
 
 
-def fig_3b(data: Data, plan, path: Path) -> None:
+def fig_3b(data: Data, plan, path: Path, limits: dict | None = None) -> None:
     """eta_SS and eta_AO,primary (n = 1, alpha_ref) against phi, and the relative drop 1 - eta/eta_SS.
 
     High-frequency SO (Fig 1D) is drawn beside AO, dashed: the paper compares the two drops.
@@ -228,10 +240,10 @@ def fig_3b(data: Data, plan, path: Path) -> None:
     ax2.set_ylabel("relative viscosity drop 1 - eta / eta_SS")
     ax2.set_title("relative drop against steady shear")
     ax2.legend(fontsize=7)
-    _save(fig, path)
+    _save(fig, path, limits)
 
 
-def fig_3c(data: Data, plan, path: Path) -> None:
+def fig_3c(data: Data, plan, path: Path, limits: dict | None = None) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5.5, 4))
     wss = data.value("SS", "W", phi=plan.phi_ao, mu=1.0)
@@ -252,7 +264,7 @@ def fig_3c(data: Data, plan, path: Path) -> None:
     ax.set_ylabel("W / W_SS")
     ax.set_title(f"Fig 3C: AO dissipation, phi = {plan.phi_ao:g}")
     ax.legend(fontsize=7)
-    _save(fig, path)
+    _save(fig, path, limits)
 
 
 FIGURES: dict[str, tuple[str, Callable]] = {

@@ -95,6 +95,7 @@ class Store:
                 fh.write("\n")
                 fh.flush()
                 os.fsync(fh.fileno())
+            os.chmod(tmp, 0o644)
             os.replace(tmp, dest)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -148,6 +149,7 @@ def write_table(records: Iterable[dict], path: str | os.PathLike[str]) -> Path:
         w.writeheader()
         for r in rows:
             w.writerow({c: _text(r.get(c, "")) for c in cols})
+    os.chmod(tmp, 0o644)
     os.replace(tmp, path)
     return path
 

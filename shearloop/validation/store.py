@@ -82,6 +82,7 @@ class Store:
         return self.dir / f"{point if isinstance(point, str) else point.pid}.json"
 
     def done(self, point: Point) -> bool:
+        """A record exists (written whole: see :meth:`write`)."""
         return self.path(point).is_file()
 
     def write(self, record: dict) -> Path:
@@ -106,6 +107,8 @@ class Store:
         """Every record (sorted by pid); unreadable files raise naming the file."""
         out = []
         for p in sorted(self.dir.glob("*.json")) if self.dir.is_dir() else []:
+            if p.name.startswith(".tmp-"):  # a write cut short by a kill: not a record
+                continue
             try:
                 out.append(json.loads(p.read_text(encoding="utf-8")))
             except (OSError, ValueError) as exc:

@@ -41,7 +41,7 @@ import numpy as np
 
 from protocols import measurements as M
 
-__all__ = ["RunSpec", "MEASUREMENT_COLUMNS", "G_GAPS", "execute", "measure_rows", "format_value"]
+__all__ = ["RunSpec", "MEASUREMENT_COLUMNS", "G_GAPS", "execute", "measure_rows", "measure_run", "format_value"]
 
 #: Gaps at which G(h) of the final configuration is reported.
 G_GAPS = (0.0, 0.01, 0.1)
@@ -265,10 +265,16 @@ def _execute(spec: RunSpec) -> dict:
     else:
         rows = simulate(scene, engine=engine).rows
         strain_run = rc.strain
-    meas.update(measure_rows(rows, spec.discard, spec.blocks))
+    meas.update(measure_run(spec, scene, engine, rows, strain_run, engine.steps - step0))
+    return meas
+
+
+def measure_run(spec: RunSpec, scene, engine, rows: list[dict], strain_run: float, steps: int) -> dict:
+    """The measurements of a finished run (sample rows and final engine state; ``steps`` taken in all)."""
+    rc = scene.run
+    meas = measure_rows(rows, spec.discard, spec.blocks)
     meas.update(_g_of_h(engine))
     total = strain_run + rc.preshear
-    steps = engine.steps - step0
     meas.update({
         "max_overlap": max((r["max_overlap"] for r in rows), default=math.nan),
         "steps": steps, "steps_per_strain": steps / total if total > 0 else math.nan,

@@ -58,6 +58,11 @@ def test_finished_points_are_not_recomputed_and_carry_provenance(tmp_path):
         assert float(r["wall_s"]) > 0 and r["blocks"] == str(block_count(0.04))
         # physics, not just "it ran": a suspension is more viscous than its solvent; 12 particles
         assert float(r["eta_r"]) > 1.0 and float(r["n_particles"]) == 12
+    assert not (tmp_path / "checkpoints").exists() or not list((tmp_path / "checkpoints").iterdir())
+    # --finish-by already passed: nothing is launched
+    more = _tiny_points(seeds=(2,))
+    res3 = run_points(more, tmp_path, workers=1, progress=False, err=io.StringIO(), finish_by=0.0)
+    assert (res3["done"], res3["not_launched"]) == (0, 2)
     # a leftover temporary file of a killed write is not a record
     (store.dir / ".tmp-abc.json").write_text("{trunc")
     assert len(store.records()) == 2
@@ -160,3 +165,27 @@ def test_finish_by_and_cli_errors(tmp_path):
     cmd = [sys.executable, "-m", "shearloop.cli", "validate", "--scale", "paper", "--results", str(tmp_path), "--points", "nope", "--report-only"]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "unknown group 'nope'" in p.stderr
+
+
+def test_a_point_stopped_midway_resumes_from_its_checkpoint_bit_for_bit(tmp_path):
+    from shearloop.validation.checkpoint import execute_point
+
+    spec = _tiny_points()[1].spec  # SO, 0.01 preshear + 0.04 protocol
+    whole = execute_point(spec, tmp_path / "a.pkl", chunk_strain=0.01)
+    assert whole["ok"] and whole["sessions"] == 1
+    calls = []
+    for _ in range(10):  # one chunk per call: the preshear, then the protocol's four
+        res = execute_point(spec, tmp_path / "b.pkl", chunk_strain=0.01, max_chunks=1)
+        calls.append(res)
+        if res["ok"]:
+            break
+        assert res.get("stopped") and (tmp_path / "b.pkl").is_file()
+    assert len(calls) >= 4 and calls[-1]["ok"] and calls[-1]["sessions"] == len(calls)
+    a, b = whole["measurements"], calls[-1]["measurements"]
+    assert a["eta_r"] == b["eta_r"] and a["steps"] == b["steps"] and a["eta_r_windows"] == b["eta_r_windows"]
+    assert a["eta_r"] > 1.0 and a["windows_averaged"] >= 8
+    # the same physics as the unchunked runner (the chunks only move window boundaries by rounding)
+    from shearloop.runner import execute
+
+    plain = execute(spec)["measurements"]
+    assert b["eta_r"] == pytest.approx(plain["eta_r"], rel=1e-3)

@@ -7,18 +7,20 @@
 
 * The points (:mod:`.points`) are queued most valuable first; those with a record in the store
   (:mod:`.store`, default ``docs/reproduction/``) are skipped, so rerunning the same command resumes.
-* Each point runs as one Dask task (:func:`shearloop.runner.execute`) on a ``LocalCluster`` of K
-  single-threaded worker processes, or on the workers of ``--scheduler``. K points are in flight at a
-  time; when one finishes its record is written atomically, the table is rewritten and the next
-  point is launched, unless ``--finish-by`` (UTC) would be passed by its estimated cost.
+* Each point runs as one Dask task (:func:`.checkpoint.execute_point`) on a ``LocalCluster`` of K
+  single-threaded worker processes, or on the workers of ``--scheduler`` (which must see the
+  results directory: the checkpoints live there). K points are in flight at a time; when one
+  finishes its record is written atomically, its checkpoint removed, the table rewritten and the
+  next point launched. ``--finish-by HH:MM`` (UTC): no point is launched after it, and a running
+  point stops at its first block end after it, keeping its checkpoint.
 * Before anything runs the expected duration is printed: the validate cost model
   (:func:`shearloop.validation.command.estimate_seconds`) times a calibration factor, the median of
   measured / modelled wall time over the records already in the store, or from ``--probe`` (a
   short timed steady-shear run at the point set's N and top phi), else 1 (said so).
 * Progress: a tqdm bar in estimated seconds (rate and ETA), one line per finished point.
-* A point is the unit of resumption: the engine has no state/restore of its per-pair friction
-  springs, so a point killed midway is run again from its start next time (points are 1-2 h at
-  N = 500 on this machine class).
+* Inside a point, the engine (it pickles whole, friction springs included) and the samples are
+  checkpointed every 0.5 strain under ``DIR/checkpoints/`` (not committed): a killed or stopped
+  point resumes from its last block (points are about 1 h at N = 500 on this machine class).
 * At the end (and with ``--report-only``, which runs nothing) ``report.md`` and the figures are
   regenerated from ``DIR/runs.csv`` (:mod:`.paper_report`).
 """
@@ -33,6 +35,8 @@ from pathlib import Path
 from typing import Sequence, TextIO
 
 from shearloop.runner import RunSpec, execute
+
+from .checkpoint import execute_point
 
 from .command import _fmt_duration, estimate_seconds
 from .points import Point, point_cost
@@ -93,7 +97,7 @@ def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, s
     err = err or sys.stderr
     store = Store(results)
     todo = [p for p in points if not store.done(p)]
-    out = {"done": 0, "skipped": len(points) - len(todo), "failed": 0, "not_launched": 0, "wall_s": 0.0}
+    out = {"done": 0, "skipped": len(points) - len(todo), "failed": 0, "stopped": 0, "not_launched": 0, "wall_s": 0.0}
     cal = calibration if calibration is not None else calibration_from_records(store.records())
     cal_note = "calibrated" if cal is not None else "uncalibrated cost model"
     cal = cal if cal is not None else 1.0
@@ -124,11 +128,13 @@ def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, s
 
     def launch() -> None:
         while queue and len(flying) < max(workers, 1):
+            if finish_by is not None and time.time() >= finish_by:
+                out["not_launched"] += len(queue)
+                queue.clear()
+                break
             p = queue.pop(0)
-            if finish_by is not None and time.time() + costs[p.pid] > finish_by:
-                out["not_launched"] += 1
-                continue
-            fut = client.submit(execute, p.spec, pure=False, key=f"shearloop-point-{p.pid}-{time.time_ns()}")
+            fut = client.submit(execute_point, p.spec, str(store.checkpoint(p)), stop_at=finish_by, pure=False,
+                                key=f"shearloop-point-{p.pid}-{time.time_ns()}")
             flying[fut] = p
             ac.add(fut)
 
@@ -142,12 +148,17 @@ def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, s
                 res = {"ok": False, "error": f"{type(exc).__name__}: {exc}", "wall_s": math.nan}
             if res.get("ok"):
                 store.write(record_for(p, res, commit, machine))
+                store.checkpoint(p).unlink(missing_ok=True)
                 write_table(store.records(), store.root / "runs.csv")
                 out["done"] += 1
                 eta = res["measurements"].get("eta_r", math.nan)
                 line = (f"  done {p.pid}: eta_r {eta:.4g} ± {res['measurements'].get('eta_r_sem', math.nan):.2g}, "
                         f"{res['wall_s']:.0f} s (estimated {costs[p.pid]:.0f} s; elapsed "
                         f"{time.perf_counter() - t0:.0f} s)")
+            elif res.get("stopped"):
+                out["stopped"] += 1
+                line = (f"  stopped {p.pid} at --finish-by after {res['wall_s']:.0f} s: its checkpoint "
+                        f"{store.checkpoint(p)} resumes it next time")
             else:
                 out["failed"] += 1
                 line = f"  FAILED {p.pid}: {res.get('error')} (it stays missing; rerun to retry)"
@@ -169,7 +180,7 @@ def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, s
                     pass
         out["wall_s"] = time.perf_counter() - t0
     if out["not_launched"]:
-        print(f"shearloop validate: {out['not_launched']} points not launched (their estimate ends after "
-              f"--finish-by); rerun to continue", file=err)
+        print(f"shearloop validate: {out['not_launched']} points not launched (--finish-by passed); rerun to "
+              "continue", file=err)
     return out
 

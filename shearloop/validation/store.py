@@ -4,7 +4,7 @@
 code that ran it, scene and overrides, seed, N, strain, wall seconds, machine, UTC time). A file
 is written atomically (temporary file in the same directory, then ``os.replace``), so a killed
 run leaves either a whole record or none; a point with a record is never run again. ``DIR/runs.csv``
-is the flat table of all records (one row per point), rewritten from the records after each point
+is the flat table of all records (``sessions``: how many invocations a checkpointed point took) (one row per point), rewritten from the records after each point
 and by ``--report-only``; the report reads that table.
 """
 from __future__ import annotations
@@ -28,7 +28,7 @@ __all__ = ["PROVENANCE_COLUMNS", "Store", "code_commit", "machine_text", "record
 
 #: Columns every table row carries besides the parameters and measurements.
 PROVENANCE_COLUMNS = ["pid", "tag", "group", "scene", "set", "seed", "N", "strain", "preshear", "discard", "blocks",
-                      "wall_s", "commit", "machine", "finished_utc"]
+                      "wall_s", "sessions", "commit", "machine", "finished_utc"]
 PARAM_COLUMNS = ["system.phi", "physics.contacts.mu", "protocol.omega", "protocol.omega_pri", "protocol.n",
                  "protocol.alpha"]
 
@@ -66,7 +66,8 @@ def record_for(point: Point, result: dict, commit: str, machine: str) -> dict:
     return {
         "pid": point.pid, "tag": s.tag, "group": point.group, "scene": s.scene, "params": dict(s.params),
         "set": list(s.overrides), "seed": point.seed, "N": point.n, "strain": s.strain,
-        "discard": s.discard, "blocks": s.blocks, "wall_s": result["wall_s"], "commit": commit, "machine": machine,
+        "discard": s.discard, "blocks": s.blocks, "wall_s": result["wall_s"], "sessions": result.get("sessions", 1),
+        "commit": commit, "machine": machine,
         "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "measurements": result["measurements"],
     }
 
@@ -80,6 +81,10 @@ class Store:
 
     def path(self, point: Point | str) -> Path:
         return self.dir / f"{point if isinstance(point, str) else point.pid}.json"
+
+    def checkpoint(self, point: Point) -> Path:
+        """Where a running point keeps its engine state (:mod:`.checkpoint`; never committed)."""
+        return self.root / "checkpoints" / f"{point.pid}.pkl"
 
     def done(self, point: Point) -> bool:
         """A record exists (written whole: see :meth:`write`)."""

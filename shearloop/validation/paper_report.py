@@ -35,13 +35,14 @@ from .store import PARAM_COLUMNS, read_rows, write_table, Store
 
 __all__ = ["combine", "paper_data", "write_paper_report", "PAPER_LIMITS"]
 
-#: Axes ranges of the paper's panels (x, y) for the PNGs: Fig 1C omega gamma0/rate 0.03-50 (SS drawn at
-#: the left), eta_r 10-1e4; 1D phi 0.49-0.62; 3A n 0.5-11; 3B the drop -0.2 to 1; 3C alpha 0.4-1.
+#: Axes ranges (x, y) of the PNGs. The paper's figure files are not in ../shared/paper, so these follow its
+#: text (Fig 1C omega gamma0/rate up to ~20, SS drawn at the left; phi 0.50-0.60; AO n up to 10, alpha
+#: 0.5-0.9), with eta_r over 10-1e5 so that N = 500 points near jamming stay in view.
 PAPER_LIMITS = {
-    "fig1c": {0: ((0.03, 50.0), (10.0, 1e4))},
-    "fig1d": {0: ((0.49, 0.62), (10.0, 1e4)), 1: ((0.49, 0.62), None)},
-    "fig3a": {0: ((0.5, 11.0), (10.0, 1e4))},
-    "fig3b": {0: ((0.49, 0.62), (10.0, 1e4)), 1: ((0.49, 0.62), (-0.2, 1.0))},
+    "fig1c": {0: ((0.03, 50.0), (10.0, 1e5))},
+    "fig1d": {0: ((0.49, 0.62), (10.0, 1e5)), 1: ((0.49, 0.62), None)},
+    "fig3a": {0: ((0.5, 11.0), (10.0, 1e5))},
+    "fig3b": {0: ((0.49, 0.62), (10.0, 1e5)), 1: ((0.49, 0.62), (-0.2, 1.0))},
     "fig3c": {0: ((0.4, 1.0), (0.01, 3.0))},
 }
 NO_ERROR = "(no error bar: fewer than 8 averaged windows)"

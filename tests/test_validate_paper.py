@@ -168,7 +168,7 @@ def test_finish_by_and_cli_errors(tmp_path):
 
 
 def test_a_point_stopped_midway_resumes_from_its_checkpoint_bit_for_bit(tmp_path):
-    from shearloop.validation.checkpoint import execute_point
+    from shearloop.validation.checkpoint import execute_point, progress_of
 
     spec = _tiny_points()[1].spec  # SO, 0.01 preshear + 0.04 protocol
     whole = execute_point(spec, tmp_path / "a.pkl", chunk_strain=0.01)
@@ -180,6 +180,7 @@ def test_a_point_stopped_midway_resumes_from_its_checkpoint_bit_for_bit(tmp_path
         if res["ok"]:
             break
         assert res.get("stopped") and (tmp_path / "b.pkl").is_file()
+        assert 0.0 < progress_of(tmp_path / "b.pkl") < 1.0  # what the progress bar reads
     assert len(calls) >= 4 and calls[-1]["ok"] and calls[-1]["sessions"] == len(calls)
     a, b = whole["measurements"], calls[-1]["measurements"]
     assert a["eta_r"] == b["eta_r"] and a["steps"] == b["steps"] and a["eta_r_windows"] == b["eta_r_windows"]

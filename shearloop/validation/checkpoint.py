@@ -13,6 +13,7 @@ The checkpoint is a pickle: it is only ever read back from this package's own re
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import pickle
@@ -23,9 +24,24 @@ from pathlib import Path
 
 from shearloop.runner import RunSpec, execute, measure_run
 
-__all__ = ["execute_point", "CHUNK_STRAIN"]
+__all__ = ["execute_point", "CHUNK_STRAIN", "progress_path", "progress_of"]
 
 CHUNK_STRAIN = 0.5
+
+
+def progress_path(ckpt: str | os.PathLike[str]) -> Path:
+    """The small JSON beside a checkpoint: ``{"strain_done", "strain_total"}`` (read by the progress bar)."""
+    ckpt = Path(ckpt)
+    return ckpt.with_name(ckpt.stem + ".progress.json")
+
+
+def progress_of(ckpt: str | os.PathLike[str]) -> float:
+    """Fraction of a point's strain done according to its progress file (0 when none or unreadable)."""
+    try:
+        d = json.loads(progress_path(ckpt).read_text(encoding="utf-8"))
+        return min(max(float(d["strain_done"]) / float(d["strain_total"]), 0.0), 1.0)
+    except (OSError, ValueError, KeyError, ZeroDivisionError, TypeError):
+        return 0.0
 
 
 def _save(path: Path, state: dict) -> None:
@@ -105,6 +121,9 @@ def execute_point(spec: RunSpec, ckpt: str | os.PathLike[str], chunk_strain: flo
         def save(done: float) -> None:
             st["done"] = done
             _save(ckpt, {**st, "wall_prev": st["wall_prev"] + time.perf_counter() - wall0})
+            strain = done * rate + (rc.preshear if st["phase"] == "protocol" else 0.0)
+            progress_path(ckpt).write_text(json.dumps({"strain_done": strain, "strain_total": rc.preshear + rc.strain,
+                                                       "phase": st["phase"]}), encoding="utf-8")
 
         chunk = chunk_strain / rate
         if st["phase"] == "preshear":

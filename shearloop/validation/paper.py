@@ -36,7 +36,7 @@ from typing import Sequence, TextIO
 
 from shearloop.runner import RunSpec, execute
 
-from .checkpoint import execute_point
+from .checkpoint import execute_point, progress_of, progress_path
 
 from .command import _fmt_duration, estimate_seconds
 from .points import Point, point_cost
@@ -90,9 +90,32 @@ def parse_finish_by(text: str | None, now: float | None = None) -> float | None:
     return t.timestamp()
 
 
+def _handle(p: Point, fut, store: Store, out: dict, costs: dict, commit: str, machine: str, t0: float) -> str:
+    """Record a finished task (record first, then drop its checkpoint); returns the log line."""
+    try:
+        res = fut.result()
+    except Exception as exc:  # noqa: BLE001 - a lost worker is reported, the point stays missing
+        res = {"ok": False, "error": f"{type(exc).__name__}: {exc}", "wall_s": math.nan}
+    if res.get("ok"):
+        store.write(record_for(p, res, commit, machine))
+        store.checkpoint(p).unlink(missing_ok=True)
+        progress_path(store.checkpoint(p)).unlink(missing_ok=True)
+        write_table(store.records(), store.root / "runs.csv")
+        out["done"] += 1
+        m = res["measurements"]
+        return (f"  done {p.pid}: eta_r {m.get('eta_r', math.nan):.4g} ± {m.get('eta_r_sem', math.nan):.2g}, "
+                f"{res['wall_s']:.0f} s (estimated {costs[p.pid]:.0f} s; elapsed {time.perf_counter() - t0:.0f} s)")
+    if res.get("stopped"):
+        out["stopped"] += 1
+        return (f"  stopped {p.pid} at --finish-by after {res['wall_s']:.0f} s: its checkpoint "
+                f"{store.checkpoint(p)} resumes it next time")
+    out["failed"] += 1
+    return f"  FAILED {p.pid}: {res.get('error')} (it stays missing; rerun to retry)"
+
+
 def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, scheduler: str | None = None,
                calibration: float | None = None, finish_by: float | None = None, progress: bool = True,
-               err: TextIO | None = None) -> dict:
+               err: TextIO | None = None, poll_s: float = 15.0, poll_line_s: float = 600.0) -> dict:
     """Run the points without a record in ``results``; returns counts (done, skipped, failed, not_launched)."""
     err = err or sys.stderr
     store = Store(results)
@@ -109,7 +132,7 @@ def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, s
           f"largest point {_fmt_duration(max(costs.values(), default=0.0))})", file=err, flush=True)
     if not todo:
         return out
-    from dask.distributed import as_completed
+    from dask.distributed import wait
 
     from shearloop.sweep import _open_client
 
@@ -124,7 +147,8 @@ def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, s
     client, cluster = _open_client(workers, scheduler)
     queue = list(todo)
     flying: dict = {}
-    ac = as_completed()
+    finished_cost = [0.0]
+    last_line = [time.perf_counter()]
 
     def launch() -> None:
         while queue and len(flying) < max(workers, 1):
@@ -136,36 +160,41 @@ def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, s
             fut = client.submit(execute_point, p.spec, str(store.checkpoint(p)), stop_at=finish_by, pure=False,
                                 key=f"shearloop-point-{p.pid}-{time.time_ns()}")
             flying[fut] = p
-            ac.add(fut)
+
+    def show_progress() -> None:
+        """Bar (or, without a terminal, a line every 10 minutes) from the points' progress files."""
+        parts = [(p, progress_of(store.checkpoint(p))) for p in flying.values()]
+        done_est = finished_cost[0] + sum(costs[p.pid] * f for p, f in parts)
+        if bar is not None:
+            bar.n = round(done_est)
+            bar.refresh()
+        if (bar is None or bar.disable) and time.perf_counter() - last_line[0] > poll_line_s:
+            last_line[0] = time.perf_counter()
+            el = time.perf_counter() - t0
+            now = ", ".join(f"{p.pid} {100 * f:.0f} %" for p, f in parts)
+            rate = done_est / el if el > 0 else 0.0
+            eta = (total - done_est) / rate if rate > 0 else math.inf
+            print(f"  progress: {now}; {done_est:.0f} of {total:.0f} estimated s in {el:.0f} s, ETA "
+                  f"{_fmt_duration(eta) if math.isfinite(eta) else '?'}", file=err, flush=True)
 
     try:
         launch()
-        for fut in ac:
-            p = flying.pop(fut)
+        while flying:
             try:
-                res = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a lost worker is reported, the point stays missing
-                res = {"ok": False, "error": f"{type(exc).__name__}: {exc}", "wall_s": math.nan}
-            if res.get("ok"):
-                store.write(record_for(p, res, commit, machine))
-                store.checkpoint(p).unlink(missing_ok=True)
-                write_table(store.records(), store.root / "runs.csv")
-                out["done"] += 1
-                eta = res["measurements"].get("eta_r", math.nan)
-                line = (f"  done {p.pid}: eta_r {eta:.4g} ± {res['measurements'].get('eta_r_sem', math.nan):.2g}, "
-                        f"{res['wall_s']:.0f} s (estimated {costs[p.pid]:.0f} s; elapsed "
-                        f"{time.perf_counter() - t0:.0f} s)")
-            elif res.get("stopped"):
-                out["stopped"] += 1
-                line = (f"  stopped {p.pid} at --finish-by after {res['wall_s']:.0f} s: its checkpoint "
-                        f"{store.checkpoint(p)} resumes it next time")
-            else:
-                out["failed"] += 1
-                line = f"  FAILED {p.pid}: {res.get('error')} (it stays missing; rerun to retry)"
-            (bar.write(line, file=err) if bar is not None else print(line, file=err, flush=True))
+                ready, _ = wait(list(flying), timeout=poll_s, return_when="FIRST_COMPLETED")
+            except TimeoutError:  # dask's wait raises instead of returning an empty set
+                ready = set()
+            if not ready:
+                show_progress()
+                continue
+            for fut in ready:
+                p = flying.pop(fut)
+                line = _handle(p, fut, store, out, costs, commit, machine, t0)
+                (bar.write(line, file=err) if bar is not None else print(line, file=err, flush=True))
+                finished_cost[0] += costs[p.pid]
             if bar is not None:
-                bar.update(round(costs[p.pid]))
-                bar.set_postfix_str(f"{out['done']}/{len(todo)} points", refresh=True)
+                bar.set_postfix_str(f"{out['done']}/{len(todo)} points", refresh=False)
+            show_progress()
             launch()
     except KeyboardInterrupt:
         out["interrupted"] = True

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from shearloop.runner import RunSpec, execute, measure_run
 
-__all__ = ["execute_point", "CHUNK_STRAIN", "progress_path", "progress_of"]
+__all__ = ["execute_point", "CHUNK_STRAIN", "progress_path", "progress_of", "progress_record"]
 
 CHUNK_STRAIN = 0.5
 
@@ -35,13 +35,22 @@ def progress_path(ckpt: str | os.PathLike[str]) -> Path:
     return ckpt.with_name(ckpt.stem + ".progress.json")
 
 
-def progress_of(ckpt: str | os.PathLike[str]) -> float:
-    """Fraction of a point's strain done according to its progress file (0 when none or unreadable)."""
+def progress_record(ckpt: str | os.PathLike[str]) -> dict | None:
+    """A point's progress file (``strain_done``, ``strain_total``, ``phase``, ``wall_s``); None when none."""
     try:
         d = json.loads(progress_path(ckpt).read_text(encoding="utf-8"))
-        return min(max(float(d["strain_done"]) / float(d["strain_total"]), 0.0), 1.0)
-    except (OSError, ValueError, KeyError, ZeroDivisionError, TypeError):
+        float(d["strain_done"]), float(d["strain_total"])
+        return d
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def progress_of(ckpt: str | os.PathLike[str]) -> float:
+    """Fraction of a point's strain done according to its progress file (0 when none or unreadable)."""
+    d = progress_record(ckpt)
+    if d is None or float(d["strain_total"]) <= 0:
         return 0.0
+    return min(max(float(d["strain_done"]) / float(d["strain_total"]), 0.0), 1.0)
 
 
 def _save(path: Path, state: dict) -> None:
@@ -122,8 +131,9 @@ def execute_point(spec: RunSpec, ckpt: str | os.PathLike[str], chunk_strain: flo
             st["done"] = done
             _save(ckpt, {**st, "wall_prev": st["wall_prev"] + time.perf_counter() - wall0})
             strain = done * rate + (rc.preshear if st["phase"] == "protocol" else 0.0)
-            progress_path(ckpt).write_text(json.dumps({"strain_done": strain, "strain_total": rc.preshear + rc.strain,
-                                                       "phase": st["phase"]}), encoding="utf-8")
+            progress_path(ckpt).write_text(json.dumps({
+                "strain_done": strain, "strain_total": rc.preshear + rc.strain, "phase": st["phase"],
+                "wall_s": st["wall_prev"] + time.perf_counter() - wall0}), encoding="utf-8")
 
         chunk = chunk_strain / rate
         if st["phase"] == "preshear":

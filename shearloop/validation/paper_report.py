@@ -27,6 +27,7 @@ from shearloop.runner import MEASUREMENT_COLUMNS
 
 from .data import AGREE, DISAGREE, MISSING, OPEN, Data, cell, pm_text
 from .figures import FIGURES
+from .checkpoint import progress_record
 from .paper import calibration_from_records
 from .points import FINITE_SIZE_PHI, GROUPS, Point, point_cost
 from .report import _ao_drop_table, _md_escape, _verdict_table
@@ -98,18 +99,33 @@ def paper_data(rows: Sequence[dict], n: int, strict: bool) -> Data:
     return Data([r for r in combine(rows, strict) if int(_num(r.get("N"))) == n])
 
 
-def _missing(points: Sequence[Point], done: set[str], cal: float) -> list[str]:
+def calibration_from_progress(store: Store, points: Sequence[Point]) -> float | None:
+    """Measured / modelled wall time of the points in progress (their checkpoints' progress files)."""
+    ratios = []
+    for p in points:
+        d = progress_record(store.checkpoint(p))
+        if d is not None and float(d["strain_done"]) > 0 and float(d.get("wall_s", 0)) > 0:
+            frac = float(d["strain_done"]) / float(d["strain_total"])
+            ratios.append(float(d["wall_s"]) / (point_cost(p) * frac))
+    return statistics.median(ratios) if ratios else None
+
+
+def _missing(points: Sequence[Point], done: set[str], cal: float, cal_from: str, store: Store) -> list[str]:
     left = [p for p in points if p.pid not in done]
     L = ["## Points still missing", ""]
     if not left:
         return L + ["None: every point of the paper set is in the table.", ""]
     hours = sum(point_cost(p, cal) for p in left) / 3600
-    L.append(f"{len(left)} of {len(points)} points (about {hours:.0f} CPU hours at the measured cost, one worker; "
-             f"queue order, most valuable first). `shearloop validate --scale paper` runs them, skipping the finished.")
-    L += ["", "| group | point | seed | N | estimated h |", "|---|---|---|---|---|"]
+    L.append(f"{len(left)} of {len(points)} points, about {hours:.0f} h of wall time with one worker on this machine "
+             f"({cal_from}; queue order, most valuable first). `shearloop validate --scale paper` runs them, skipping "
+             "the finished and continuing those with a checkpoint.")
+    L += ["", "| group | point | seed | N | estimated h | checkpoint |", "|---|---|---|---|---|---|"]
     for p in left:
         par = ", ".join(f"{k.split('.')[-1]} = {v}" for k, v in p.spec.params)
-        L.append(f"| {p.group} | {p.spec.tag} {par} | {p.seed} | {p.n} | {point_cost(p, cal) / 3600:.1f} |")
+        d = progress_record(store.checkpoint(p)) if store.checkpoint(p).is_file() else None
+        ck = (f"{float(d['strain_done']):.2g} of {float(d['strain_total']):.2g} strain, {float(d.get('wall_s', 0)):.0f} s"
+              if d is not None else ("yes" if store.checkpoint(p).is_file() else ""))
+        L.append(f"| {p.group} | {p.spec.tag} {par} | {p.seed} | {p.n} | {point_cost(p, cal) / 3600:.1f} | {ck} |")
     return L + [""]
 
 
@@ -168,7 +184,12 @@ def write_paper_report(results: str | Path, plan, points: Sequence[Point], comma
     stmts, extra = statements(strict, plan)
     for v in stmts + extra:
         v.measured = v.measured.replace(NO_ERROR, "(no verdict: fewer than 2 packings finished)")
-    cal = calibration_from_records(records) or 1.0
+    cal, cal_from = calibration_from_records(records), "calibrated on the finished points"
+    if cal is None:
+        cal, cal_from = calibration_from_progress(store, points), "calibrated on the points in progress"
+    if cal is None:
+        cal, cal_from = 1.0, "uncalibrated validate cost model"
+    cal_from += f": {cal:.2f} x the model"
     done = {r["pid"] for r in rows}
     counts = {k: sum(v.verdict == k for v in stmts) for k in (AGREE, DISAGREE, OPEN, MISSING)}
     by_group = {g: (sum(p.group == g and p.pid in done for p in points), sum(p.group == g for p in points))
@@ -194,7 +215,7 @@ def write_paper_report(results: str | Path, plan, points: Sequence[Point], comma
          f"Summary: {counts[AGREE]} agree, {counts[DISAGREE]} disagree, {counts[OPEN]} not resolved, "
          f"{counts[MISSING]} not measured.", ""]
     L += _verdict_table(stmts) + ["", "### Further checks (from the paper's text)", ""] + _verdict_table(extra) + [""]
-    L += _missing(points, done, cal)
+    L += _missing(points, done, cal, cal_from, store)
     L += _finite_size(rows, sorted({p.n for p in points if p.group == "finite-size"} | {plan.n}))
     L += ["## Figures", "", "Drawn from every finished set (a single packing: its within-run error bar); the paper's "
           "axes and ranges.", ""]

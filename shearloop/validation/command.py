@@ -17,6 +17,10 @@ a table that puts every statement of docs/physics.md#what-the-paper-found beside
 and a verdict (:mod:`shearloop.validation.report`; the figures are in :mod:`shearloop.validation.figures`,
 the verdicts in :mod:`shearloop.validation.statements`, table access in :mod:`shearloop.validation.data`).
 
+The paper's own scale (``--scale paper``: N = 500, two packings per point, 5 strain, resumable point
+by point into ``docs/reproduction/``) is :mod:`shearloop.validation.paper_command` and the modules it
+names; it reuses this module's plans, cost model, statements and figures.
+
 Scales (:data:`PLANS`): ``quick`` (N = 40, short strains, about 9 minutes on 2 cores; what CI
 may run), the default full run (N = 150, strains of a few units; its expected duration is printed
 before it starts) and ``tiny`` (N = 16, a smoke test for the unit tests only: ``--tiny`` is hidden,

@@ -157,7 +157,7 @@ def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, s
                 queue.clear()
                 break
             p = queue.pop(0)
-            fut = client.submit(execute_point, p.spec, str(store.checkpoint(p)), stop_at=finish_by, pure=False,
+            fut = client.submit(execute_point, p.spec, str(store.checkpoint(p).resolve()), stop_at=finish_by, pure=False,
                                 key=f"shearloop-point-{p.pid}-{time.time_ns()}")
             flying[fut] = p
 

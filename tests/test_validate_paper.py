@@ -49,7 +49,7 @@ def test_finished_points_are_not_recomputed_and_carry_provenance(tmp_path):
     assert {f.name: (f.stat().st_mtime_ns, f.read_bytes()) for f in store.dir.glob("*.json")} == stamps
     # the table: one row per point with its provenance
     rows = read_rows(tmp_path / "runs.csv")
-    assert len(rows) == 2
+    assert len(rows) == 2 and set(PROVENANCE_COLUMNS) <= set(rows[0])
     commit = code_commit()
     for r, p in zip(sorted(rows, key=lambda r: r["tag"]), sorted(pts, key=lambda p: p.spec.tag)):
         assert r["pid"] == p.pid and r["seed"] == "1" and r["N"] == "12" and float(r["strain"]) == 0.04

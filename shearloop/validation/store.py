@@ -4,8 +4,9 @@
 code that ran it, scene and overrides, seed, N, strain, wall seconds, machine, UTC time). A file
 is written atomically (temporary file in the same directory, then ``os.replace``), so a killed
 run leaves either a whole record or none; a point with a record is never run again. ``DIR/runs.csv``
-is the flat table of all records (``sessions``: how many invocations a checkpointed point took) (one row per point), rewritten from the records after each point
-and by ``--report-only``; the report reads that table.
+is the flat table of all records (one row per point; ``sessions``: how many invocations a
+checkpointed point took), rewritten from the records after each point and by ``--report-only``;
+the report reads that table.
 """
 from __future__ import annotations
 

@@ -11,6 +11,8 @@ import math
 from pathlib import Path
 from typing import Callable, Sequence
 
+import numpy as np
+
 from .data import Data, ao_drop_series, cell, json_list, ratio_with_sem
 
 __all__ = ["FIGURES"] + [f"fig_{k}" for k in ("1c", "1d", "1e", "1f", "2a", "2c", "3a", "3b", "3c")]
@@ -26,6 +28,10 @@ def _plt():
 
 def _save(fig, path: Path, limits: dict | None = None) -> None:
     """Write ``fig`` as a PNG and free it; ``limits`` maps an axes index to ``(xlim, ylim)`` (None: automatic)."""
+    for ax in fig.axes:  # data are drawn with markers; reference lines (axhline, axvline) have none
+        data = [ln for ln in ax.get_lines() if ln.get_marker() not in ("", "None", None)]
+        if not any(np.isfinite(np.asarray(ln.get_ydata(), float)).any() for ln in data):
+            ax.text(0.5, 0.5, "no data yet", transform=ax.transAxes, ha="center", va="center", color="0.5")
     for i, (xlim, ylim) in (limits or {}).items():
         if xlim is not None:
             fig.axes[i].set_xlim(*xlim)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import re
 import subprocess
@@ -190,3 +191,20 @@ def test_a_point_stopped_midway_resumes_from_its_checkpoint_bit_for_bit(tmp_path
 
     plain = execute(spec)["measurements"]
     assert b["eta_r"] == pytest.approx(plain["eta_r"], rel=1e-3)
+
+
+def test_cost_calibration_from_a_point_in_progress(tmp_path):
+    from shearloop.validation.checkpoint import progress_path
+    from shearloop.validation.paper import calibration_from_progress
+    from shearloop.validation.points import point_cost
+
+    p = paper_points()[0]
+    store = Store(tmp_path)
+    ck = store.checkpoint(p)
+    ck.parent.mkdir(parents=True)
+    ck.write_bytes(b"")
+    # a quarter done in the model's time for a half: measured cost is twice the model's
+    progress_path(ck).write_text(json.dumps({"strain_done": 1.75, "strain_total": 7.0, "phase": "preshear",
+                                             "wall_s": point_cost(p) / 2}))
+    assert calibration_from_progress(store, [p]) == pytest.approx(2.0)
+    assert calibration_from_progress(Store(tmp_path / "none"), [p]) is None

@@ -36,13 +36,13 @@ from typing import Sequence, TextIO
 
 from shearloop.runner import RunSpec, execute
 
-from .checkpoint import execute_point, progress_of, progress_path
+from .checkpoint import execute_point, progress_of, progress_path, progress_record
 
 from .command import _fmt_duration, estimate_seconds
 from .points import Point, point_cost
 from .store import Store, code_commit, machine_text, record_for, write_table
 
-__all__ = ["calibration_from_records", "probe_calibration", "run_points", "parse_finish_by"]
+__all__ = ["calibration_from_records", "calibration_from_progress", "probe_calibration", "run_points", "parse_finish_by"]
 
 
 def calibration_from_records(records: Sequence[dict]) -> float | None:
@@ -54,6 +54,17 @@ def calibration_from_records(records: Sequence[dict]) -> float | None:
         est = estimate_seconds(spec, int(r["N"]))
         if est > 0 and math.isfinite(float(r.get("wall_s", math.nan))):
             ratios.append(float(r["wall_s"]) / est)
+    return statistics.median(ratios) if ratios else None
+
+
+def calibration_from_progress(store: Store, points: Sequence[Point]) -> float | None:
+    """Measured / modelled wall time of the points in progress (their checkpoints' progress files)."""
+    ratios = []
+    for p in points:
+        d = progress_record(store.checkpoint(p))
+        if d is not None and float(d["strain_done"]) > 0 and float(d.get("wall_s", 0)) > 0:
+            frac = float(d["strain_done"]) / float(d["strain_total"])
+            ratios.append(float(d["wall_s"]) / (point_cost(p) * frac))
     return statistics.median(ratios) if ratios else None
 
 
@@ -121,8 +132,13 @@ def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, s
     store = Store(results)
     todo = [p for p in points if not store.done(p)]
     out = {"done": 0, "skipped": len(points) - len(todo), "failed": 0, "stopped": 0, "not_launched": 0, "wall_s": 0.0}
-    cal = calibration if calibration is not None else calibration_from_records(store.records())
-    cal_note = "calibrated" if cal is not None else "uncalibrated cost model"
+    cal, cal_note = calibration, "calibrated by --probe"
+    if cal is None:
+        cal, cal_note = calibration_from_records(store.records()), "calibrated on the finished points"
+    if cal is None:
+        cal, cal_note = calibration_from_progress(store, points), "calibrated on the points in progress"
+    if cal is None:
+        cal_note = "uncalibrated cost model"
     cal = cal if cal is not None else 1.0
     costs = {p.pid: point_cost(p, cal) for p in todo}
     total = sum(costs.values())

@@ -28,7 +28,7 @@ from shearloop.runner import MEASUREMENT_COLUMNS
 from .data import AGREE, DISAGREE, MISSING, OPEN, Data, cell, pm_text
 from .figures import FIGURES
 from .checkpoint import progress_record
-from .paper import calibration_from_records
+from .paper import calibration_from_progress, calibration_from_records
 from .points import FINITE_SIZE_PHI, GROUPS, Point, point_cost
 from .report import _ao_drop_table, _md_escape, _verdict_table
 from .statements import statements
@@ -97,17 +97,6 @@ def combine(rows: Sequence[dict], strict: bool = False) -> list[dict]:
 def paper_data(rows: Sequence[dict], n: int, strict: bool) -> Data:
     """The combined rows at N = ``n`` as the validation's :class:`Data`."""
     return Data([r for r in combine(rows, strict) if int(_num(r.get("N"))) == n])
-
-
-def calibration_from_progress(store: Store, points: Sequence[Point]) -> float | None:
-    """Measured / modelled wall time of the points in progress (their checkpoints' progress files)."""
-    ratios = []
-    for p in points:
-        d = progress_record(store.checkpoint(p))
-        if d is not None and float(d["strain_done"]) > 0 and float(d.get("wall_s", 0)) > 0:
-            frac = float(d["strain_done"]) / float(d["strain_total"])
-            ratios.append(float(d["wall_s"]) / (point_cost(p) * frac))
-    return statistics.median(ratios) if ratios else None
 
 
 def _missing(points: Sequence[Point], done: set[str], cal: float, cal_from: str, store: Store) -> list[str]:

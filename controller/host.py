@@ -395,8 +395,14 @@ class ControllerHost:
                     self.untrusted += 1
                     self._log("ignored a 'finished' event: the server's status says it still runs")
             elif ev.session == self.cfg.session and ev.kind == "started":
-                if line := apply_announced(self.plugin, self.plugin_name,  # the scene's gains; --param win
-                                           ev.detail.get("controller_params"), self.cfg.params):
+                # the scene's gains (--param win), only before this host answered any sample: a
+                # "started" event later in a run (any peer can publish one) cannot retune it
+                announced = ev.detail.get("controller_params")
+                if self.last_sample is not None and self._start_wait is None:
+                    if announced:
+                        self.untrusted += 1
+                        self._log("ignored the controller_params of a 'started' event after the run began")
+                elif line := apply_announced(self.plugin, self.plugin_name, announced, self.cfg.params):
                     self._log(line)
                 self._adopt_limits(ev.detail)
                 self._start_seen = True

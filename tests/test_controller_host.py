@@ -303,7 +303,8 @@ def test_in_process_swap_at_a_tick_boundary_is_bumpless():
 
 def _run_with_announced_params(tmp: Path, z, ep: str, name: str, *extra: str) -> tuple[dict, subprocess.Popen]:
     """One host against a scripted server: a hostile ``started`` event (bare NaN), then a started event
-    with the scene's parameters, ticks 0 and 1; returns the pid's telemetry terms of tick 1 and the host."""
+    with the scene's parameters, ticks 0 and 1, a spoofed mid-run ``started`` event (kp 0.2), tick 2;
+    returns the pid's telemetry terms of tick 2 and the host."""
     cmds, tel, alive = queue.Queue(), queue.Queue(), queue.Queue()
     subs = [z.declare_subscriber(wire.actuator_key(S), lambda s: cmds.put(wire.decode(s.payload.to_bytes()))),
             z.declare_subscriber(wire.telemetry_key(S), lambda s: tel.put(wire.decode(s.payload.to_bytes()))),
@@ -326,6 +327,13 @@ def _run_with_announced_params(tmp: Path, z, ep: str, name: str, *extra: str) ->
         assert get(cmds).tick == 1
         z.put(wire.stress_key(S), wire.encode(sample(1, 300.0, omega=1.0)))
         while (t := get(tel)).tick != 1 or t.controller != name:
+            pass
+        # any peer may publish a "started" event: one in mid-run must not retune the plugin
+        z.put(wire.events_key(S), wire.encode(wire.Event(session=S, seq=2, time=0.1, kind="started", message="run",
+                                                         detail={**limits, "controller_params": {"pid": {"kp": 0.2}}})))
+        time.sleep(0.3)
+        z.put(wire.stress_key(S), wire.encode(sample(2, 300.0, omega=1.0)))
+        while (t := get(tel)).tick != 2 or t.controller != name:
             pass
         assert host.poll() is None, log_of(host)  # the hostile values did not end it
         return t.terms, host
@@ -355,6 +363,7 @@ def test_host_adopts_the_scenes_params_from_the_started_event_and_param_wins(tmp
         assert "applied kp=0.03, ki=0.5, filter_strain=0.1" in log, log
         assert "ignored unknown 'bogus'" in log and "kd='NaN'" in log and "b=[1]" in log and "tt=True" in log, log
         assert "kp=999" not in log and "kp=-5" not in log
+        assert "ignored the controller_params of a 'started' event after the run began" in log, log
         assert log.index("parameters from the 'started' event") < log.index("took over at tick 0")
         h.send_signal(signal.SIGTERM)
         assert h.wait(timeout=10) == 0, log_of(h)

@@ -208,3 +208,20 @@ def test_cost_calibration_from_a_point_in_progress(tmp_path):
                                              "wall_s": point_cost(p) / 2}))
     assert calibration_from_progress(store, [p]) == pytest.approx(2.0)
     assert calibration_from_progress(Store(tmp_path / "none"), [p]) is None
+
+
+def test_probe_calibration_excludes_the_fixed_costs():
+    """The probe times the difference of a short and a twice as long warm run: packing and compile
+    cancel, so the factor is the measured marginal cost per modelled second (positive, finite)."""
+    from shearloop.validation.paper import probe_calibration
+
+    factor = probe_calibration(_tiny_points()[0], strain=0.01)
+    assert math.isfinite(factor) and factor > 0
+
+
+def test_finish_by_a_little_in_the_past_means_now_and_far_in_the_past_means_tomorrow():
+    from shearloop.validation.paper import parse_finish_by
+
+    now = 19 * 3600.0  # 19:00 UTC on 1970-01-01
+    assert parse_finish_by("18:30", now=now) == 18.5 * 3600  # 30 min ago: stop launching now
+    assert parse_finish_by("06:30", now=now) == (24 + 6.5) * 3600  # 12.5 h ago: tomorrow's

@@ -69,9 +69,11 @@ class Stopped(Exception):
     """The point was stopped between chunks (``stop_at`` passed or ``max_chunks`` done); its checkpoint is kept."""
 
 
-def _advance(engine, duration: float, window: float, rows: list | None, save, chunk: float, budget) -> None:
+def _advance(engine, duration: float, window: float, rows: list | None, save, chunk: float, budget,
+             split: bool = False) -> None:
     """``duration`` time units in windows of ``window``, saving after every ``chunk`` time units;
-    ``budget()`` is asked after each save whether to go on (else :class:`Stopped`)."""
+    ``budget()`` is asked after each save whether to go on (else :class:`Stopped`); ``split``: the
+    rows get LF_DEM's stress split, as :func:`~sim_server.simulation.simulate` gives them."""
     from sim_server.simulation import run_windows
 
     n_win = max(1, int(round(duration / window)))
@@ -79,7 +81,7 @@ def _advance(engine, duration: float, window: float, rows: list | None, save, ch
     done = 0
     while done < n_win:
         k = min(per_chunk, n_win - done)
-        out = run_windows(engine, k * window, window)
+        out = run_windows(engine, k * window, window, split=split)
         if rows is not None:
             rows.extend(out)
         done += k
@@ -141,7 +143,8 @@ def execute_point(spec: RunSpec, ckpt: str | os.PathLike[str], chunk_strain: flo
                 window = max(rc.sample_every, rc.preshear / 20) / rate
                 engine.flow = SteadyShear(rate=rate)
                 base = st["done"]
-                _advance(engine, rc.preshear / rate - base, window, None, lambda d: save(base + d), chunk, budget)
+                if rc.preshear / rate - base > 1e-12:  # not if killed between the last preshear save and the next
+                    _advance(engine, rc.preshear / rate - base, window, None, lambda d: save(base + d), chunk, budget)
                 engine.flow = st["flow"]
                 engine.time = 0.0
             st["phase"] = "protocol"
@@ -151,7 +154,7 @@ def execute_point(spec: RunSpec, ckpt: str | os.PathLike[str], chunk_strain: flo
         base = st["done"]
         if rc.strain / rate - base > 1e-12:
             _advance(engine, rc.strain / rate - base, rc.sample_every / rate, st["rows"], lambda d: save(base + d),
-                     chunk, budget)
+                     chunk, budget, split=rc.stress_split)
         meas = measure_run(spec, scene, engine, st["rows"], rc.strain, engine.steps - st["step0"])
         meas.update({"irreversibility": math.nan, "irreversibility_per_cycle": "",
                      "displacement_median_per_cycle": "", "cycles": 0})

@@ -69,22 +69,29 @@ def calibration_from_progress(store: Store, points: Sequence[Point]) -> float | 
 
 
 def probe_calibration(point: Point, strain: float = 0.03, err: TextIO | None = None) -> float:
-    """Measured / modelled seconds of a short steady-shear run like ``point`` (no preshear), in process."""
+    """Measured / modelled seconds per strain of steady-shear runs like ``point`` (no preshear), in
+    process: the difference of a ``strain`` and a ``2 strain`` run, so that the packing and the
+    first call's numba compile (fixed costs the model has no term for) cancel."""
     over = [o for o in point.spec.overrides if not o.startswith("run.preshear=")] + ["run.preshear=0.0"]
     params = tuple((k, v) for k, v in point.spec.params if k in ("system.phi", "physics.contacts.mu"))
-    spec = RunSpec(scene="steady-shear", params=params, overrides=tuple(over), strain=strain, tag="SS")
-    res = execute(spec)
-    if not res.get("ok"):
-        raise ValueError(f"probe failed: {res.get('error')}")
-    est = estimate_seconds(spec, point.n)
+    specs = [RunSpec(scene="steady-shear", params=params, overrides=tuple(over), strain=s, tag="SS")
+             for s in (strain, strain, 2 * strain)]  # the first one compiles
+    walls = []
+    for spec in specs:
+        res = execute(spec)
+        if not res.get("ok"):
+            raise ValueError(f"probe failed: {res.get('error')}")
+        walls.append(res["wall_s"])
+    est = estimate_seconds(specs[2], point.n) - estimate_seconds(specs[1], point.n)
     if err is not None:
-        print(f"  probe: SS N = {point.n}, {dict(params)}, {strain:g} strain in {res['wall_s']:.1f} s "
-              f"(model {est:.1f} s; packing and compile included)", file=err)
-    return res["wall_s"] / est
+        print(f"  probe: SS N = {point.n}, {dict(params)}, {strain:g} more strain in {walls[2] - walls[1]:.1f} s "
+              f"(model {est:.1f} s; packing and compile cancel)", file=err)
+    return max(walls[2] - walls[1], 1e-9) / est
 
 
 def parse_finish_by(text: str | None, now: float | None = None) -> float | None:
-    """``HH:MM`` (UTC, today or, if past, tomorrow) as a POSIX time; None for None."""
+    """``HH:MM`` (UTC) as a POSIX time: that time today, or tomorrow if today's was more than 12 h
+    ago (so a time a little in the past means "stop now"); None for None."""
     if not text:
         return None
     try:

@@ -192,14 +192,15 @@ def write_paper_report(results: str | Path, plan, points: Sequence[Point], comma
          "## Protocol", "",
          f"* N = {plan.n} (bidisperse 1:1.4, equal volume), a fresh packing per seed; {plan.preshear:g} strain of steady-shear "
          f"preshear, then {plan.strain_so:g} strain of the protocol (AO: {plan.strain_ao:g} primary strain); averages "
-         "after the first fifth of the protocol; within-run errors from blocks of 0.5 strain; 2 packings per set, "
+         "after the first fifth of the protocol; within-run errors from blocks of 0.5 strain; "
+         f"{len({p.seed for p in points})} packings per set, "
          "combined as in `shearloop/validation/paper_report.py` (larger of within-run and across-packing error).",
          f"* kn = {plan.kn:g}, kt = kn/2, mu_s = 1 unless stated, lubrication delta = 1e-3, cutoff 0.5; gamma0 = Gamma = 0.01; "
          "Euler steps, disp_max = 1e-3, CG tol 1e-6 (the shipped scene settings).",
          "* Verdicts: each quantity is drawn from its error distribution; P >= 0.95 agree, P <= 0.05 disagree, else not "
          "resolved. Only sets with >= 2 finished packings enter them.",
-         "* Machine: 2 cores shared with three other jobs, points run one at a time under `nice -n 19`, so wall "
-         "times are upper bounds of the cost on an idle core.", "",
+         "* Machines (as each record names it; wall times are those of the machine and its load at the time): "
+         + ("; ".join(sorted({_md_escape(str(r.get("machine", "?"))) for r in rows})) or "no point finished yet") + ".", "",
          "## The paper's statements against this reproduction", "",
          f"Summary: {counts[AGREE]} agree, {counts[DISAGREE]} disagree, {counts[OPEN]} not resolved, "
          f"{counts[MISSING]} not measured.", ""]

@@ -41,7 +41,7 @@ def code_commit() -> str:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True,
                               text=True, timeout=10).stdout.strip()
         dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "sim_server", "protocols",
-                                "shearloop/runner.py"], capture_output=True, text=True, timeout=10).stdout.strip()
+                                "shearloop/runner.py", "shearloop/validation"], capture_output=True, text=True, timeout=10).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return (head or "unknown") + ("+dirty" if dirty else "")

@@ -46,10 +46,9 @@ def minimum_image_np(d: np.ndarray, box: np.ndarray, shift: np.ndarray) -> np.nd
 
 
 @njit(cache=True)
-def wrap_positions(pos, box, shift):
-    """Bring positions (n, 3) back into [0, L) in place, applying the Lees-Edwards shift on y crossings."""
-    lx, ly, lz = box[0], box[1], box[2]
-    sx, sz = shift[0], shift[1]
+def wrap_into_box(pos, lx, ly, lz, sx, sz):
+    """Bring positions (n, 3) back into [0, L) in place, applying the Lees-Edwards shift (sx, sz) on y
+    crossings. A coordinate that round-off leaves at L or below 0 is set to 0."""
     for i in range(pos.shape[0]):
         k = np.floor(pos[i, 1] / ly)
         if k != 0.0:
@@ -58,13 +57,18 @@ def wrap_positions(pos, box, shift):
             pos[i, 2] -= k * sz
         pos[i, 0] -= lx * np.floor(pos[i, 0] / lx)
         pos[i, 2] -= lz * np.floor(pos[i, 2] / lz)
-        # floor can leave a value equal to L by round-off
-        if pos[i, 0] >= lx:
-            pos[i, 0] -= lx
-        if pos[i, 1] >= ly:
-            pos[i, 1] -= ly
-        if pos[i, 2] >= lz:
-            pos[i, 2] -= lz
+        if pos[i, 0] >= lx or pos[i, 0] < 0.0:
+            pos[i, 0] = 0.0
+        if pos[i, 1] >= ly or pos[i, 1] < 0.0:
+            pos[i, 1] = 0.0
+        if pos[i, 2] >= lz or pos[i, 2] < 0.0:
+            pos[i, 2] = 0.0
+
+
+@njit(cache=True)
+def wrap_positions(pos, box, shift):
+    """:func:`wrap_into_box` for a box (3,) and a Lees-Edwards shift (2,) (see :func:`le_shift`)."""
+    wrap_into_box(pos, box[0], box[1], box[2], shift[0], shift[1])
 
 
 def wrap_positions_np(pos: np.ndarray, box: np.ndarray, shift: np.ndarray) -> np.ndarray:
@@ -77,7 +81,7 @@ def wrap_positions_np(pos: np.ndarray, box: np.ndarray, shift: np.ndarray) -> np
     p[:, 0] -= box[0] * np.floor(p[:, 0] / box[0])
     p[:, 2] -= box[2] * np.floor(p[:, 2] / box[2])
     for c in range(3):
-        p[p[:, c] >= box[c], c] -= box[c]
+        p[(p[:, c] >= box[c]) | (p[:, c] < 0.0), c] = 0.0
     return p
 
 

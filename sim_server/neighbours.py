@@ -8,6 +8,7 @@ non-affine displacements and the accumulated strain (the affine relative motion 
 
 Listed pairs are sorted by ``(i, j)`` with ``i < j``, so per-pair state (tangential springs) can be
 carried across rebuilds by a sorted look-up, and the order — hence every sum — is deterministic.
+The cell list itself (:func:`bin_by_cell`) is shared with the packing (:mod:`sim_server.packing_overlap`).
 """
 from __future__ import annotations
 
@@ -17,6 +18,40 @@ from numba import njit
 from .geometry import minimum_image, minimum_image_np
 
 
+@njit(cache=True, inline="always")
+def cell_coordinate(x, cells_per_length, ncell):
+    """Cell index along one axis of a coordinate in ``[0, L)``: ``floor(x ncell / L)``, clamped to the box."""
+    return min(max(int(x * cells_per_length), 0), ncell - 1)
+
+
+@njit(cache=True)
+def bin_by_cell(pos, cx_per_l, cy_per_l, cz_per_l, nx, ny, nz, cell_start, order):
+    """The cell list: counting-sort the particles by cell, filling caller-owned arrays.
+
+    Cell ``c = (cx ny + cy) nz + cz`` (``cx = floor(x nx / Lx)``, see :func:`cell_coordinate`) holds
+    the particles ``order[cell_start[c]:cell_start[c + 1]]`` in ascending index; ``cell_start`` has
+    ``nx ny nz + 1`` entries, ``order`` ``n``. Positions must lie in ``[0, L)``
+    (:func:`sim_server.geometry.wrap_positions`). Shared by the engine's pair search and the packing.
+    """
+    ncells = nx * ny * nz
+    for c in range(ncells + 1):
+        cell_start[c] = 0
+    for i in range(pos.shape[0]):
+        c = ((cell_coordinate(pos[i, 0], cx_per_l, nx) * ny + cell_coordinate(pos[i, 1], cy_per_l, ny)) * nz
+             + cell_coordinate(pos[i, 2], cz_per_l, nz))
+        cell_start[c + 1] += 1
+    for c in range(ncells):
+        cell_start[c + 1] += cell_start[c]
+    for i in range(pos.shape[0]):
+        c = ((cell_coordinate(pos[i, 0], cx_per_l, nx) * ny + cell_coordinate(pos[i, 1], cy_per_l, ny)) * nz
+             + cell_coordinate(pos[i, 2], cz_per_l, nz))
+        order[cell_start[c]] = i
+        cell_start[c] += 1
+    for c in range(ncells, 0, -1):
+        cell_start[c] = cell_start[c - 1]
+    cell_start[0] = 0
+
+
 @njit(cache=True)
 def _cell_pairs(pos, radii, box, shift, reach, skin, ncell, out_i, out_j):
     """Fill out_i/out_j with listed pairs (unordered); return the total count (may exceed capacity)."""
@@ -24,24 +59,16 @@ def _cell_pairs(pos, radii, box, shift, reach, skin, ncell, out_i, out_j):
     lx, ly, lz = box[0], box[1], box[2]
     sx, sz = shift[0], shift[1]
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
-    cx_len, cy_len, cz_len = lx / nx, ly / ny, lz / nz
-    head = -np.ones(nx * ny * nz, dtype=np.int64)
-    nxt = -np.ones(n, dtype=np.int64)
-    cell_of = np.empty((n, 3), dtype=np.int64)
-    for i in range(n):
-        cx = min(int(pos[i, 0] / cx_len), nx - 1)
-        cy = min(int(pos[i, 1] / cy_len), ny - 1)
-        cz = min(int(pos[i, 2] / cz_len), nz - 1)
-        cell_of[i, 0] = cx
-        cell_of[i, 1] = cy
-        cell_of[i, 2] = cz
-        c = (cx * ny + cy) * nz + cz
-        nxt[i] = head[c]
-        head[c] = i
+    inv_x, inv_y, inv_z = nx / lx, ny / ly, nz / lz
+    cell_start = np.empty(nx * ny * nz + 1, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    bin_by_cell(pos, inv_x, inv_y, inv_z, nx, ny, nz, cell_start, order)
     cap = out_i.shape[0]
     count = 0
     for i in range(n):
-        cx, cy, cz = cell_of[i, 0], cell_of[i, 1], cell_of[i, 2]
+        cx = cell_coordinate(pos[i, 0], inv_x, nx)
+        cy = cell_coordinate(pos[i, 1], inv_y, ny)
+        cz = cell_coordinate(pos[i, 2], inv_z, nz)
         for dy in range(-1, 2):
             jy = cy + dy
             bx, bz = cx, cz
@@ -54,14 +81,15 @@ def _cell_pairs(pos, radii, box, shift, reach, skin, ncell, out_i, out_j):
                 zs = pos[i, 2] - sign * sz
                 xs -= lx * np.floor(xs / lx)
                 zs -= lz * np.floor(zs / lz)
-                bx = min(int(xs / cx_len), nx - 1)
-                bz = min(int(zs / cz_len), nz - 1)
+                bx = cell_coordinate(xs, inv_x, nx)
+                bz = cell_coordinate(zs, inv_z, nz)
             for dx in range(-1, 2):
                 jx = (bx + dx) % nx
                 for dz in range(-1, 2):
                     jz = (bz + dz) % nz
-                    j = head[(jx * ny + jy) * nz + jz]
-                    while j >= 0:
+                    c = (jx * ny + jy) * nz + jz
+                    for b in range(cell_start[c], cell_start[c + 1]):
+                        j = order[b]
                         if j > i:
                             ddx, ddy, ddz = minimum_image(pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1],
                                                           pos[j, 2] - pos[i, 2], lx, ly, lz, sx, sz)
@@ -71,7 +99,6 @@ def _cell_pairs(pos, radii, box, shift, reach, skin, ncell, out_i, out_j):
                                     out_i[count] = i
                                     out_j[count] = j
                                 count += 1
-                        j = nxt[j]
     return count
 
 

@@ -95,6 +95,7 @@ import numpy as np
 
 from protocols.checks import at_least, choice, integer, open_interval, positive
 
+from .geometry import wrap_into_box
 from .interrupt import stop_flag
 from .packing_limits import PHI_MAX
 from .packing_fire import (
@@ -113,7 +114,6 @@ from .packing_overlap import (
     _cells_per_side,
     _overlap_forces,  # noqa: F401  (re-exported: tests reach the kernel as packing._overlap_forces)
     _overlap_forces_numpy,  # noqa: F401  (re-exported, same reason)
-    _wrap_positions,
     max_overlap,
 )
 
@@ -391,7 +391,7 @@ def random_packing(
             break
         attempts += 1
         pos = rng.uniform(0.0, box_length, size=(n, 3))
-        _wrap_positions(pos, box_length)
+        wrap_into_box(pos, box_length, box_length, box_length, 0.0, 0.0)
         budget = min(_MAX_STEPS_PER_ATTEMPT, total_budget - total_steps)
         reached_phi = 0.0
         last_overlap = math.inf
@@ -424,7 +424,7 @@ def random_packing(
                 # jammed below the target: random kick, then relax again
                 shakes += 1
                 pos += rng.normal(0.0, _SHAKE_AMPLITUDE * a_small * scale, size=(n, 3))
-                _wrap_positions(pos, box_length)
+                wrap_into_box(pos, box_length, box_length, box_length, 0.0, 0.0)
             last_overlap = delta / (a_small * scale)
             if delta >= stage_tol:
                 break

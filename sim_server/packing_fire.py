@@ -23,7 +23,8 @@ import math
 
 from numba import njit
 
-from .packing_overlap import _overlap_forces, _wrap_positions
+from .geometry import wrap_into_box
+from .packing_overlap import _overlap_forces
 
 __all__: list[str] = []
 
@@ -165,6 +166,6 @@ def _fire_relax(
             pos[i, 0] += sx
             pos[i, 1] += sy
             pos[i, 2] += sz
-        _wrap_positions(pos, box_length)
+        wrap_into_box(pos, box_length, box_length, box_length, 0.0, 0.0)
         energy, max_delta = _overlap_forces(pos, radii, box_length, ncell, cell_start, order, forces)
     return steps, energy, max_delta, status

@@ -7,7 +7,7 @@ Units and conventions
 Lengths are in units of the small-particle radius ``a = 1`` (any common
 unit works: the kernels only compare lengths).  The box is a periodic cube
 of edge ``L`` (``box_length``); positions handed to the compiled kernels lie
-in ``[0, L)`` (:func:`_wrap_positions` puts them there).  Pairs interact
+in ``[0, L)`` (:func:`sim_server.geometry.wrap_into_box` puts them there).  Pairs interact
 through the harmonic soft-sphere energy::
 
     U = sum_{i<j} (1/2) max(0, a_i + a_j - r_ij)**2
@@ -24,10 +24,11 @@ caller-owned arrays, do not allocate, never raise (``error_model="numpy"``)
 and never draw random numbers; they run serially, so results are
 bit-reproducible.  :func:`max_overlap` is the checked public wrapper.
 
-Shared with the engine: the minimum image (:mod:`sim_server.geometry`, with no Lees-Edwards
-shift). Its own: the cube's cell list (13-neighbour half stencil) and the wrap that puts a
-coordinate rounding to L or below 0 at 0; their visiting and summation order make every packing
-bit-reproducible, so they stay rather than go through the engine's sheared pair search.
+Shared with the engine: the minimum image and the wrap (:mod:`sim_server.geometry`, with no
+Lees-Edwards shift) and the cell list (:func:`sim_server.neighbours.bin_by_cell`). Its own: the
+walk over the cell list (each cell with 13 of its 26 neighbours, summing forces as it goes), whose
+fixed order makes every packing bit-reproducible; the engine's pair search instead lists the pairs
+of a sheared box and sorts them.
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .geometry import minimum_image, minimum_image_np
+from .geometry import minimum_image, minimum_image_np, wrap_into_box
+from .neighbours import bin_by_cell
 
 __all__ = ["max_overlap"]
 
@@ -64,19 +66,6 @@ def _cells_per_side(box_length: float, cutoff: float, n: int) -> int:
     while m >= 3 and box_length / m < cutoff:
         m -= 1
     return m if m >= 3 else 0
-
-
-@njit(cache=True, error_model="numpy")
-def _wrap_positions(pos, box_length):
-    """Map every coordinate of ``pos`` (n, 3) into ``[0, box_length)`` in place."""
-    n = pos.shape[0]
-    for i in range(n):
-        for k in range(3):
-            x = pos[i, k]
-            x -= box_length * math.floor(x / box_length)
-            if x >= box_length or x < 0.0:
-                x = 0.0
-            pos[i, k] = x
 
 
 @njit(cache=True, error_model="numpy")
@@ -129,14 +118,6 @@ def _pair(pos, radii, i, j, dx, dy, dz, forces):
         forces[j, 1] -= fy
         forces[j, 2] -= fz
     return delta
-
-
-@njit(cache=True, error_model="numpy")
-def _cell_of(x, y, z, inv, m):
-    cx = min(max(int(x * inv), 0), m - 1)
-    cy = min(max(int(y * inv), 0), m - 1)
-    cz = min(max(int(z * inv), 0), m - 1)
-    return (cx * m + cy) * m + cz
 
 
 @njit(cache=True, error_model="numpy")
@@ -214,24 +195,9 @@ def _overlap_forces(pos, radii, box_length, ncell, cell_start, order, forces):
                             max_delta = d
         return energy, max_delta
 
-    # counting sort by cell
     m = ncell
-    ncells = m * m * m
     inv = m / box_length
-    for c in range(ncells + 1):
-        cell_start[c] = 0
-    for i in range(n):
-        cell_start[_cell_of(pos[i, 0], pos[i, 1], pos[i, 2], inv, m) + 1] += 1
-    for c in range(ncells):
-        cell_start[c + 1] += cell_start[c]
-    for i in range(n):
-        c = _cell_of(pos[i, 0], pos[i, 1], pos[i, 2], inv, m)
-        order[cell_start[c]] = i
-        cell_start[c] += 1
-    for c in range(ncells, 0, -1):
-        cell_start[c] = cell_start[c - 1]
-    cell_start[0] = 0
-
+    bin_by_cell(pos, inv, inv, inv, m, m, m, cell_start, order)
     for cx in range(m):
         for cy in range(m):
             for cz in range(m):
@@ -419,7 +385,7 @@ def max_overlap(positions: np.ndarray, radii: np.ndarray, box: np.ndarray) -> fl
         return 0.0
     pos = np.ascontiguousarray(positions, dtype=np.float64).copy()
     rad = np.ascontiguousarray(radii, dtype=np.float64)
-    _wrap_positions(pos, box_length)
+    wrap_into_box(pos, box_length, box_length, box_length, 0.0, 0.0)
     ncell = _cells_per_side(box_length, 2.0 * float(rad.max()), n)
     cell_start = np.empty(max(ncell, 1) ** 3 + 1, dtype=np.int64)
     order = np.empty(n, dtype=np.int64)

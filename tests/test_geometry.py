@@ -6,7 +6,7 @@ import pytest
 
 from sim_server.geometry import le_shift, minimum_image_np, pair_geometry, wrap_positions, wrap_positions_np
 from sim_server.kernels.blocks import block_inverse, block_matvec, pcg, to_csc, to_dense_np
-from sim_server.neighbours import carry_pair_state, find_pairs, find_pairs_np
+from sim_server.neighbours import bin_by_cell, carry_pair_state, find_pairs, find_pairs_np
 
 RNG = np.random.default_rng(7)
 
@@ -35,6 +35,38 @@ def test_wrap_applies_shift_and_matches_twin():
     p = np.array([[2.0, 10.5, 4.0]])
     wrap_positions(p, box, shift)
     np.testing.assert_allclose(p, [[9.0, 0.5, 2.5]])
+
+
+def test_wrap_puts_round_off_at_zero_as_its_twin_does():
+    """A coordinate a hair below 0 would wrap to L by round-off; both the kernel and its twin put it at 0."""
+    box = np.array([10.0, 10.0, 10.0])
+    shift = np.zeros(2)
+    pos = np.array([[-1e-17, 3.0, 10.0], [5.0, -1e-300, 2.0]])
+    out = pos.copy()
+    wrap_positions(out, box, shift)
+    np.testing.assert_array_equal(out, [[0.0, 3.0, 0.0], [5.0, 0.0, 2.0]])
+    np.testing.assert_array_equal(wrap_positions_np(pos, box, shift), out)
+
+
+def test_cell_list_bins_every_particle_in_its_cell_in_index_order():
+    """The shared cell list (engine pair search and packing): cell c holds exactly the particles whose
+    floor(x n / L) gives c, in ascending index, for a box with unequal cells per side."""
+    box = np.array([12.0, 9.0, 15.0])
+    ncell = np.array([4, 3, 5])
+    pos = RNG.uniform(0, 1, size=(300, 3)) * box
+    pos[0] = [0.0, 0.0, 0.0]
+    pos[1] = np.nextafter(box, 0.0)  # the far corner stays in the last cell
+    cell_start = np.empty(ncell.prod() + 1, dtype=np.int64)
+    order = np.empty(300, dtype=np.int64)
+    inv = ncell / box
+    bin_by_cell(pos, inv[0], inv[1], inv[2], ncell[0], ncell[1], ncell[2], cell_start, order)
+    coords = np.minimum((pos * inv).astype(np.int64), ncell - 1)
+    expected = (coords[:, 0] * ncell[1] + coords[:, 1]) * ncell[2] + coords[:, 2]
+    assert cell_start[0] == 0 and cell_start[-1] == 300
+    assert sorted(order.tolist()) == list(range(300))
+    for c in range(ncell.prod()):
+        members = order[cell_start[c]:cell_start[c + 1]]
+        assert members.tolist() == np.flatnonzero(expected == c).tolist()
 
 
 @pytest.mark.parametrize("strains", [(0.0, 0.0), (0.37, 0.0), (0.0, -0.61), (1.23, 0.45)])

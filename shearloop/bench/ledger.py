@@ -23,9 +23,9 @@ CASES = [("shipped, rate 1", []), ("shipped, rate 0.1", ["protocol.rate=0.1"]),
          ("disp_max / 4", ["run.disp_max=2.5e-4"]), ("kn = auto", ["physics.contacts.kn=auto"])]
 
 
-def block_eta(rows: list[dict], block: float) -> tuple[float, float]:
-    """Mean and standard error of eta_r over consecutive ``block``-strain blocks of ``rows`` (each
-    block's integral of sigma_xy dt over its integral of rate_xy dt; a last partial block dropped)."""
+def block_values(rows: list[dict], block: float) -> list[float]:
+    """eta_r of consecutive ``block``-strain blocks of ``rows`` (each block's integral of sigma_xy dt
+    over its integral of rate_xy dt; a last partial block dropped)."""
     blocks, work, shear = [], 0.0, 0.0
     for r in rows:
         work += r["sigma_xy"] * r["duration"]
@@ -33,13 +33,22 @@ def block_eta(rows: list[dict], block: float) -> tuple[float, float]:
         if shear >= block * (1 - 1e-9):
             blocks.append(work / shear)
             work = shear = 0.0
+    return blocks
+
+
+def block_eta(rows: list[dict], block: float) -> tuple[float, float]:
+    """Mean and standard error of eta_r over the blocks of :func:`block_values`."""
+    blocks = block_values(rows, block)
     if len(blocks) < 2:
         return (blocks[0] if blocks else float("nan")), float("nan")
     b = np.array(blocks)
     return float(b.mean()), float(b.std(ddof=1) / np.sqrt(b.size))
 
 
-def measure(scene: str, base: list[str], cases, progress=None, paired: bool = False, block: float = 0.1) -> list[dict]:
+def measure(scene: str, base: list[str], cases, progress=None, paired: bool = False, block: float = 0.1,
+            done=None) -> list[dict]:
+    """One row per case (see the module docstring). ``progress(d_strain)`` after each sample window,
+    ``done(row)`` as each case ends (a long comparison shows what it has as it goes)."""
     from sim_server.scene import load_scene
     from sim_server.simulation import build_engine, continued, preshear, simulate
 
@@ -47,12 +56,12 @@ def measure(scene: str, base: list[str], cases, progress=None, paired: bool = Fa
     if paired:
         first = load_scene(scene, base)
         start = build_engine(first)
-        preshear(start, first)
+        preshear(start, first, progress)
     out = []
     for label, sets in cases:
         sc = load_scene(scene, [*base, *sets, *(["run.preshear=0"] if paired else [])])
         t0 = time.perf_counter()
-        res = simulate(sc, engine=continued(start, sc) if paired else None)
+        res = simulate(sc, engine=continued(start, sc) if paired else None, progress=progress)
         wall = time.perf_counter() - t0
         rows = res.rows[1:]
         skip = 0
@@ -77,26 +86,36 @@ def measure(scene: str, base: list[str], cases, progress=None, paired: bool = Fa
             "steps": sum(r["steps"] for r in rows) / strain, "solves": sum(r["solver_passes"] for r in rows) / strain,
             "cg": sum(r["cg_iterations"] for r in rows) / strain, "wall_s": wall,
             "eta_sem": eta_sem if paired else float("nan"),
+            "blocks": block_values(rows, block) if paired else [],
         })
-        if progress:
-            progress()
+        if done:
+            done(out[-1])
     return out
 
 
 def run(args: argparse.Namespace) -> int:
     base = [f"system.n={args.n}", f"system.phi={args.phi}", f"run.preshear={args.preshear}",
             f"run.strain={args.strain}", "run.sample_every=0.02", *args.overrides]
-    cases = CASES if not args.case else [(c, c.split()) for c in args.case]
+    cases = CASES if not args.case else [(c or "base settings", c.split()) for c in args.case]
     print(f"energy ledger, scene {args.scene}: {' '.join(base)}")
-    with tqdm(total=len(cases), desc="runs", unit="run") as bar:
-        rows = measure(args.scene, base, cases, bar.update, paired=args.paired, block=args.block)
     head = (f"{'case':<20} {'kn':>8} {'eta_r':>8} {'± sem':>6} {'sliding':>8} {'contacts/P':>10} {'D_slide/P':>9} "
             f"{'D_num/P':>8} {'remain/P':>9} {'overlap':>8} {'steps/γ':>8} {'solves/γ':>9} {'CG it/γ':>9} {'wall s':>7}")
+
+    def line(r: dict) -> str:
+        return (f"{r['case']:<20} {r['kn']:>8.3g} {r['eta_r']:>8.1f} {r['eta_sem']:>6.0f} {r['sliding']:>8.3f} "
+                f"{r['contacts_net']:>+10.4f} {r['sliding_p']:>9.4f} {r['numerical_p']:>8.4f} {r['remainder_p']:>+9.5f} "
+                f"{r['max_overlap']:>8.4f} {r['steps']:>8.0f} {r['solves']:>9.0f} {r['cg']:>9.3g} {r['wall_s']:>7.1f}")
+
+    def done(r: dict) -> None:  # each case as it ends, so a stopped comparison keeps what it measured
+        blocks = " ".join(f"{b:.4g}" for b in r["blocks"])
+        bar.write(f"done: {line(r)}" + (f"\n  {args.block:g}-strain blocks of eta_r: {blocks}" if blocks else ""))
+
+    total = (args.preshear if args.paired else 0.0) + len(cases) * (args.strain + (0.0 if args.paired else args.preshear))
+    with tqdm(total=round(total, 6), desc="strain", unit="strain") as bar:
+        rows = measure(args.scene, base, cases, bar.update, paired=args.paired, block=args.block, done=done)
     print(head)
     for r in rows:
-        print(f"{r['case']:<20} {r['kn']:>8.3g} {r['eta_r']:>8.1f} {r['eta_sem']:>6.0f} {r['sliding']:>8.3f} {r['contacts_net']:>+10.4f} "
-              f"{r['sliding_p']:>9.4f} {r['numerical_p']:>8.4f} {r['remainder_p']:>+9.5f} {r['max_overlap']:>8.4f} "
-              f"{r['steps']:>8.0f} {r['solves']:>9.0f} {r['cg']:>9.3g} {r['wall_s']:>7.1f}")
+        print(line(r))
     print("contacts/P: (P - D_lub - D_drag - dE/dt) / P, the contacts' own dissipation; < 0 would mean they "
           "create energy. γ: unit strain of the measured stretch."
           + (f" Paired: every case continues one preshorn state; sem from {args.block:g}-strain blocks after the first."

@@ -9,6 +9,7 @@ What it does, for session ``S`` (keys from :mod:`protocols.wire`)::
     watch      shearloop/S/controller/alive/**   (hand-over, below), shearloop/S/events (finished),
                shearloop/S/actuator/ocs + controller/telemetry (what the previous controller did)
     query      shearloop/S/sim/status            once at start (timeout), for the applied omega
+    query      shearloop/S/sim/started           at start, if the run is going: its limits and gains
 
 Bumpless start: before its first command the host calls ``plugin.load_state`` with the omega
 the actuator is actually applying (the first sample's ``omega``; the last command of a
@@ -61,9 +62,9 @@ import threading
 import time
 from typing import Any, Callable, Mapping
 
-from protocols import checks, wire
+from protocols import wire
 from protocols.actuator import ActuatorLimits, omega_in_domain
-from protocols.status_query import status_replies
+from protocols.status_query import started_replies, status_replies
 
 from . import registry
 from .host_config import (FINISH_GRACE_S, FOREIGN_AHEAD, QUEUE_BYTES, QUEUE_CAP, SAMPLE_AHEAD, START_EVENT_WAIT_S,
@@ -230,15 +231,10 @@ class ControllerHost:
                 self._on_sample(held)
             self._serve()
         finally:
-            if token is not None:
-                try:
-                    token.undeclare()
-                except Exception:  # noqa: BLE001 - already gone with the session
-                    pass
-            for d in reversed(decls):
+            for d in ([token] if token is not None else []) + decls[::-1]:  # the token first
                 try:
                     d.undeclare()
-                except Exception:  # noqa: BLE001
+                except Exception:  # noqa: BLE001 - already gone with the session
                     pass
             session.close()
         self._log(f"exit: {self.exit_reason or 'done'} after {self.answered} commands")
@@ -248,6 +244,12 @@ class ControllerHost:
         st = self._status(session, log=True)
         if st is not None:
             self._status_omega = st.omega
+        if st is not None and st.state in ("running", "failsafe"):  # joining a run: its announcement
+            try:
+                for payload in started_replies(session, self.cfg.session, self.cfg.status_timeout_s):
+                    self._enqueue("event", payload)  # handled as if it came live, with the same checks
+            except Exception as exc:  # noqa: BLE001 - a server without it (older) is fine
+                self._log(f"'started' query failed: {exc}")
 
     def _status(self, session: Any, log: bool = False) -> wire.Status | None:
         """The server's Status (the reply with the highest tick), or None (no reply in time)."""
@@ -493,17 +495,13 @@ class ControllerHost:
         """Take the actuator limits the server announces (``started`` event): tell the plugin, if it
         has such parameters (so its anti-windup sees them), and clamp every command to them."""
         try:
-            vals = [detail[k] for k in ("omega_min", "omega_max", "max_step", "interval")]
-            if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in vals):
-                raise ValueError("not numbers")
-            lo, hi, step, interval = (float(v) for v in vals)
-            checks.positive("interval", interval)
-            limits = ActuatorLimits(lo, hi, step)  # checks them
-        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            limits, interval = ActuatorLimits.announced(detail)
+        except ValueError as exc:
             self.untrusted += 1
             self._log(f"ignored the limits of a 'started' event: {wire.safe_text(str(exc), 120)}")
             return
         self._limits = limits
+        lo, hi, step = limits.omega_min, limits.omega_max, limits.max_step
         try:  # a plugin without these parameters rejects them; the host clamp still applies
             self.plugin.configure({"omega_min": lo, "omega_max": hi, "rate_limit": 0.99 * step / interval})
         except ValueError:

@@ -8,7 +8,8 @@ Two rules, each written here once:
 * the scene's limits (``[control]`` ``omega_min``, ``omega_max``, ``max_step`` per tick):
   :class:`ActuatorLimits`, which the sim server's supervisor rejects commands with
   (:meth:`ActuatorLimits.rejection`) and the controller host clamps its commands to
-  (:meth:`ActuatorLimits.clamp`, from the limits the server announces in its ``started`` event).
+  (:meth:`ActuatorLimits.clamp`, from the limits the server announces in its ``started`` event,
+  :meth:`ActuatorLimits.announced`).
 
 Standard library only: both sides of the wire import it.
 """
@@ -57,6 +58,24 @@ class ActuatorLimits:
         if abs(omega - applied) > self.max_step + EPS:
             return "step_too_large", f"|omega {omega} - applied {applied}| > max_step {self.max_step}"
         return None
+
+    @classmethod
+    def announced(cls, detail: Any) -> tuple[ActuatorLimits, float]:
+        """The limits and the tick ``interval`` (strain) a ``started`` event's ``detail`` announces.
+        Raises ValueError naming what is missing or wrong (a peer's bytes: checked, not trusted)."""
+        keys = ("omega_min", "omega_max", "max_step", "interval")
+        if not isinstance(detail, dict) or not all(k in detail for k in keys):
+            raise ValueError(f"the announcement needs {', '.join(keys)}")
+        vals = [detail[k] for k in keys]
+        try:
+            if any(isinstance(v, bool) or not isinstance(v, numbers.Real) for v in vals):
+                raise TypeError
+            lo, hi, step, interval = (float(v) for v in vals)
+        except (TypeError, OverflowError):
+            raise ValueError(f"the limits are not float numbers: {vals!r:.120}") from None
+        if not (math.isfinite(interval) and interval > 0):
+            raise ValueError(f"interval must be finite and > 0, got {interval}")
+        return cls(lo, hi, step), interval
 
     def clamp(self, omega: float, applied: float) -> float:
         """The allowed frequency nearest ``omega``: within the limits, then within ``max_step`` of

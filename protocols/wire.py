@@ -35,6 +35,8 @@ key (after the session)        payload / kind              publisher
 ``sim/stress``                 StressSample, every tick     sim server
 ``sim/snapshot``               StateSnapshot, every K ticks sim server
 ``sim/status``                 queryable -> Status          sim server
+``sim/started``                queryable -> the run's       sim server
+                               ``started`` Event
 ``sim/alive``                  liveliness token             sim server
 ``actuator/ocs``               ActuatorCommand              controller
 ``controller/telemetry``       ControllerTelemetry          controller
@@ -74,6 +76,7 @@ from .wire_keys import (
     PREFIX,
     SIM_ALIVE,
     SNAPSHOT,
+    STARTED,
     STATUS,
     STRESS,
     TELEMETRY,
@@ -86,6 +89,7 @@ from .wire_keys import (
     session_glob,
     sim_alive_key,
     snapshot_key,
+    started_key,
     status_key,
     stress_key,
     telemetry_key,

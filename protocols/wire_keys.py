@@ -18,6 +18,7 @@ __all__ = [
     "STRESS",
     "SNAPSHOT",
     "STATUS",
+    "STARTED",
     "SIM_ALIVE",
     "ACTUATOR",
     "TELEMETRY",
@@ -26,6 +27,7 @@ __all__ = [
     "stress_key",
     "snapshot_key",
     "status_key",
+    "started_key",
     "sim_alive_key",
     "actuator_key",
     "telemetry_key",
@@ -43,6 +45,7 @@ PREFIX = "shearloop"
 STRESS = "sim/stress"
 SNAPSHOT = "sim/snapshot"
 STATUS = "sim/status"
+STARTED = "sim/started"
 SIM_ALIVE = "sim/alive"
 ACTUATOR = "actuator/ocs"
 TELEMETRY = "controller/telemetry"
@@ -78,6 +81,11 @@ def snapshot_key(session: str) -> str:
 def status_key(session: str) -> str:
     """``shearloop/<session>/sim/status`` (queryable replying one Status)."""
     return key(session, STATUS)
+
+
+def started_key(session: str) -> str:
+    """``shearloop/<session>/sim/started`` (queryable replying the current run's ``started`` Event)."""
+    return key(session, STARTED)
 
 
 def sim_alive_key(session: str) -> str:

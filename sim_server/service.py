@@ -154,7 +154,9 @@ class Bus:
     Callbacks run on Zenoh threads; they only put items into the bounded :attr:`inbox`
     (``("cmd", bytes)`` or ``("alive", id, bool)``) and never raise; the main loop handles them.
     The status queryable replies the latest :class:`~protocols.wire.Status` set with
-    :meth:`set_status`.
+    :meth:`set_status`; the ``sim/started`` queryable replies the current run's ``started`` event
+    (:meth:`set_started`), so a controller that joins a running session gets the limits and gains
+    it missed.
     """
 
     def __init__(self, session_id: str, conf_json5: str):
@@ -165,6 +167,7 @@ class Bus:
         self.inbox = _Inbox()
         self._seq: dict[str, int] = {}
         self._status: wire.Status | None = None
+        self._started: bytes | None = None
         self._lock = threading.Lock()
         self.callback_errors = 0
         self.session = zenoh.open(zenoh.Config.from_json5(conf_json5))
@@ -184,7 +187,8 @@ class Bus:
                                                               s.kind == zenoh.SampleKind.PUT))),
                 history=True),
         ]
-        self._queryable = self.session.declare_queryable(wire.status_key(session_id), self._on_query)
+        self._queryables = [self.session.declare_queryable(wire.status_key(session_id), self._on_query),
+                            self.session.declare_queryable(wire.started_key(session_id), self._on_started_query)]
         self._token = self.session.liveliness().declare_token(wire.sim_alive_key(session_id))
 
     def _guard(self, fn: Callable[[], None]) -> None:
@@ -204,9 +208,21 @@ class Bus:
             self._guard(lambda: query.reply(wire.status_key(self.sid), wire.encode(st),
                                             encoding=self._z.Encoding(wire.ENCODING)))
 
+    def _on_started_query(self, query: Any) -> None:
+        with self._lock:
+            payload = self._started
+        if payload is not None:
+            self._guard(lambda: query.reply(wire.started_key(self.sid), payload,
+                                            encoding=self._z.Encoding(wire.ENCODING)))
+
     def set_status(self, status: wire.Status) -> None:
         with self._lock:
             self._status = status
+
+    def set_started(self, payload: bytes) -> None:
+        """The encoded ``started`` Event of the run now going (replied on ``sim/started``)."""
+        with self._lock:
+            self._started = payload
 
     def next_seq(self, key: str) -> int:
         n = self._seq.get(key, 0)
@@ -217,7 +233,7 @@ class Bus:
         self._pubs[key].put(payload)
 
     def close(self) -> None:
-        for obj in (self._token, self._queryable, *self._subs, *self._pubs.values()):
+        for obj in (self._token, *self._queryables, *self._subs, *self._pubs.values()):
             try:
                 obj.undeclare()
             except Exception:  # noqa: BLE001 - closing best effort
@@ -252,6 +268,8 @@ class _Run:
             payload = wire.encode(wire.Event(self.cfg.session, msg.seq, t, kind, message,
                                              {"detail_dropped": str(e)}))
         self.bus.put(key, payload)
+        if kind == "started":
+            self.bus.set_started(payload)
         if not self.cfg.quiet and kind not in ("controller_joined",):
             text = wire.safe_text(message, 300).encode("ascii", "backslashreplace").decode("ascii")
             print(f"sim-server[{self.cfg.session}]: {kind}: {text}", file=sys.stderr, flush=True)

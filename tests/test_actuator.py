@@ -53,3 +53,24 @@ def test_the_domain_rule_is_the_same_for_plugin_and_wire(omega):
         cmd = wire.ActuatorCommand(session="s", seq=0, tick=1, omega=omega, gamma0=None, source="c")
         with pytest.raises(wire.WireError, match="omega"):
             wire.decode(wire.encode(cmd))
+
+
+@pytest.mark.parametrize("detail, words", [
+    (None, "needs omega_min"), ({"omega_min": 0.0, "omega_max": 5.0, "max_step": 1.0}, "needs omega_min"),
+    ({"omega_min": 0, "omega_max": 5, "max_step": True, "interval": 0.1}, "not float numbers"),
+    ({"omega_min": 0, "omega_max": 10**400, "max_step": 1, "interval": 0.1}, "not float numbers"),
+    ({"omega_min": 0, "omega_max": "5", "max_step": 1, "interval": 0.1}, "not float numbers"),
+    ({"omega_min": 0, "omega_max": 5, "max_step": 1, "interval": float("nan")}, "interval must be finite"),
+    ({"omega_min": 0, "omega_max": 5, "max_step": 1, "interval": 0.0}, "interval must be finite and > 0"),
+    ({"omega_min": 3, "omega_max": 2, "max_step": 1, "interval": 1}, "omega_min <= omega_max"),
+])
+def test_an_announcement_with_bad_limits_is_refused_by_name(detail, words):
+    """The limits of a `started` event are a peer's bytes: each defect is a ValueError saying what."""
+    with pytest.raises(ValueError, match=words):
+        ActuatorLimits.announced(detail)
+
+
+def test_an_announcement_gives_the_limits_and_the_interval():
+    limits, interval = ActuatorLimits.announced({"omega_min": 1, "omega_max": 8.5, "max_step": 0.5,
+                                                 "interval": 0.05, "other": "kept out"})
+    assert limits == ActuatorLimits(1.0, 8.5, 0.5) and interval == 0.05

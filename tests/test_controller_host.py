@@ -188,6 +188,56 @@ def test_tick_zero_waits_for_the_started_event_that_configures_the_plugin(tmp_pa
         z.close()
 
 
+def test_a_host_joining_a_running_session_takes_the_runs_announcement_and_nothing_else(tmp_path):
+    """Started mid-run (status ``running``), the host asks ``sim/started``: of the replies only a
+    ``started`` Event of its session counts (garbage, a ``finished`` event and another session's
+    announcement are dropped); that one configures its gains and limits before its first answer."""
+    ep = loopback_endpoint()
+    z = zenoh.open(zenoh.Config.from_json5(zenoh_config_json5(listen=[ep])))
+    cmds, alive = queue.Queue(), queue.Queue()
+    host = None
+    limits = {"omega_min": 0.0, "omega_max": 7.0, "max_step": 0.5, "interval": 0.05}
+
+    def on_status(query):
+        st = wire.Status(session=S, state="running", mode="realtime", scene="test", tick=5, time=0.3,
+                         strain_xy=0.3, omega=1.0, gamma0=0.01, controller_alive=False, commands_applied=0,
+                         commands_rejected=0, failsafe_events=0)
+        query.reply(wire.status_key(S), wire.encode(st), encoding=zenoh.Encoding(wire.ENCODING))
+
+    def on_started(query):
+        for payload in (b"{not json",
+                        wire.encode(wire.Event(session=S, seq=9, time=0.3, kind="finished", message="spoof")),
+                        wire.encode(wire.Event(session="other", seq=0, time=0.0, kind="started", message="run",
+                                               detail={**limits, "controller_params": {"pid": {"kp": 9.0}}})),
+                        wire.encode(wire.Event(session=S, seq=0, time=0.0, kind="started", message="run",
+                                               detail={**limits, "controller_params": {"pid": {"kp": 0.02}}}))):
+            query.reply(wire.started_key(S), payload, encoding=zenoh.Encoding(wire.ENCODING))
+    try:
+        decls = [z.declare_subscriber(wire.actuator_key(S), lambda s: cmds.put(wire.decode(s.payload.to_bytes()))),
+                 z.liveliness().declare_subscriber(wire.controller_alive_glob(S), lambda s: alive.put(s.kind)),
+                 z.declare_queryable(wire.status_key(S), on_status),
+                 z.declare_queryable(wire.started_key(S), on_started)]
+        stress = z.declare_publisher(wire.stress_key(S), encoding=zenoh.Encoding(wire.ENCODING))
+        host = spawn_host(tmp_path, "hostJ", ep, "--plugin", "pid")
+        assert get(alive, 20.0) == zenoh.SampleKind.PUT
+        time.sleep(0.3)
+        stress.put(wire.encode(sample(5, 900.0, omega=1.0)))
+        c = get(cmds)
+        assert c.tick == 6 and c.omega == pytest.approx(1.0, abs=1e-12)  # bumpless from the applied omega
+        stress.put(wire.encode(sample(6, 900.0, omega=1.0)))
+        c = get(cmds)
+        assert c.tick == 7 and 1.0 < c.omega <= 1.5 + 1e-12  # more OCS, at most max_step = 0.5 above
+        log = log_of(host)
+        assert "applied kp=0.02" in log and "kp=9" not in log, log
+        assert log.index("actuator limits from the server: omega in [0, 7]") < log.index("took over at tick 5"), log
+        assert host.poll() is None, log  # the spoofed 'finished' reply did not end it
+        for d in decls + [stress]:
+            d.undeclare()
+    finally:
+        kill(host)
+        z.close()
+
+
 def test_host_exits_on_idle_timeout_and_rejects_bad_arguments(tmp_path):
     ep = loopback_endpoint()
     host = spawn_host(tmp_path, "idle", ep, "--plugin", "pid", "--idle-timeout", "1.0", "--listen", ep)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -325,6 +326,34 @@ def test_lockstep_rejected_answer_holds_without_failsafe(tmp_path):
         assert {s.omega for s in lst.samples} == {0.0}
         started = next(e for e in lst.events if e.kind == "started")
         assert started.detail["max_step"] == 1.0 and started.detail["omega_max"] == 20.0
+    finally:
+        if lst:
+            lst.close()
+        stop(ctl, srv)
+
+
+def test_a_controller_that_joins_a_running_session_gets_the_runs_limits_and_gains(tmp_path):
+    """A controller started after the `started` event went out (a restart, a live swap, compose
+    bringing it up late) asks `sim/started` and runs with the scene's gains and limits, not its
+    plugin's defaults."""
+    ep = endpoint()
+    srv = ctl = lst = None
+    try:
+        srv = start_server(tmp_path, SID, ep, "--mode", "realtime", "--rtf", "0.02", "--wait-controller", "0",
+                           "--duration", "3", "--set", "control.controller_params.pid.kp=0.02",
+                           "--set", "control.controller_params.pid.ki=0.4", name="server-late")
+        lst = Listener(SID, ep)
+        lst.wait_alive(30)
+        lst.wait_for(lambda l: len(l.samples) >= 3, 60, "three samples before the controller starts")
+        ctl = start_controller(tmp_path, SID, ep, "pid", name="pid-late")
+        lst.wait_for(lambda l: "finished" in l.kinds(), 120, "finished event")
+        assert srv.wait(10) == 0, log_of(srv)
+        assert ctl.wait(15) == 0, log_of(ctl)
+        log = log_of(ctl)
+        joined = re.search(r"sim status: running, tick (\d+)", log)
+        assert joined and int(joined.group(1)) >= 3, log  # it came after the `started` event
+        assert "parameters from the 'started' event: applied kp=0.02, ki=0.4" in log, log
+        assert "actuator limits from the server: omega in [0, 20]" in log, log
     finally:
         if lst:
             lst.close()

@@ -111,7 +111,8 @@ def run(args: argparse.Namespace) -> int:
         bar.write(f"done: {line(r)}" + (f"\n  {args.block:g}-strain blocks of eta_r: {blocks}" if blocks else ""))
 
     total = (args.preshear if args.paired else 0.0) + len(cases) * (args.strain + (0.0 if args.paired else args.preshear))
-    with tqdm(total=round(total, 6), desc="strain", unit="strain") as bar:
+    with tqdm(total=round(total, 6), desc="strain", unit="strain",
+              bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} strain [{elapsed}<{remaining}, {rate_fmt}]") as bar:
         rows = measure(args.scene, base, cases, bar.update, paired=args.paired, block=args.block, done=done)
     print(head)
     for r in rows:

@@ -12,8 +12,10 @@ import csv
 import json
 import math
 import os
+import tempfile
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
 __all__ = [
     "OutputError",
@@ -24,6 +26,7 @@ __all__ = [
     "check_writable",
     "json_safe",
     "write_summary_json",
+    "atomic_file",
 ]
 
 ROW_FORMATS = (".csv", ".parquet")
@@ -40,6 +43,26 @@ def _plain(v: Any) -> Any:
     if hasattr(v, "item") and callable(v.item) and getattr(v, "shape", None) == ():
         return v.item()
     return v
+
+
+@contextmanager
+def atomic_file(path: str | os.PathLike[str], mode: str = "w", **open_kw: Any) -> Iterator[Any]:
+    """Write ``path`` whole or not at all: yields a temporary file beside it (``.tmp-*``), which is
+    flushed, fsynced, made ``0644`` and renamed onto ``path`` when the block ends cleanly; on any
+    exception (or a kill) ``path`` keeps its old content and the temporary is removed."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix, dir=path.parent)
+    try:
+        with os.fdopen(fd, mode, **open_kw) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def check_writable(path: str | os.PathLike[str], what: str) -> Path:

@@ -17,11 +17,11 @@ import json
 import math
 import os
 import pickle
-import tempfile
 import time
 import traceback
 from pathlib import Path
 
+from shearloop.output import atomic_file
 from shearloop.runner import RunSpec, execute, measure_run
 
 __all__ = ["execute_point", "CHUNK_STRAIN", "progress_path", "progress_of", "progress_record"]
@@ -54,15 +54,8 @@ def progress_of(ckpt: str | os.PathLike[str]) -> float:
 
 
 def _save(path: Path, state: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".pkl", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            pickle.dump(state, fh, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(path, "wb") as fh:
+        pickle.dump(state, fh, protocol=pickle.HIGHEST_PROTOCOL)
 
 
 class Stopped(Exception):

@@ -16,11 +16,11 @@ import math
 import os
 import platform
 import subprocess
-import tempfile
 import time
 from pathlib import Path
 from typing import Iterable
 
+from shearloop.output import atomic_file
 from shearloop.runner import MEASUREMENT_COLUMNS
 
 from .points import Point
@@ -93,20 +93,10 @@ class Store:
 
     def write(self, record: dict) -> Path:
         """Write one record atomically; returns its path."""
-        self.dir.mkdir(parents=True, exist_ok=True)
         dest = self.path(record["pid"])
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=self.dir)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                json.dump(record, fh, indent=1, sort_keys=True, default=_json_default)
-                fh.write("\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, dest)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_file(dest, "w", encoding="utf-8") as fh:
+            json.dump(record, fh, indent=1, sort_keys=True, default=_json_default)
+            fh.write("\n")
         return dest
 
     def records(self) -> list[dict]:
@@ -151,15 +141,11 @@ def write_table(records: Iterable[dict], path: str | os.PathLike[str]) -> Path:
     rows = [_flat(r) for r in records]
     rows.sort(key=lambda r: (str(r.get("tag")), *[_num(r.get(k)) for k in PARAM_COLUMNS], _num(r.get("N")),
                              _num(r.get("seed"))))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".csv", dir=path.parent)
-    with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
+    with atomic_file(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
         w.writeheader()
         for r in rows:
             w.writerow({c: _text(r.get(c, "")) for c in cols})
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
     return path
 
 

@@ -97,18 +97,10 @@ def _group(spec: RunSpec, plan: Plan) -> tuple[str, tuple]:
     return "other", (spec.tag, phi)
 
 
-def paper_points(plan: Plan = PAPER, seeds: Sequence[int] = SEEDS, n: int | None = None, strain: float | None = None,
+def paper_points(plan: Plan = PAPER, seeds: Sequence[int] = SEEDS,
                  finite_size_ns: Sequence[int] = FINITE_SIZE_NS) -> list[Point]:
-    """Every point of the paper set, in priority order.
-
-    ``n`` replaces the plan's N (and the finite-size set's middle size); ``strain`` the protocol
-    strain of every run (SS/SO/biaxial and AO; the oscillation runs keep their cycle count) -- both
-    for trying the machinery at small scale.
-    """
-    if n is not None:
-        plan = replace(plan, n=n)
-    if strain is not None:
-        plan = replace(plan, strain_so=strain, strain_ao=strain)
+    """Every point of the paper set, in priority order (a smaller ``plan`` tries the machinery at
+    small scale)."""
     pts: list[Point] = []
     seen: set[str] = set()
     for seed in seeds:

@@ -42,7 +42,8 @@ from .command import _fmt_duration, estimate_seconds
 from .points import Point, point_cost
 from .store import Store, code_commit, machine_text, record_for, write_table
 
-__all__ = ["calibration_from_records", "calibration_from_progress", "probe_calibration", "run_points", "parse_finish_by"]
+__all__ = ["calibration_from_records", "calibration_from_progress", "cost_calibration", "probe_calibration",
+           "run_points", "parse_finish_by"]
 
 
 def calibration_from_records(records: Sequence[dict]) -> float | None:
@@ -66,6 +67,18 @@ def calibration_from_progress(store: Store, points: Sequence[Point]) -> float | 
             frac = float(d["strain_done"]) / float(d["strain_total"])
             ratios.append(float(d["wall_s"]) / (point_cost(p) * frac))
     return statistics.median(ratios) if ratios else None
+
+
+def cost_calibration(store: Store, points: Sequence[Point]) -> tuple[float, str]:
+    """The cost model's factor and where it comes from: the finished points, else the points in
+    progress, else 1 (uncalibrated)."""
+    cal = calibration_from_records(store.records())
+    if cal is not None:
+        return cal, "calibrated on the finished points"
+    cal = calibration_from_progress(store, points)
+    if cal is not None:
+        return cal, "calibrated on the points in progress"
+    return 1.0, "uncalibrated validate cost model"
 
 
 def probe_calibration(point: Point, strain: float = 0.03, err: TextIO | None = None) -> float:
@@ -139,14 +152,7 @@ def run_points(points: Sequence[Point], results: str | Path, workers: int = 1, s
     store = Store(results)
     todo = [p for p in points if not store.done(p)]
     out = {"done": 0, "skipped": len(points) - len(todo), "failed": 0, "stopped": 0, "not_launched": 0, "wall_s": 0.0}
-    cal, cal_note = calibration, "calibrated by --probe"
-    if cal is None:
-        cal, cal_note = calibration_from_records(store.records()), "calibrated on the finished points"
-    if cal is None:
-        cal, cal_note = calibration_from_progress(store, points), "calibrated on the points in progress"
-    if cal is None:
-        cal_note = "uncalibrated cost model"
-    cal = cal if cal is not None else 1.0
+    cal, cal_note = cost_calibration(store, points) if calibration is None else (calibration, "calibrated by --probe")
     costs = {p.pid: point_cost(p, cal) for p in todo}
     total = sum(costs.values())
     print(f"shearloop validate: paper scale, {len(points)} points selected, {out['skipped']} already in "

@@ -28,7 +28,7 @@ from shearloop.runner import MEASUREMENT_COLUMNS
 from .data import AGREE, DISAGREE, MISSING, OPEN, Data, cell, pm_text
 from .figures import FIGURES
 from .checkpoint import progress_record
-from .paper import calibration_from_progress, calibration_from_records
+from .paper import cost_calibration
 from .points import FINITE_SIZE_PHI, GROUPS, Point, point_cost
 from .report import _ao_drop_table, _md_escape, _verdict_table
 from .statements import statements
@@ -173,11 +173,7 @@ def write_paper_report(results: str | Path, plan, points: Sequence[Point], comma
     stmts, extra = statements(strict, plan)
     for v in stmts + extra:
         v.measured = v.measured.replace(NO_ERROR, "(no verdict: fewer than 2 packings finished)")
-    cal, cal_from = calibration_from_records(records), "calibrated on the finished points"
-    if cal is None:
-        cal, cal_from = calibration_from_progress(store, points), "calibrated on the points in progress"
-    if cal is None:
-        cal, cal_from = 1.0, "uncalibrated validate cost model"
+    cal, cal_from = cost_calibration(store, points)
     cal_from += f": {cal:.2f} x the model"
     done = {r["pid"] for r in rows}
     counts = {k: sum(v.verdict == k for v in stmts) for k in (AGREE, DISAGREE, OPEN, MISSING)}

@@ -258,9 +258,14 @@ def run_windows(engine: Engine, duration: float, sample_every: float,
     return rows
 
 
+def preshear_window(scene: Scene) -> float:
+    """The preshear's window (strain): ``max(run.sample_every, run.preshear / 20)``."""
+    return max(scene.run.sample_every, scene.run.preshear / 20)
+
+
 def preshear(engine: Engine, scene: Scene, progress: Callable[[float], None] | None = None) -> None:
     """Shear the packing steadily for ``run.preshear`` strain units (not sampled), in windows of
-    ``max(run.sample_every, run.preshear / 20)``, then restart the protocol clock at 0 with the
+    :func:`preshear_window`, then restart the protocol clock at 0 with the
     engine's own flow. Every run driver (``simulate``, the sweep runner, the server's engine plant)
     calls this, so all take the same steps from the same packing. ``progress(d_strain)`` is called
     after each window."""
@@ -268,7 +273,7 @@ def preshear(engine: Engine, scene: Scene, progress: Callable[[float], None] | N
     if rc.preshear <= 0:
         return
     rate = float(scene.protocol.params["rate"])
-    window = max(rc.sample_every, rc.preshear / 20)
+    window = preshear_window(scene)
     protocol_flow = engine.flow
     auto = None
     if scene.contacts is not None and scene.contacts.auto:

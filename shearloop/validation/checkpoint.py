@@ -92,7 +92,7 @@ def execute_point(spec: RunSpec, ckpt: str | os.PathLike[str], chunk_strain: flo
     """
     from protocols.flows import SteadyShear
     from sim_server.scene import load_scene
-    from sim_server.simulation import build_engine
+    from sim_server.simulation import build_engine, preshear_window
 
     wall0 = time.perf_counter()
     ckpt = Path(ckpt)
@@ -133,7 +133,7 @@ def execute_point(spec: RunSpec, ckpt: str | os.PathLike[str], chunk_strain: flo
         chunk = chunk_strain / rate
         if st["phase"] == "preshear":
             if rc.preshear > 0:
-                window = max(rc.sample_every, rc.preshear / 20) / rate
+                window = preshear_window(scene) / rate  # the windows of simulation.preshear, resumable
                 engine.flow = SteadyShear(rate=rate)
                 base = st["done"]
                 if rc.preshear / rate - base > 1e-12:  # not if killed between the last preshear save and the next

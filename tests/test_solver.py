@@ -47,7 +47,7 @@ def _factor(f, act):
     rows = pair_rows(pi, pj, n)
     chol, cinv, khat = (np.empty_like(f.diag) for _ in range(3))
     lhat = np.empty_like(off)
-    bad = dilu_factor(f.diag, off, pi, pj, *rows, chol, cinv, lhat, khat)
+    bad = dilu_factor(f.diag, off, pi, *rows, chol, cinv, lhat, khat)
     return bad, rows, chol, cinv, lhat, khat
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from sim_server.kernels.blocks import block_matvec, to_dense_np
 from sim_server.kernels.dilu import dilu_factor, pair_rows, unit_backward, unit_forward
-from sim_server.kernels.dilu_parts import (backward_levels, factor_levels_all, forward_levels, slab_levels)
+from sim_server.kernels.dilu_parts import backward_levels, factor_levels_all, forward_levels
 from sim_server.kernels.modes import CHUNK, assemble_modes, mode_matrix_np
 from sim_server.kernels.solve import PcgDilu
 from sim_server.simulation import build_engine
@@ -70,7 +70,7 @@ def test_level_factor_and_sweeps_are_the_sequential_dilu_of_the_same_order(shear
     lo_ptr, lo_col, up_ptr, up_row, lup, chol, cinv, lhat, khat = factor_levels_all(diag, off, pi, pj, s._bounds, 2)
     rows = pair_rows(pi, pj, n)
     ref = [np.empty_like(diag) for _ in range(3)] + [np.empty_like(off)]
-    assert dilu_factor(diag, off, pi, pj, *rows, ref[0], ref[1], ref[3], ref[2]) == -1
+    assert dilu_factor(diag, off, pi, *rows, ref[0], ref[1], ref[3], ref[2]) == -1
     assert np.array_equal(chol, ref[0]) and np.array_equal(cinv, ref[1])
     assert np.array_equal(khat, ref[2]) and np.array_equal(lhat, ref[3])
     r = np.random.default_rng(5).normal(size=n * d)

@@ -84,7 +84,7 @@ def _chol_inv(s, lch, linv):
 
 
 @njit(cache=True)
-def dilu_factor(diag, off, pi, pj, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat):
+def dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat):
     """The D-ILU(0) of ``A`` in unit-pivot form over all rows (:func:`factor_rows`); returns the
     first row whose pivot is not positive definite, or -1."""
     return factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, 0, diag.shape[0])

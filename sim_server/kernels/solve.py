@@ -98,7 +98,7 @@ class PcgDilu:
         lo_ptr, lo_col, lo_pair = pair_rows(pi, pj, n)
         chol, cinv, khat = np.empty_like(diag), np.empty_like(diag), np.empty_like(diag)
         lhat = np.empty_like(off)
-        if dilu_factor(diag, off, pi, pj, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat) >= 0:
+        if dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat) >= 0:
             self.fallbacks += 1
             return pcg_jacobi(f, x, tol, max_iter)
         xp = x.reshape(n, d)[perm].ravel()

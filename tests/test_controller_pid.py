@@ -1,7 +1,6 @@
 """Built-in plugins pid and gain-scheduled: unit behaviour and closed loop on the surrogate."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest

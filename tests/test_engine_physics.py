@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sim_server.geometry import le_shift
-from sim_server.simulation import build_engine, simulate
+from sim_server.simulation import simulate
 
 from conftest import small_scene
 

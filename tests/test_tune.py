@@ -1,7 +1,6 @@
 """shearloop tune: identification, SIMC design with python-control, margins, closed loop."""
 from __future__ import annotations
 
-import io
 import json
 import math
 from dataclasses import replace

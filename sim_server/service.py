@@ -5,8 +5,9 @@ when ``[plant] model = "surrogate"``) one control tick at a time (``[control] in
 strain), and after each tick publishes a :class:`~protocols.wire.StressSample` on
 ``shearloop/<session>/sim/stress``, every ``snapshot_every`` ticks a StateSnapshot, and
 :class:`~protocols.wire.Event` messages on ``.../events``; it answers ``.../sim/status`` and
-``.../sim/started`` (the run's ``started`` event) queries, holds the ``.../sim/alive`` liveliness token, watches ``.../controller/alive/**`` and takes
-:class:`~protocols.wire.ActuatorCommand` on ``.../actuator/ocs``.
+``.../sim/started`` (the run's ``started`` event) queries, holds the ``.../sim/alive`` liveliness
+token, watches ``.../controller/alive/**`` and takes :class:`~protocols.wire.ActuatorCommand` on
+``.../actuator/ocs``.
 
 When commands take effect: a command naming tick ``k`` is applied at the *start* of tick ``k``
 (simulation time ``k * interval / rate``), never inside a tick. The answer to the sample of

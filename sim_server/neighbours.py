@@ -24,6 +24,13 @@ def cell_coordinate(x, cells_per_length, ncell):
     return min(max(int(x * cells_per_length), 0), ncell - 1)
 
 
+@njit(cache=True, inline="always")
+def _cell(pos, i, cx_per_l, cy_per_l, cz_per_l, nx, ny, nz):
+    """Cell ``(cx ny + cy) nz + cz`` of particle ``i``."""
+    return ((cell_coordinate(pos[i, 0], cx_per_l, nx) * ny + cell_coordinate(pos[i, 1], cy_per_l, ny)) * nz
+            + cell_coordinate(pos[i, 2], cz_per_l, nz))
+
+
 @njit(cache=True)
 def bin_by_cell(pos, cx_per_l, cy_per_l, cz_per_l, nx, ny, nz, cell_start, order):
     """The cell list: counting-sort the particles by cell, filling caller-owned arrays.
@@ -37,14 +44,11 @@ def bin_by_cell(pos, cx_per_l, cy_per_l, cz_per_l, nx, ny, nz, cell_start, order
     for c in range(ncells + 1):
         cell_start[c] = 0
     for i in range(pos.shape[0]):
-        c = ((cell_coordinate(pos[i, 0], cx_per_l, nx) * ny + cell_coordinate(pos[i, 1], cy_per_l, ny)) * nz
-             + cell_coordinate(pos[i, 2], cz_per_l, nz))
-        cell_start[c + 1] += 1
+        cell_start[_cell(pos, i, cx_per_l, cy_per_l, cz_per_l, nx, ny, nz) + 1] += 1
     for c in range(ncells):
         cell_start[c + 1] += cell_start[c]
     for i in range(pos.shape[0]):
-        c = ((cell_coordinate(pos[i, 0], cx_per_l, nx) * ny + cell_coordinate(pos[i, 1], cy_per_l, ny)) * nz
-             + cell_coordinate(pos[i, 2], cz_per_l, nz))
+        c = _cell(pos, i, cx_per_l, cy_per_l, cz_per_l, nx, ny, nz)
         order[cell_start[c]] = i
         cell_start[c] += 1
     for c in range(ncells, 0, -1):

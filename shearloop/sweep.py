@@ -33,7 +33,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Sequence, TextIO
+from typing import Callable, Sequence, TextIO
 
 from .args import positive_float, positive_int
 from .runner import MEASUREMENT_COLUMNS, RunSpec, format_value

@@ -131,14 +131,50 @@ def step_settings(scene: Scene) -> StepSettings:
                         friction_tolerance=rc.friction_tolerance, threads=rc.threads)
 
 
-def continued(engine: Engine, scene: Scene) -> Engine:
-    """A copy of ``engine`` (state, springs, clock) that goes on under ``scene``'s protocol, reference
-    rate and step settings: paired comparisons (rate, step size) from one preshorn state. The
-    effects and their parameters stay the engine's; ``scene`` should differ only in protocol and run."""
+#: what a continued run may change (flattened scene keys, by prefix): the protocol, the step and
+#: solver settings, and the contact stiffness (read by the contact effects at every call)
+CONTINUABLE = ("protocol.", "run.", "physics.contacts.kn", "physics.contacts.kt")
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in d.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def check_continuable(origin: Scene, scene: Scene) -> bool:
+    """Raise ``ValueError`` naming what ``scene`` changes beyond what :func:`continued` can (the
+    protocol, the run settings, a fixed contact stiffness); return whether the stiffness changes."""
+    a, b = _flat(origin.to_dict()), _flat(scene.to_dict())
+    changed = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k) and k not in ("name", "description"))
+    fixed = [k for k in changed if not k.startswith(CONTINUABLE)]
+    if fixed:
+        raise ValueError("a continued run changes only the protocol, the run settings and the contact "
+                         f"stiffness; these differ from the preshorn run's: {', '.join(fixed)}")
+    stiffness = any(k.startswith("physics.contacts.k") for k in changed)
+    if stiffness and (scene.contacts.auto or scene.contacts.frictional != origin.contacts.frictional):
+        raise ValueError("a continued run takes a fixed physics.contacts.kn, and kt > 0 exactly when "
+                         "the preshorn run's was")
+    return stiffness
+
+
+def continued(engine: Engine, scene: Scene, origin: Scene) -> Engine:
+    """A copy of ``engine`` (state, springs, clock), built and preshorn from ``origin``, that goes on
+    under ``scene``'s protocol, reference rate, step settings and contact stiffness: paired
+    comparisons (rate, step, kn) from one preshorn state. Anything else that differs (the system,
+    another effect, mu, an automatic kn) raises ``ValueError`` naming it (:func:`check_continuable`):
+    the engine's effects are built once and would silently keep the origin's."""
+    stiffness = check_continuable(origin, scene)
     eng = copy.deepcopy(engine)
     eng.flow = make_flow(scene.protocol.name, **scene.protocol.params)
     eng.rate_ref = float(scene.protocol.params["rate"])
     eng.settings = step_settings(scene)
+    if stiffness:
+        eng.effect("contacts").set_stiffness(scene.contacts.kn, scene.contacts.kt)
     return eng
 
 

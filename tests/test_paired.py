@@ -3,11 +3,13 @@ block error of ``shearloop bench ledger --paired``."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
+import pytest
 
 from shearloop.bench.ledger import block_eta
-from sim_server.simulation import build_engine, continued, preshear, simulate
+from sim_server.simulation import build_engine, check_continuable, continued, preshear, simulate
 
 from conftest import small_scene
 
@@ -20,8 +22,8 @@ def test_continued_copy_goes_on_exactly_as_the_original_and_leaves_it_untouched(
     preshear(start, scene)
     pos0, steps0 = start.pos.copy(), start.steps
     go_on = small_scene(**SETS, **{"run.preshear": 0.0, "run.strain": 0.02})
-    a = simulate(go_on, engine=continued(start, go_on)).rows
-    b = simulate(go_on, engine=continued(start, go_on)).rows
+    a = simulate(go_on, engine=continued(start, go_on, scene)).rows
+    b = simulate(go_on, engine=continued(start, go_on, scene)).rows
     assert [r["sigma_xy"] for r in a] == [r["sigma_xy"] for r in b]  # deterministic, independent copies
     np.testing.assert_array_equal(start.pos, pos0)
     assert start.steps == steps0
@@ -33,11 +35,45 @@ def test_continued_copy_takes_the_new_rate_and_step():
     preshear(start, scene)
     slow = small_scene(**SETS, **{"run.preshear": 0.0, "run.strain": 0.01, "protocol.rate": 0.1,
                                   "run.disp_max": 2.5e-4})
-    eng = continued(start, slow)
+    eng = continued(start, slow, scene)
     assert eng.rate_ref == 0.1 and eng.settings.disp_max == 2.5e-4
     rows = simulate(slow, engine=eng).rows
     assert all(math.isclose(r["rate_xy"], 0.1) for r in rows)
     assert math.isclose(rows[-1]["time"], 0.01 / 0.1)  # 0.01 strain at rate 0.1
+
+
+def test_continued_copy_takes_a_new_contact_stiffness():
+    """kn is the one physical parameter a continued run may change: the copy's contacts take it (kt
+    following kn / 2, friction's cone with them) and the overlaps shrink, the original keeps its own."""
+    dense = {**SETS, "system.phi": 0.55}
+    scene = small_scene(**{**dense, "run.preshear": 0.05})
+    start = build_engine(scene)
+    preshear(start, scene)
+    runs = {}
+    for kn in (1e6, 1e7):
+        go_on = small_scene(**{**dense, "run.preshear": 0.0, "run.strain": 0.03, "physics.contacts.kn": kn})
+        eng = continued(start, go_on, scene)
+        assert eng.effect("contacts").kn_scene == kn and eng.effect("contacts").kt_scene == kn / 2
+        runs[kn] = simulate(go_on, engine=eng)
+    assert start.effect("contacts").kn_scene == 1e6
+    assert runs[1e7].summary["kn"] == 1e7
+    late = [max(r["max_overlap"] for r in runs[kn].rows[1:]) for kn in (1e6, 1e7)]
+    assert 0 < late[1] < 0.5 * late[0]  # ten times stiffer: much smaller overlaps (force ~ kn overlap)
+
+
+@pytest.mark.parametrize("sets,named", [
+    ({"system.phi": 0.46}, "system.phi"),
+    ({"physics.contacts.mu": 0.5}, "physics.contacts.mu"),
+    ({"physics.lubrication.delta": 1e-2}, "physics.lubrication.delta"),
+    ({"physics.contacts.kt": 0.0}, "kt > 0 exactly when"),
+])
+def test_continued_run_refuses_what_it_cannot_change(sets, named):
+    """The effects are built once: a case changing anything but the protocol, the run settings or a
+    fixed stiffness is refused, naming it (it would otherwise silently run the preshorn physics)."""
+    scene = small_scene(**SETS, **{"run.preshear": 0.02})
+    go_on = small_scene(**{**SETS, "run.preshear": 0.0, **sets})
+    with pytest.raises(ValueError, match=re.escape(named)):
+        check_continuable(scene, go_on)
 
 
 def test_block_eta_is_the_mean_and_error_of_block_viscosities():

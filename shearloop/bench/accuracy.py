@@ -48,7 +48,7 @@ from typing import TextIO
 
 from shearloop.runner import RunSpec
 
-__all__ = ["KNOBS", "Scale", "SCALES", "accuracy_specs", "analyse", "register", "cmd_bench_accuracy"]
+__all__ = ["Scale", "SCALES", "accuracy_specs", "analyse", "register", "cmd_bench_accuracy"]
 
 TINY_ENV = "SHEARLOOP_BENCH_TINY"
 

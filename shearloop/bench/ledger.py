@@ -5,7 +5,8 @@ shipped contact settings), preshear then a measured stretch; the table gives eta
 the stretch), the sliding fraction, and where the power P put into the particles goes
 (:mod:`sim_server.ledger`), with the cost: steps, velocity solves and CG iterations per unit strain.
 ``--paired``: one preshear (the base settings), then every case continues from a copy of that state
-(:func:`sim_server.simulation.continued`), and eta_r gets a block error (blocks of ``--block``
+(:func:`sim_server.simulation.continued`: a case may change the protocol, the run settings and
+the contact stiffness), and eta_r gets a block error (blocks of ``--block``
 strain after the first ``--block``): the comparison for rate independence and step convergence
 near jamming, where separate preshears add the packings' own scatter. A passive contact model has ``(P - D_lub - D_drag - dE/dt) / P >= 0`` and a remainder near zero.
 """
@@ -50,18 +51,20 @@ def measure(scene: str, base: list[str], cases, progress=None, paired: bool = Fa
     """One row per case (see the module docstring). ``progress(d_strain)`` after each sample window,
     ``done(row)`` as each case ends (a long comparison shows what it has as it goes)."""
     from sim_server.scene import load_scene
-    from sim_server.simulation import build_engine, continued, preshear, simulate
+    from sim_server.simulation import build_engine, check_continuable, continued, preshear, simulate
 
+    scenes = [load_scene(scene, [*base, *sets, *(["run.preshear=0"] if paired else [])]) for _, sets in cases]
     start = None
     if paired:
         first = load_scene(scene, base)
+        for sc in scenes:  # before the preshear: a case a continued run cannot take fails at once
+            check_continuable(first, sc)
         start = build_engine(first)
         preshear(start, first, progress)
     out = []
-    for label, sets in cases:
-        sc = load_scene(scene, [*base, *sets, *(["run.preshear=0"] if paired else [])])
+    for (label, _), sc in zip(cases, scenes):
         t0 = time.perf_counter()
-        res = simulate(sc, engine=continued(start, sc) if paired else None, progress=progress)
+        res = simulate(sc, engine=continued(start, sc, first) if paired else None, progress=progress)
         wall = time.perf_counter() - t0
         rows = res.rows[1:]
         skip = 0
@@ -96,7 +99,8 @@ def measure(scene: str, base: list[str], cases, progress=None, paired: bool = Fa
 def run(args: argparse.Namespace) -> int:
     base = [f"system.n={args.n}", f"system.phi={args.phi}", f"run.preshear={args.preshear}",
             f"run.strain={args.strain}", "run.sample_every=0.02", *args.overrides]
-    cases = CASES if not args.case else [(c or "base settings", c.split()) for c in args.case]
+    default = [c for c in CASES if not (args.paired and "auto" in c[0])]  # auto needs its own preshear
+    cases = default if not args.case else [(c or "base settings", c.split()) for c in args.case]
     print(f"energy ledger, scene {args.scene}: {' '.join(base)}")
     head = (f"{'case':<20} {'kn':>8} {'eta_r':>8} {'± sem':>6} {'sliding':>8} {'contacts/P':>10} {'D_slide/P':>9} "
             f"{'D_num/P':>8} {'remain/P':>9} {'overlap':>8} {'steps/γ':>8} {'solves/γ':>9} {'CG it/γ':>9} {'wall s':>7}")

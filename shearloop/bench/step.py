@@ -59,7 +59,7 @@ class MemoryReport:
     def lines(self) -> list[str]:
         return [
             f"memory, N = {self.n} (largest N):",
-            f"  tracemalloc (numpy arrays and Python objects only; numba-internal allocations are not seen):",
+            "  tracemalloc (numpy arrays and Python objects only; numba-internal allocations are not seen):",
             f"    peak while packing + building the engine: {self.build_peak_mib:.1f} MiB; "
             f"live after the build: {self.live_after_build_mib:.1f} MiB; "
             f"peak during steps (live state included): {self.step_peak_mib:.1f} MiB",

@@ -40,7 +40,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Optional, Sequence, Union, get_args, get_origin
+from typing import Any, Iterator, Sequence, Union, get_args, get_origin
 
 from protocols import wire
 from protocols.status_query import status_replies

@@ -65,11 +65,12 @@ class Contacts(Effect):
         """kt in the scene's units."""
         return self.kt / STIFFNESS_UNIT
 
-    def set_stiffness(self, kn: float) -> None:
-        """Change kn (scene units) keeping the ratio kt / kn (automatic stiffness)."""
+    def set_stiffness(self, kn: float, kt: float | None = None) -> None:
+        """Change kn and kt (scene units); ``kt`` None keeps the ratio kt / kn (automatic stiffness).
+        Whether the material is frictional stays as built (the friction effect exists or not)."""
         ratio = self.kt / self.kn
         self.kn = float(kn) * STIFFNESS_UNIT
-        self.kt = ratio * self.kn
+        self.kt = ratio * self.kn if kt is None or not self.frictional else float(kt) * STIFFNESS_UNIT
 
     def assemble(self, f: Frame, dt: float) -> None:
         """Normal spring forces into the right-hand side; with ``dt > 0`` also their backward-Euler

@@ -139,6 +139,7 @@ services:
       - viewer
       - --session=${SESSION:-demo}
       - --serve-web
+      - --bind=0.0.0.0   # rerun >= 0.47 listens on 127.0.0.1 unless told: the published ports need all addresses
       - --web-port=9090
       - --grpc-port=9876
       - --memory-limit=${VIEWER_MEMORY_LIMIT:-256MiB}

@@ -408,6 +408,9 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     out.add_argument("--spawn", action="store_true", help="spawn a native Rerun viewer (default)")
     out.add_argument("--serve-web", action="store_true", help="serve the web viewer (prints its URL)")
     out.add_argument("--save", metavar="FILE.rrd", help="write an .rrd file instead of showing")
+    p.add_argument("--bind", default="127.0.0.1", metavar="IP",
+                   help="address the web page and the stream listen on (--serve-web; default 127.0.0.1, this "
+                        "machine only; 0.0.0.0 in a container whose ports are published)")
     p.add_argument("--web-port", type=_port, default=WEB_PORT, help=f"port of the web page (--serve-web, default {WEB_PORT})")
     p.add_argument("--grpc-port", type=_port, default=GRPC_PORT,
                    help=f"port of the Rerun stream the page connects to (--serve-web, default {GRPC_PORT})")
@@ -440,9 +443,9 @@ def _cli(args: argparse.Namespace) -> int:
 
             # newest_first: a page opened late gets the latest state first, not the whole backlog
             # in order; the memory limit bounds that backlog (the oldest data is dropped first)
-            url = rec.serve_grpc(grpc_port=args.grpc_port, default_blueprint=blueprint(),
+            url = rec.serve_grpc(bind_ip=args.bind, grpc_port=args.grpc_port, default_blueprint=blueprint(),
                                  server_memory_limit=args.memory_limit, newest_first=True)
-            rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=url)
+            rr.serve_web_viewer(bind_ip=args.bind, web_port=args.web_port, open_browser=False, connect_to=url)
             if args.public_ports:  # published under other ports (docker): the address a browser needs
                 url = grpc_url(args.public_ports[1])
             print(f"web viewer: {web_url(args.public_ports[0] if args.public_ports else args.web_port, url)}",

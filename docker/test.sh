@@ -61,8 +61,8 @@ echo "  $w"
 [[ "$(jget "$w" 'stress > 20 and commands > 20 and "main" in command_sources')" == True ]] \
   || fail "samples/commands do not flow"
 [[ "$(jget "$w" 'omega_max - omega_min > 0.05')" == True ]] || fail "omega does not change"
-# healthy means its port accepts inside the container; the host's published port may lag it
-# (one CI run saw HTTP 000 there right after "healthy"), so ask for up to 30 s
+# healthy means its port accepts inside the container, not that the published port reaches it (a
+# viewer bound to 127.0.0.1 is healthy and unreachable: compose passes --bind=0.0.0.0); ask for 30 s
 end=$((SECONDS + 30))
 while :; do
   code="$(curl -s --max-time 5 -o /dev/null -w '%{http_code}' "http://127.0.0.1:$VIEWER_PORT/" || true)"

@@ -1,6 +1,8 @@
 """Shared fixtures: small engines built from real scenes, and two-particle frames."""
 from __future__ import annotations
 
+import signal
+
 import numpy as np
 import pytest
 
@@ -12,6 +14,13 @@ def small_scene(base: str = "steady-shear", **sets):
     """A built-in scene with ``key=value`` overrides (dots written as double underscores not needed:
     pass the dotted keys through ``sets`` as a dict)."""
     return load_scene(base, [f"{k}={v}" for k, v in sets.items()])
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` for a child the test interrupts: SIGINT's default action. A shell's background
+    job (``pytest &``) inherits SIGINT as ignored, and a Python child then installs no
+    KeyboardInterrupt handler, so the interrupt would be lost."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 @pytest.fixture

@@ -6,6 +6,7 @@ within a second.
 from __future__ import annotations
 
 import json
+import select
 import signal
 import subprocess
 import sys
@@ -15,6 +16,8 @@ import pytest
 
 from shearloop.cli import main
 from sim_server.scene import max_particles
+
+from conftest import default_sigint
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 
@@ -67,12 +70,14 @@ def test_init_run_reports_the_files_volume_fraction(tmp_path, capsys):
 def test_sigint_stops_a_long_packing_within_a_second():
     p = subprocess.Popen([sys.executable, "-m", "shearloop.cli", "simulate", "steady-shear", "--set",
                           "system.n=100000", "--set", "system.phi=0.6", "--quiet"], cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
     try:
         time.sleep(6)  # imports and the first packing stages; the relaxation at phi 0.6 takes minutes
         assert p.poll() is None, p.stderr.read()
         t0 = time.monotonic()
         p.send_signal(signal.SIGINT)
+        ready, _, _ = select.select([p.stderr], [], [], 10.0)  # never block forever on a stuck child
+        assert ready, "no line on stderr 10 s after SIGINT"
         line = p.stderr.readline()
         reacted = time.monotonic() - t0
         assert p.wait(30) == 130

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import default_sigint
+
 ROOT = Path(__file__).resolve().parent.parent
 TINY = f"{{python}} {ROOT / 'tests' / 'tiny_controller.py'} --session {{session}} --connect {{connect}} --gain 1"
 
@@ -151,7 +153,7 @@ def test_run_interrupted_kills_children(tmp_path):
                           "--controller-cmd", TINY, "--duration", "50",
                           "--mode", "realtime", "--rtf", "0.5", "--record-dir", str(tmp_path)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, cwd=ROOT, start_new_session=True)
+                         text=True, cwd=ROOT, start_new_session=True, preexec_fn=default_sigint)
     session = None
     try:
         deadline = time.monotonic() + 60

@@ -65,14 +65,19 @@ def test_initially_overlapping_state_relaxes():
 
 @pytest.mark.parametrize("mu", [0.0, 1.0])
 def test_so_at_reduced_frequency_50(mu):
-    """SO at phi = 0.56 and reduced frequency 50, shipped contact settings: finite, overlaps < 5 % of a."""
-    res = simulate(small_scene("so", **{"system.n": 60, "system.phi": 0.56, "protocol.omega": 50.0,
-                                        "run.preshear": 0.0, "run.strain": 0.01, "run.sample_every": 0.002,
-                                        "physics.contacts.mu": mu}))
+    """SO at phi = 0.56 and reduced frequency 50, shipped contact settings: finite, overlaps < 5 % of a.
+
+    The cross strain is Euler's left sum of its rate gamma0 w cos(w t), so it may exceed gamma0 by
+    up to w dt / 2 of it, with dt <= disp_max / (gamma0 w) the step cap: 5 % here (measured: 1.5 % with
+    kn = 1e7, where the old 1 % band failed)."""
+    scene = small_scene("so", **{"system.n": 60, "system.phi": 0.56, "protocol.omega": 50.0,
+                                 "run.preshear": 0.0, "run.strain": 0.01, "run.sample_every": 0.002,
+                                 "physics.contacts.mu": mu})
+    res = simulate(scene)
     _assert_stable(res.rows, 0.05)
     # the cross shear really oscillates fast: about 8 cycles over 0.01 strain
     zy = np.array([r["strain_zy"] for r in res.rows])
-    assert np.abs(zy).max() <= 0.0101
+    assert np.abs(zy).max() <= scene.protocol.params["gamma0"] + 0.5 * scene.run.disp_max  # (w dt / 2) gamma0
     assert np.abs([r["rate_zy"] for r in res.rows]).max() > 0.1
 
 

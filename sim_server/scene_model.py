@@ -174,8 +174,8 @@ class ContactsConfig(StrictModel):
     (LF_DEM's ``contact_relaxation_time_tan``; 0 = none, its default). Needs lubrication.
     """
 
-    kn: Annotated[Union[float, str], PlainValidator(_stiffness)] = 1e6
-    kt: Optional[number(ge=0)] = 5e5  # None (only with kn = "auto"): kn / 2
+    kn: Annotated[Union[float, str], PlainValidator(_stiffness)] = 1e7
+    kt: Optional[number(ge=0)] = 5e6  # None (only with kn = "auto"): kn / 2
     mu: number(ge=0) = 1.0
     target_overlap: number(gt=0, le=0.1) = 0.02
     stiffness: Literal["overlap", "lfdem"] = "overlap"
@@ -187,7 +187,7 @@ class ContactsConfig(StrictModel):
     @classmethod
     def _default_kt(cls, data: Any) -> Any:
         if isinstance(data, Mapping) and "kt" not in data:
-            kn = data.get("kn", 1e6)
+            kn = data.get("kn", 1e7)
             if kn == "auto":
                 data = {**data, "kt": None}
             elif isinstance(kn, (int, float)) and not isinstance(kn, bool) and math.isfinite(kn):

@@ -43,8 +43,8 @@ def test_tiny_accuracy_bench_end_to_end(tmp_path, monkeypatch):
 
 
 def _row(tag, n, eta, sem, wall, **params):
-    base = {"system.n": str(n), "run.disp_max": "0.001", "run.tol": "1e-06", "physics.contacts.kn": "1000000.0",
-            "physics.contacts.kt": "500000.0", "physics.lubrication.delta": "0.001",
+    base = {"system.n": str(n), "run.disp_max": "0.001", "run.tol": "1e-06", "physics.contacts.kn": "10000000.0",
+            "physics.contacts.kt": "5000000.0", "physics.lubrication.delta": "0.001",
             "physics.lubrication.model": "full", "run.integrator": "euler"}
     base.update(params)
     base.update({"tag": tag, "eta_r": str(eta), "eta_r_sem": str(sem), "wall_s": str(wall),

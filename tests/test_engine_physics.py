@@ -81,7 +81,7 @@ def _ledger(eng, warm: int, steps: int) -> dict[str, float]:
 
 
 def test_energy_balance_over_a_steady_stretch(make_engine):
-    """At the shipped contact settings (kn = 1e6, disp_max = 1e-3): power input by the flow =
+    """At the shipped contact settings (kn = 1e7, disp_max = 1e-3): power input by the flow =
     lubrication + drag + sliding dissipation + the implicit springs' numerical damping + change of
     spring energy. With Euler the bookkeeping is exact up to the solver tolerance and the geometry's
     curvature over a step; the numerical damping is small and positive, the sliding real."""
@@ -94,12 +94,16 @@ def test_energy_balance_over_a_steady_stretch(make_engine):
 
 def test_energy_balance_midpoint_with_friction(make_engine):
     """The midpoint scheme's ledger with friction closes to the ledger's 2 % with the active set
-    run to the end (friction_tolerance 0; measured ~1 %: its springs advance with the mean slip of
-    both stages and the corrector's stick/slip states, which the bookkeeping follows only to first
-    order). With the shipped tolerance (2 % of contacts may stay unsettled) it closes to ~3 %, and
-    the run summary warns; Euler, the shipped integrator, closes to 0.05 % either way."""
+    run to the end (friction_tolerance 0), at kn = 1e6, not the steady-shear scene's 1e7: midpoint
+    is shipped only in ``lfdem-reference`` (kn = 1e4), and at kn = 1e7 it creates 5.5 % of P
+    (measured on this system; 0.95 % at 1e6). That is the scheme's, not the books': the springs
+    held through both stages miss only k dt^2 (v0 + v1)^2 / 8 (computed: under 0.02 % of P at
+    either kn); the rest comes from pairs with a spring in one stage only (contacts that form, or
+    stick, within the step), where the trapezoid averages a spring with none. The run summary warns
+    when the remainder passes 2 %. Euler, the shipped integrator, closes to 0.05 % at the shipped
+    kn (test above)."""
     e = _ledger(make_engine(**{"system.n": 60, "system.phi": 0.5, "run.integrator": "midpoint",
-                               "run.friction_tolerance": 0.0}), warm=200, steps=500)
+                               "run.friction_tolerance": 0.0, "physics.contacts.kn": 1e6}), warm=200, steps=500)
     assert e["sliding"] > 0.01 * e["power"]
     balance = e["viscous"] + e["numerical"] + e["sliding"] + e["elastic"]
     assert balance == pytest.approx(e["power"], rel=0.02)

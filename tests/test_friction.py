@@ -1,4 +1,4 @@
-"""Frictional contacts at the settings the built-in scenes ship (kn = 1e6, kt = kn / 2, mu = 1,
+"""Frictional contacts at the settings the built-in scenes ship (kn = 1e7, kt = kn / 2, mu = 1,
 disp_max = 1e-3): passivity and the energy ledger, rate independence, time-step convergence.
 
 Systems are small (N = 60 at phi = 0.50, N = 100 at phi = 0.56: N = 60 sits at its finite-size
@@ -23,7 +23,7 @@ N_FOR_PHI = {0.50: 60, 0.56: 100}
 def _run(base: str, phi: float, strain: float, preshear: float, **sets):
     scene = small_scene(base, **{"system.n": N_FOR_PHI[phi], "system.phi": phi, "run.preshear": preshear,
                                  "run.strain": strain, "run.sample_every": 0.01, **sets})
-    assert scene.contacts.kn == 1e6 and scene.contacts.mu == 1.0  # the shipped contacts
+    assert scene.contacts.kn == 1e7 and scene.contacts.mu == 1.0  # the shipped contacts
     assert scene.run.disp_max == float(sets.get("run.disp_max", 1e-3))
     return simulate(scene)
 

@@ -44,9 +44,12 @@ def test_continued_copy_takes_the_new_rate_and_step():
 
 def test_continued_copy_takes_a_new_contact_stiffness():
     """kn is the one physical parameter a continued run may change: the copy's contacts take it (kt
-    following kn / 2, friction's cone with them) and the overlaps shrink, the original keeps its own."""
+    following kn / 2, friction's cone with them) and the overlaps shrink, the original keeps its own.
+    The preshear runs at kn = 1e6, ten times softer than the scene's, so that the stiffer copy has
+    overlaps to shrink: from a state presheared at 1e7 both copies reached 2.1 % of a in this
+    0.03 strain at N = 24 (measured), where the largest overlap is still the preshear's."""
     dense = {**SETS, "system.phi": 0.55}
-    scene = small_scene(**{**dense, "run.preshear": 0.05})
+    scene = small_scene(**{**dense, "run.preshear": 0.05, "physics.contacts.kn": 1e6})
     start = build_engine(scene)
     preshear(start, scene)
     runs = {}

@@ -85,7 +85,7 @@ def test_steady_shear_contents():
     s = load_scene("steady-shear")
     assert s.effects() == ["lubrication", "stokes_drag", "contacts", "friction", "rotation"]
     assert s.lubrication.model == "full"
-    assert (s.contacts.kn, s.contacts.kt, s.contacts.mu) == (1e6, 5e5, 1.0)
+    assert (s.contacts.kn, s.contacts.kt, s.contacts.mu) == (1e7, 5e6, 1.0)
     assert s.protocol.name == "SS" and s.protocol.params == {"rate": 1.0}
     assert s.run.preshear == 0.5
 

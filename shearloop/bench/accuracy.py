@@ -15,7 +15,7 @@ knob                   values (full scale)                          most accurat
 run.disp_max           3e-3, 1e-3*, 3e-4, 1e-4                      smallest
 run.tol                1e-3, 1e-4, 1e-6*, 1e-8                      smallest
 system.n               50, 100*, 200                                largest
-physics.contacts.kn    1e5, 3e5, 1e6*, 3e6 (kt = kn / 2)            stiffest (hard spheres)
+physics.contacts.kn    1e6, 3e6, 1e7*, 3e7 (kt = kn / 2)            stiffest (hard spheres)
 lubrication.delta      1e-2, 3e-3, 1e-3*, 3e-4                      smallest (closest to the
                                                                     unregularised 1/h)
 lubrication.model      squeeze, full*                               full
@@ -53,7 +53,7 @@ __all__ = ["Scale", "SCALES", "accuracy_specs", "analyse", "register", "cmd_benc
 TINY_ENV = "SHEARLOOP_BENCH_TINY"
 
 #: Shipped defaults of the knobs (the built-in scenes' values).
-DEFAULTS = {"run.disp_max": "0.001", "run.tol": "1e-06", "physics.contacts.kn": "1000000.0",
+DEFAULTS = {"run.disp_max": "0.001", "run.tol": "1e-06", "physics.contacts.kn": "10000000.0",
             "physics.lubrication.delta": "0.001", "physics.lubrication.model": "full", "run.integrator": "euler"}
 
 
@@ -83,8 +83,8 @@ def _knobs(full: bool) -> tuple[Knob, ...]:
         Knob("run.disp_max", ("0.003", "0.001", "0.0003", "0.0001") if full else ("0.003", "0.001", "0.0003"),
              "0.0001" if full else "0.0003", "smallest step"),
         Knob("run.tol", ("0.001", "0.0001", "1e-06", "1e-08"), "1e-08", "tightest CG tolerance"),
-        Knob("physics.contacts.kn", ("100000.0", "300000.0", "1000000.0", "3000000.0") if full
-             else ("100000.0", "1000000.0", "3000000.0"), "3000000.0",
+        Knob("physics.contacts.kn", ("1000000.0", "3000000.0", "10000000.0", "30000000.0") if full
+             else ("1000000.0", "10000000.0", "30000000.0"), "30000000.0",
              "stiffest contacts: the hard-sphere limit"),
         Knob("physics.lubrication.delta", ("0.01", "0.003", "0.001", "0.0003"), "0.0003",
              "smallest regularisation: closest to the 1/h singularity"),

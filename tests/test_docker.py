@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -48,8 +49,19 @@ def test_compose_deployment_end_to_end() -> None:
     if reason:
         pytest.skip(reason)
     env = dict(os.environ, COMPOSE_PROJECT_NAME=f"shearloop-pytest-{os.getpid()}")
-    r = subprocess.run(["bash", str(TEST_SH), "--short"], cwd=REPO, env=env,
-                       capture_output=True, text=True, timeout=900)
-    out = r.stdout + r.stderr
-    assert r.returncode == 0, "docker/test.sh --short failed:\n" + out[-6000:]
-    assert "PASS" in r.stdout
+    proc = subprocess.Popen(["bash", str(TEST_SH), "--short"], cwd=REPO, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=900)
+    except subprocess.TimeoutExpired:
+        # SIGTERM, not SIGKILL: test.sh's EXIT trap then takes its compose project down (a killed
+        # script left five containers running, and the engine's one took a core)
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            out, _ = proc.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            out, _ = proc.communicate()
+        pytest.fail("docker/test.sh --short ran past 900 s; its output:\n" + out[-6000:])
+    assert proc.returncode == 0, "docker/test.sh --short failed:\n" + out[-6000:]
+    assert "PASS" in out

@@ -130,9 +130,11 @@ SCENE=extruder-live MODE=max dc up -d --no-deps sim >/dev/null 2>&1 || fail "sim
 # the old server's 'finished' event ends the controller (exit 0: compose does not restart it)
 sleep 2
 dc up -d --no-deps controller >/dev/null 2>&1 || fail "controller up again"
-end=$((SECONDS + 180))
+# numba compiles cold in the container, then 2 strain of preshear: ~70 s alone, past 180 s with
+# two other engines on the 2 cores
+end=$((SECONDS + 300))
 until dc logs --no-color sim 2>&1 | grep -q "started: scene 'extruder-live'"; do
-  (( SECONDS < end )) || fail "the engine scene did not start within 180 s"
+  (( SECONDS < end )) || fail "the engine scene did not start within 300 s"
   sleep 2
 done
 w="$(probe recorder watch --session "$SESSION" --seconds 8 --config /run/secrets/zenoh_recorder)"

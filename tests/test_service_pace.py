@@ -15,9 +15,10 @@ def _run(mode: str, strain: float):
 
 
 def test_pace_line_reports_achieved_and_target_rtf(capsys):
+    run = _run("realtime", 0.5)  # the scene loads first: under load it took 60 ms, and rtf read 0.0497
     wall0 = time.monotonic() - 10.0  # 10 s of wall for 0.5 strain: rtf 0.05
     state: dict = {}
-    _log_pace(_run("realtime", 0.5), wall0, state, every=5.0)
+    _log_pace(run, wall0, state, every=5.0)
     err = capsys.readouterr().err
     assert "tick 7, strain 0.5, achieved rtf 0.05 (target 0.04)" in err
     _log_pace(_run("realtime", 0.6), wall0, state, every=5.0)  # not due again yet

@@ -152,6 +152,10 @@ class StokesDragConfig(StrictModel):
     weight: number(gt=0) = 1.0
 
 
+#: default normal stiffness (scene units): the phi 0.55 scenes' value (1e6 is measurably too soft there, README)
+DEFAULT_KN = 1e7
+
+
 class ContactsConfig(StrictModel):
     """Linear spring contacts; stiffness in units of 6 pi eta a rate_ref.
 
@@ -174,8 +178,8 @@ class ContactsConfig(StrictModel):
     (LF_DEM's ``contact_relaxation_time_tan``; 0 = none, its default). Needs lubrication.
     """
 
-    kn: Annotated[Union[float, str], PlainValidator(_stiffness)] = 1e7
-    kt: Optional[number(ge=0)] = 5e6  # None (only with kn = "auto"): kn / 2
+    kn: Annotated[Union[float, str], PlainValidator(_stiffness)] = DEFAULT_KN
+    kt: Optional[number(ge=0)] = DEFAULT_KN / 2  # None (only with kn = "auto"): kn / 2
     mu: number(ge=0) = 1.0
     target_overlap: number(gt=0, le=0.1) = 0.02
     stiffness: Literal["overlap", "lfdem"] = "overlap"
@@ -187,7 +191,7 @@ class ContactsConfig(StrictModel):
     @classmethod
     def _default_kt(cls, data: Any) -> Any:
         if isinstance(data, Mapping) and "kt" not in data:
-            kn = data.get("kn", 1e7)
+            kn = data.get("kn", DEFAULT_KN)
             if kn == "auto":
                 data = {**data, "kt": None}
             elif isinstance(kn, (int, float)) and not isinstance(kn, bool) and math.isfinite(kn):

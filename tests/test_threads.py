@@ -152,16 +152,19 @@ def test_one_and_two_threads_agree_to_the_solver_tolerance():
     e1, e2 = _engines(1, 2)
     assert (e1.threads, e2.threads) == (1, 2)
     lam = np.linalg.eigvalsh(e1._one_body_diagonal()).min()
-    dt, ev1 = e1.step()[:2]
-    ev2 = e2.step()[1]
+
+    def step_both():
+        """One step of each engine: (dt, the velocity bound of that step's system, ev1, ev2)."""
+        dt, ev1 = e1.step()[:2]
+        return dt, 2 * e1.settings.tol * np.linalg.norm(e1.frame.rhs) / lam, ev1, e2.step()[1]
+
+    dt, dv_max, ev1, ev2 = step_both()
     assert (e1._pcg.parts, e2._pcg.parts) == (1, 2)
-    dv_max = 2 * e1.settings.tol * np.linalg.norm(e1.frame.rhs) / lam
     assert 0 < np.linalg.norm(ev1.vel - ev2.vel) <= dv_max
     drift = dt * dv_max
     for _ in range(9):
-        dt, ev1 = e1.step()[:2]
-        ev2 = e2.step()[1]
-        drift += dt * 2 * e1.settings.tol * np.linalg.norm(e1.frame.rhs) / lam
+        dt, dv_max, ev1, ev2 = step_both()
+        drift += dt * dv_max
     assert np.abs(e1.pos - e2.pos).max() <= drift
     s1, s2 = ev1.stress_hydro + ev1.stress_contact, ev2.stress_hydro + ev2.stress_contact
     assert abs(s1[0, 1] - s2[0, 1]) <= 1e-3 * abs(s1[0, 1])

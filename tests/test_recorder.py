@@ -96,6 +96,37 @@ def _sample(i: int, session: str = SID) -> wire.StressSample:
                              150.0 + i, 200.0 + i, 10.0, 200.0, 1.0, 0.01, 200.0, 3.0, 180.0)
 
 
+@pytest.mark.parametrize("answer_after_s", [1.5, None])
+def test_until_finished_keeps_the_answer_to_the_last_sample(tmp_path, answer_after_s):
+    """A controller's answer to the last sample may come after the server's 'finished' event (a
+    loaded machine): the recorder waits for it, and without one stops on its own (at most 3 s
+    after the event)."""
+    ep = endpoint()
+    out = tmp_path / "r.mcap"
+    z = zenoh.open(zenoh.Config.from_json5(zenoh_config_json5(listen=[ep])))
+    rec = None
+    try:
+        rec = start_recorder_process(SID, out, [ep], log_path=tmp_path / "rec.log")
+        probe = z.declare_publisher(wire.stress_key(SID))
+        deadline = time.monotonic() + 10
+        while not probe.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.05)  # the recorder's subscription has reached this peer
+        probe.undeclare()
+        for i in range(5):
+            z.put(wire.stress_key(SID), wire.encode(_sample(i)))
+        z.put(wire.events_key(SID), wire.encode(wire.Event(SID, 0, 0.25, "finished", "done")))
+        if answer_after_s is not None:
+            time.sleep(answer_after_s)
+            z.put(wire.actuator_key(SID), wire.encode(wire.ActuatorCommand(SID, 4, 5, 1.0, None, "late")))
+        assert rec.wait(15) == 0, (tmp_path / "rec.log").read_text()
+    finally:
+        stop(rec)
+        z.close()
+    types = [m.type for m in read_recording(out).messages]
+    assert types.count("StressSample") == 5 and types.count("Event") == 1
+    assert types.count("ActuatorCommand") == (0 if answer_after_s is None else 1)
+
+
 def test_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
     ep = endpoint()
     out = tmp_path / "k.mcap"

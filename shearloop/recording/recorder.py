@@ -398,16 +398,22 @@ def read_recording(path: str | Path) -> Recording:
 def record(session: str, out: str | Path, *, connect: Sequence[str] = (), listen: Sequence[str] = (),
            duration_s: float | None = None, until_finished: bool = False, chunk_size: int = DEFAULT_CHUNK,
            flush_s: float = 0.5, zenoh_config: str | None = None, stop: threading.Event | None = None,
-           ready=None, linger_s: float = 1.0) -> int:
-    """Record ``shearloop/<session>/**`` until ``stop`` / duration / finished event; returns the count."""
+           ready=None, linger_s: float = 3.0) -> int:
+    """Record ``shearloop/<session>/**`` until ``stop`` / duration / finished event; returns the count.
+
+    ``until_finished``: stop once the server's ``finished`` event is in (and its status agrees) and
+    a command answering the last stress sample has been recorded, or ``linger_s`` seconds after the
+    event when no such answer comes (no controller, or a dead one).
+    """
     import zenoh
 
-    from protocols.zenoh_config import zenoh_config_json5
+    from protocols.zenoh_config import open_session, zenoh_config_json5
 
     stop = stop or threading.Event()
     finished_at: list[float] = []
-    events_key = wire.events_key(session)
-    from protocols.zenoh_config import open_session
+    events_key, stress_key, actuator_key = (wire.events_key(session), wire.stress_key(session),
+                                            wire.actuator_key(session))
+    ticks = {stress_key: -1, actuator_key: -1}  # the highest tick seen on each key
 
     rec = Recorder(out, session, chunk_size=chunk_size, flush_s=flush_s)
     try:
@@ -425,7 +431,11 @@ def record(session: str, out: str | Path, *, connect: Sequence[str] = (), listen
                 k = str(s.key_expr)
                 payload = s.payload.to_bytes()
                 rec.write(k, payload, str(s.encoding))
-                if until_finished and not finished_at and k == events_key and b'"finished"' in payload:
+                if not until_finished:
+                    return
+                if k in ticks:
+                    ticks[k] = max(ticks[k], _tick_of(payload))
+                elif not finished_at and k == events_key and b'"finished"' in payload:
                     try:
                         if wire.decode(payload, wire.Event).kind == "finished":
                             finished_at.append(time.monotonic())
@@ -447,7 +457,7 @@ def record(session: str, out: str | Path, *, connect: Sequence[str] = (), listen
                 confirmed = _finished_confirmed(z, session)
                 if not confirmed:
                     finished_at.clear()  # a forged 'finished': the server's status says it still runs
-            elif finished_at and now - finished_at[0] >= linger_s:
+            elif finished_at and (ticks[actuator_key] > ticks[stress_key] or now - finished_at[0] >= linger_s):
                 break
             stop.wait(0.05)
         sub.undeclare()
@@ -457,6 +467,15 @@ def record(session: str, out: str | Path, *, connect: Sequence[str] = (), listen
         finally:
             rec.close()
     return rec.count
+
+
+def _tick_of(payload: bytes) -> int:
+    """The integer ``tick`` of a JSON object payload, -1 when it has none (hostile bytes included)."""
+    try:
+        tick = json.loads(payload).get("tick")
+    except Exception:  # noqa: BLE001 - not a JSON object, deep nesting, ...
+        return -1
+    return tick if isinstance(tick, int) and not isinstance(tick, bool) else -1
 
 
 def _finished_confirmed(z: Any, session: str, timeout_s: float = 1.0) -> bool:
@@ -475,8 +494,8 @@ def start_recorder_process(session: str, out_path: str | Path, connect_endpoints
 
     For ``shearloop run``: call it after the sim server listens and *before* the controller
     starts (the server waits for the controller's token before tick 0, so the recorder sees
-    every message); it exits by itself one second after the ``finished`` event
-    (``until_finished``); stop it early with ``proc.send_signal(SIGTERM)`` (the file is then
+    every message); it exits by itself after the ``finished`` event once the controller's answer
+    to the last sample is recorded, at most 3 s after the event (``until_finished``); stop it early with ``proc.send_signal(SIGTERM)`` (the file is then
     finished cleanly) and always ``proc.wait()`` it in a ``finally``. Raises ``RuntimeError`` if
     it dies or is not ready within ``ready_timeout_s``.
     """
@@ -530,7 +549,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="FILE.mcap")
     add_zenoh_arguments(p)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (wall clock)")
-    p.add_argument("--until-finished", action="store_true", help="stop 1 s after the session's 'finished' event")
+    p.add_argument("--until-finished", action="store_true", help="stop after the session's 'finished' event, once the answer to its last sample is in "
+                        "(at most 3 s after the event)")
     p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK, metavar="BYTES",
                    help=f"MCAP chunk size (default {DEFAULT_CHUNK})")
     p.add_argument("--flush-s", type=float, default=0.5, metavar="S",

@@ -20,10 +20,12 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["REMAINDER_LIMIT", "energy_ledger", "ledger_warning"]
+__all__ = ["NUMERICAL_LIMIT", "REMAINDER_LIMIT", "energy_ledger", "ledger_warning"]
 
 #: largest acceptable |remainder| and contact source, as fractions of P
 REMAINDER_LIMIT = 0.02
+#: largest acceptable share of P taken by the springs' backward-Euler damping (diss_numerical)
+NUMERICAL_LIMIT = 0.05
 
 _TERMS = ("diss_lub", "diss_drag", "diss_sliding", "diss_numerical", "diss_dashpot")
 _COLUMNS = {"diss_lub": "diss_lub", "diss_drag": "diss_drag", "diss_sliding": "diss_sliding",
@@ -52,7 +54,8 @@ def energy_ledger(rows: list[dict]) -> dict[str, float] | None:
 
 
 def ledger_warning(ledger: dict[str, float] | None) -> str | None:
-    """A one-line warning when the ledger does not close or the contacts create energy, else None."""
+    """A one-line warning when the contacts create energy, the ledger does not close, or the
+    integrator's damping of the springs takes more than ``NUMERICAL_LIMIT`` of the power; else None."""
     if not ledger or not math.isfinite(ledger["power"]) or ledger["power"] <= 0:
         return None
     p = ledger["power"]
@@ -62,4 +65,7 @@ def ledger_warning(ledger: dict[str, float] | None) -> str | None:
     if abs(ledger["remainder"]) > REMAINDER_LIMIT * p:
         return (f"energy ledger does not close: {ledger['remainder'] / p:+.1%} of the power put in is unexplained; "
                 f"lower run.disp_max or run.tol, or raise run.friction_passes")
+    if ledger["diss_numerical"] > NUMERICAL_LIMIT * p:
+        return (f"integrator damping: {ledger['diss_numerical'] / p:.1%} of the power put in is backward Euler's "
+                f"damping of the stiff contact springs, not physics (it shrinks with the step); lower run.disp_max")
     return None

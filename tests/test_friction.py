@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from sim_server.ledger import REMAINDER_LIMIT
+from sim_server.ledger import NUMERICAL_LIMIT, REMAINDER_LIMIT
 from sim_server.simulation import simulate
 
 from conftest import small_scene
@@ -61,7 +61,7 @@ def test_contacts_are_passive_and_the_ledger_closes(base, phi):
     assert e["diss_sliding"] > 0.005 * p  # friction really slides in this stretch
     assert e["contact_dissipation"] >= -REMAINDER_LIMIT * p
     assert abs(e["remainder"]) <= REMAINDER_LIMIT * p
-    assert 0 <= e["diss_numerical"] <= 0.05 * p
+    assert 0 <= e["diss_numerical"] <= NUMERICAL_LIMIT * p
     assert res.summary["energy_warning"] is None
 
 

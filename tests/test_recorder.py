@@ -100,7 +100,7 @@ def _sample(i: int, session: str = SID) -> wire.StressSample:
 def test_until_finished_keeps_the_answer_to_the_last_sample(tmp_path, answer_after_s):
     """A controller's answer to the last sample may come after the server's 'finished' event (a
     loaded machine): the recorder waits for it, and without one stops on its own (at most 3 s
-    after the event)."""
+    after the event). A forged far-future command before the event does not count as the answer."""
     ep = endpoint()
     out = tmp_path / "r.mcap"
     z = zenoh.open(zenoh.Config.from_json5(zenoh_config_json5(listen=[ep])))
@@ -114,6 +114,7 @@ def test_until_finished_keeps_the_answer_to_the_last_sample(tmp_path, answer_aft
         probe.undeclare()
         for i in range(5):
             z.put(wire.stress_key(SID), wire.encode(_sample(i)))
+        z.put(wire.actuator_key(SID), wire.encode(wire.ActuatorCommand(SID, 0, 10**9, 1.0, None, "forger")))
         z.put(wire.events_key(SID), wire.encode(wire.Event(SID, 0, 0.25, "finished", "done")))
         if answer_after_s is not None:
             time.sleep(answer_after_s)
@@ -124,7 +125,7 @@ def test_until_finished_keeps_the_answer_to_the_last_sample(tmp_path, answer_aft
         z.close()
     types = [m.type for m in read_recording(out).messages]
     assert types.count("StressSample") == 5 and types.count("Event") == 1
-    assert types.count("ActuatorCommand") == (0 if answer_after_s is None else 1)
+    assert types.count("ActuatorCommand") == (1 if answer_after_s is None else 2)
 
 
 def test_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):

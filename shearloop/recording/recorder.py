@@ -413,7 +413,9 @@ def record(session: str, out: str | Path, *, connect: Sequence[str] = (), listen
     finished_at: list[float] = []
     events_key, stress_key, actuator_key = (wire.events_key(session), wire.stress_key(session),
                                             wire.actuator_key(session))
-    ticks = {stress_key: -1, actuator_key: -1}  # the highest tick seen on each key
+    # the last stress sample's tick, and the latest command tick that could answer a sample seen
+    # (at most one past it: a forged far-future command does not end the recording early)
+    ticks = {stress_key: -1, actuator_key: -1}
 
     rec = Recorder(out, session, chunk_size=chunk_size, flush_s=flush_s)
     try:
@@ -433,8 +435,12 @@ def record(session: str, out: str | Path, *, connect: Sequence[str] = (), listen
                 rec.write(k, payload, str(s.encoding))
                 if not until_finished:
                     return
-                if k in ticks:
+                if k == stress_key:
                     ticks[k] = max(ticks[k], _tick_of(payload))
+                elif k == actuator_key:
+                    tick = _tick_of(payload)
+                    if tick <= ticks[stress_key] + 1:
+                        ticks[k] = max(ticks[k], tick)
                 elif not finished_at and k == events_key and b'"finished"' in payload:
                     try:
                         if wire.decode(payload, wire.Event).kind == "finished":
@@ -495,8 +501,8 @@ def start_recorder_process(session: str, out_path: str | Path, connect_endpoints
     For ``shearloop run``: call it after the sim server listens and *before* the controller
     starts (the server waits for the controller's token before tick 0, so the recorder sees
     every message); it exits by itself after the ``finished`` event once the controller's answer
-    to the last sample is recorded, at most 3 s after the event (``until_finished``); stop it early with ``proc.send_signal(SIGTERM)`` (the file is then
-    finished cleanly) and always ``proc.wait()`` it in a ``finally``. Raises ``RuntimeError`` if
+    to the last sample is recorded, at most 3 s after the event (``until_finished``); stop it
+    early with ``proc.send_signal(SIGTERM)`` (the file is then finished cleanly) and always ``proc.wait()`` it in a ``finally``. Raises ``RuntimeError`` if
     it dies or is not ready within ``ready_timeout_s``.
     """
     out_path = Path(out_path)
@@ -549,7 +555,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="FILE.mcap")
     add_zenoh_arguments(p)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (wall clock)")
-    p.add_argument("--until-finished", action="store_true", help="stop after the session's 'finished' event, once the answer to its last sample is in "
+    p.add_argument("--until-finished", action="store_true",
+                   help="stop after the session's 'finished' event, once the answer to its last sample is in "
                         "(at most 3 s after the event)")
     p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK, metavar="BYTES",
                    help=f"MCAP chunk size (default {DEFAULT_CHUNK})")

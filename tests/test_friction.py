@@ -72,8 +72,8 @@ def test_rate_independence_at_shipped_settings(base):
     eta_r within 10 % plus the combined block error, and the same sliding fraction. kn is fixed in
     absolute units, so at rate 0.1 the contacts are ten times stiffer relative to the flow. SO's
     omega is the reduced frequency (angular frequency x gamma0 / rate), so scaling the rate scales
-    the oscillation's frequency with it. At phi = 0.50 only: at 0.56, N = 100 (N = 60 jams) jams
-    intermittently, and 1-2 strain per case (4-12 min) left block errors of 16-43 % on two packings
+    the oscillation's frequency with it. At phi = 0.50 only: at 0.56, N = 100 (N = 60 jams outright) jams
+    intermittently, and 1-2 strain per case (3-13 min) left block errors of 16-70 % on three packings
     (README, *Friction at the shipped settings*)."""
     runs = [_run(base, 0.50, strain=0.3, preshear=0.2, **{"protocol.rate": rate}) for rate in (1.0, 0.1)]
     fast, slow = (r.summary for r in runs)
@@ -90,7 +90,7 @@ def test_time_step_convergence():
     packing over the same strain: the contact dynamics do not depend on the step beyond the
     integrator's own error. Band: 10 % plus twice the combined block error. At phi = 0.50: at 0.56
     (N = 100, where N = 60 jams) the fine run needs 1-2e5 steps per unit strain, and 1-2 strain per
-    case left block errors of 16-43 % on two packings (README, *Friction at the shipped settings*)."""
+    case left block errors of 16-70 % on three packings (README, *Friction at the shipped settings*)."""
     runs = [_run("steady-shear", 0.50, strain=0.3, preshear=0.2, **{"run.disp_max": d}) for d in (1e-3, 2.5e-4)]
     coarse, fine = (r.summary for r in runs)
     sem = math.hypot(coarse["eta_r_sem"], fine["eta_r_sem"])

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sim_server.ledger import NUMERICAL_LIMIT, REMAINDER_LIMIT
 from sim_server.packing import random_packing
 from sim_server.simulation import build_engine, simulate
 
@@ -105,3 +106,23 @@ def test_two_particles_driven_to_minimum_gap(make_engine):
     assert gaps.min() > -0.01  # at most 0.6 % overlap of the pair
     assert gaps.min() < 1e-3  # really driven to (or into) the minimum gap
     assert eng.strain_xy > 0.1
+
+
+@pytest.mark.slow
+def test_integrator_damping_is_flagged_and_shrinks_with_the_step():
+    """The springs' backward-Euler damping, k (v dt)^2 / 2 a step, is O(dt) per unit time: on a
+    jammed packing (phi = 0.62, shipped contacts) four times the shipped step lets it pass 5 % of
+    the power put in, and the run summary says so; the shipped step, from the same packing, keeps
+    it at about a quarter of that and under the limit. (The coarse step is the point here: at the
+    shipped step no short run reaches the limit.)"""
+    runs = {d: simulate(small_scene(**{"system.n": 60, "system.phi": 0.62, "run.preshear": 0.0, "run.strain": 0.1,
+                                       "run.sample_every": 0.01, "run.disp_max": d}))
+            for d in (4e-3, 1e-3)}
+    share = {d: r.summary["energy"]["diss_numerical"] / r.summary["energy"]["power"] for d, r in runs.items()}
+    assert share[4e-3] > NUMERICAL_LIMIT > share[1e-3] > 0
+    assert 2.0 < share[4e-3] / share[1e-3] < 8.0  # first order in the step (4x; 4.2 measured)
+    warning = runs[4e-3].summary["energy_warning"]
+    assert warning.startswith(f"integrator damping: {share[4e-3]:.1%} of the power") and "run.disp_max" in warning
+    assert runs[1e-3].summary["energy_warning"] is None
+    for r in runs.values():
+        assert abs(r.summary["energy"]["remainder"]) <= REMAINDER_LIMIT * r.summary["energy"]["power"]  # still closes

@@ -61,7 +61,7 @@ from protocols import wire
 from protocols.zenoh_config import loopback_endpoint, zenoh_config_json5
 
 from .procs import stop_processes
-from .recording.recorder import start_recorder_process
+from .recording.recorder import ANSWER_WAIT_S, start_recorder_process
 from .viewer.live import GRPC_PORT, WEB_PORT, grpc_url, web_url
 
 __all__ = ["register", "cmd_run", "summarize", "SETTLE_WINDOW"]
@@ -302,7 +302,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         _stop(procs)
         if recorder is not None:
             try:
-                recorder.wait(8)  # it exits by itself once the session has finished (at most ~4 s)
+                recorder.wait(ANSWER_WAIT_S + 5)  # it exits by itself once the session has finished
             except subprocess.TimeoutExpired:
                 recorder.send_signal(signal.SIGTERM)  # still writes the file's footer
                 recorder.wait(10)
@@ -410,7 +410,7 @@ def _follow(watch: _Watch, procs, total: int, args, stop: threading.Event) -> in
         _progress(watch, total, shown, args.quiet)
         if watch.event("finished") is not None or server.poll() is not None:
             if ctl.poll() is None:
-                watch.wait_last_answer(3.0)  # before the controller is stopped
+                watch.wait_last_answer(ANSWER_WAIT_S)  # before the controller is stopped
             server.wait(15)
             return 0 if server.returncode == 0 else 1
         if stop.is_set():

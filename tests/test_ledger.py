@@ -20,16 +20,17 @@ def test_a_closed_passive_ledger_gives_no_warning():
     assert ledger_warning(_ledger()) is None
     assert ledger_warning(_ledger(diss_numerical=NUMERICAL_LIMIT * 0.99)) is None
     assert ledger_warning(None) is None and ledger_warning({**_ledger(), "power": 0.0}) is None
+    # springs that store energy are not a source
+    assert ledger_warning(_ledger(diss_sliding=0.0, diss_numerical=0.0, elastic_rate=0.03)) is None
 
 
 @pytest.mark.parametrize("shares,words", [
-    ({"diss_sliding": 0.0, "diss_numerical": 0.0, "elastic_rate": 0.03, "remainder": 0.0}, None),
     ({"remainder": 1.5 * REMAINDER_LIMIT}, "does not close: +3.0%"),
     ({"diss_numerical": 0.085}, "integrator damping: 8.5% of the power"),
 ])
 def test_each_problem_is_named(shares, words):
     got = ledger_warning(_ledger(**shares))
-    assert (got is None) if words is None else (words in got), got
+    assert got is not None and words in got, got
 
 
 def test_contacts_that_deliver_energy_are_named_first():

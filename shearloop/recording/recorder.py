@@ -61,6 +61,8 @@ __all__ = [
 ]
 
 DEFAULT_CHUNK = 16 * 1024
+#: --until-finished: longest wait (s) after 'finished' for the controller's answer to the last sample
+ANSWER_WAIT_S = 3.0
 PROFILE = "shearloop"
 RAW_ENCODING = "octet-stream"
 
@@ -398,7 +400,7 @@ def read_recording(path: str | Path) -> Recording:
 def record(session: str, out: str | Path, *, connect: Sequence[str] = (), listen: Sequence[str] = (),
            duration_s: float | None = None, until_finished: bool = False, chunk_size: int = DEFAULT_CHUNK,
            flush_s: float = 0.5, zenoh_config: str | None = None, stop: threading.Event | None = None,
-           ready=None, linger_s: float = 3.0) -> int:
+           ready=None, linger_s: float = ANSWER_WAIT_S) -> int:
     """Record ``shearloop/<session>/**`` until ``stop`` / duration / finished event; returns the count.
 
     ``until_finished``: stop once the server's ``finished`` event is in (and its status agrees) and
@@ -501,8 +503,9 @@ def start_recorder_process(session: str, out_path: str | Path, connect_endpoints
     For ``shearloop run``: call it after the sim server listens and *before* the controller
     starts (the server waits for the controller's token before tick 0, so the recorder sees
     every message); it exits by itself after the ``finished`` event once the controller's answer
-    to the last sample is recorded, at most 3 s after the event (``until_finished``); stop it
-    early with ``proc.send_signal(SIGTERM)`` (the file is then finished cleanly) and always ``proc.wait()`` it in a ``finally``. Raises ``RuntimeError`` if
+    to the last sample is recorded, at most ``ANSWER_WAIT_S`` after the event
+    (``until_finished``); stop it early with ``proc.send_signal(SIGTERM)`` (the file is then
+    finished cleanly) and always ``proc.wait()`` it in a ``finally``. Raises ``RuntimeError`` if
     it dies or is not ready within ``ready_timeout_s``.
     """
     out_path = Path(out_path)
@@ -557,7 +560,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (wall clock)")
     p.add_argument("--until-finished", action="store_true",
                    help="stop after the session's 'finished' event, once the answer to its last sample is in "
-                        "(at most 3 s after the event)")
+                        f"(at most {ANSWER_WAIT_S:g} s after the event)")
     p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK, metavar="BYTES",
                    help=f"MCAP chunk size (default {DEFAULT_CHUNK})")
     p.add_argument("--flush-s", type=float, default=0.5, metavar="S",

@@ -70,6 +70,7 @@ class StepSettings:
     skin: float = 0.3
     friction_passes: int = 8  # most solves of the stick/slip active set per evaluation
     friction_tolerance: float = 0.02  # fraction of contacts that may still switch when it stops
+    friction_trial_tol: float = 1e-3  # solver tolerance of the active set's trial solves (tol if smaller)
     threads: int = 0  # numba threads of the kernels; 0: all the process may use (:func:`resolve_threads`)
 
 
@@ -192,29 +193,42 @@ class Engine:
                 e.assemble(f, dt_matrix)
         active_set = self.iterates and dt > 0.0
         fixed = f.save_system() if active_set else None
+        s = self.settings
         iterations = passes = 0
+        assemble, refine = True, False
         while True:
             passes += 1
-            for e in self.effects:
-                if e.iterates:
-                    e.assemble(f, dt_matrix)
-            vel, it = self._solve(f)
+            trial = active_set and not refine and passes < s.friction_passes
+            tol = max(s.tol, s.friction_trial_tol) if trial else s.tol
+            if assemble:
+                for e in self.effects:
+                    if e.iterates:
+                        e.assemble(f, dt_matrix)
+            vel, it = self._solve(f, tol, reuse=not assemble)
             iterations += it
             if not active_set:
                 break
             switches = states = 0
             for e in self.effects:
                 if e.iterates:
-                    s, m = e.revise(f, vel, dt)
-                    switches, states = switches + s, states + m
-            settled = switches <= self.settings.friction_tolerance * states
-            if settled or passes >= self.settings.friction_passes:
+                    sw, m = e.revise(f, vel, dt)
+                    switches, states = switches + sw, states + m
+            settled = switches <= s.friction_tolerance * states
+            if settled and tol > s.tol:
+                # settled on a trial solution: solve the same system (states) to the full tolerance
+                for e in self.effects:
+                    e.settle()
+                self.vel = vel
+                refine, assemble = True, False
+                continue
+            if settled or passes >= s.friction_passes:
                 for e in self.effects:
                     e.settle()
                 self.friction_unconverged += not settled
                 break
             self.vel = vel  # warm start of the next pass
             f.restore_system(fixed)
+            assemble = True
         records = [e.measure(f, vel) for e in self.effects]
         vmax = float(np.sqrt(np.einsum("ij,ij->i", vel[:, :3], vel[:, :3]).max()))
         if self.dof == 6:
@@ -228,7 +242,7 @@ class Engine:
             rate_xy=f.rate_xy, rate_zy=f.rate_zy, motions=[r.motion for r in records],
             sliding_energy=prepared, passes=passes)
 
-    def _solve(self, f: Frame) -> tuple[np.ndarray, int]:
+    def _solve(self, f: Frame, tol: float, reuse: bool = False) -> tuple[np.ndarray, int]:
         """The non-affine velocities (n, dof) of the assembled system and the solver iterations:
         block-diagonal inversion when no effect couples particles, else the ``solver`` of the
         settings (:mod:`.kernels.solve`): ``"cg"`` D-ILU(0) PCG, ``"cg-jacobi"`` block-Jacobi PCG,
@@ -248,9 +262,9 @@ class Engine:
             return x.reshape(self.n, self.dof), 1
         x[:] = self.vel.reshape(-1)
         if s.solver == "cg-jacobi":
-            it, _ = pcg_jacobi(f, x, s.tol, s.max_iter, self._dinv)
+            it, _ = pcg_jacobi(f, x, tol, s.max_iter, self._dinv)
         elif s.solver == "cg":
-            it, _ = self._pcg.solve(f, x, s.tol, s.max_iter)
+            it, _ = self._pcg.solve(f, x, tol, s.max_iter, reuse)
         else:
             raise ValueError(f"unknown solver {s.solver!r}: one of {', '.join(SOLVERS)}")
         if it < 0:

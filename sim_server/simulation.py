@@ -128,7 +128,8 @@ def step_settings(scene: Scene) -> StepSettings:
     rc = scene.run
     return StepSettings(disp_max=rc.disp_max, integrator=rc.integrator, solver=rc.solver,
                         tol=rc.tol, max_iter=rc.max_iter, friction_passes=rc.friction_passes,
-                        friction_tolerance=rc.friction_tolerance, threads=rc.threads)
+                        friction_tolerance=rc.friction_tolerance, friction_trial_tol=rc.friction_trial_tol,
+                        threads=rc.threads)
 
 
 #: what a continued run may change (flattened scene keys, by prefix): the protocol, the step and

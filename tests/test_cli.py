@@ -162,6 +162,8 @@ def test_parquet_without_pyarrow_is_a_clear_error(tmp_path, capsys, monkeypatch)
     (["bench", "step", "--n", "40,x"], "--n"),
     (["bench", "effects", "--steps", "0"], "--steps"),
     (["bench", "step", "--phi", "0.9", "--n", "40"], "system.phi"),
+    (["bench", "step", "--n", "40", "--set", "run.friction_trial_tol=0"], "friction_trial_tol"),
+    (["bench", "effects", "--set", "run.friction_trial_tol=x"], "friction_trial_tol"),
 ])
 def test_errors_exit_2_with_one_line(capsys, argv, needle):
     rc, out, err = run_cli(capsys, *argv)
@@ -226,9 +228,11 @@ def test_bench_step_table(tmp_path, capsys):
 
 
 def test_bench_effects_table(capsys):
-    rc, out, err = run_cli(capsys, "bench", "effects", "--n", "40", "--steps", "3")
+    rc, out, err = run_cli(capsys, "bench", "effects", "--n", "40", "--steps", "3",
+                           "--set", "run.friction_trial_tol=1e-6")
     assert rc == 0, err
     assert out.startswith("machine: ")
+    assert "phi = 0.55, with run.friction_trial_tol=1e-6, one shared packing" in out
     head = header_cells(out, "ratio to full")
     rows = table_rows(out, "ratio to full")
     labels = [r[0] for r in rows]

@@ -129,7 +129,7 @@ def test_each_solver_gives_the_direct_velocities(sheared, solver):
     try:
         eng.settings = dataclasses.replace(eng.settings, solver=solver)
         eng.vel[:] = 0.0
-        v, it = eng._solve(f)
+        v, it = eng._solve(f, eng.settings.tol)
     finally:
         eng.settings, eng.vel[:] = saved[0], saved[1]
     tol = eng.settings.tol
@@ -148,7 +148,7 @@ def test_dilu_needs_fewer_iterations_than_block_jacobi(sheared):
         saved = eng.settings, eng.vel.copy()
         eng.settings = dataclasses.replace(eng.settings, solver=solver)
         eng.vel[:] = 0.0
-        counts[solver] = eng._solve(eng.frame)[1]
+        counts[solver] = eng._solve(eng.frame, eng.settings.tol)[1]
         eng.settings, eng.vel[:] = saved[0], saved[1]
     assert 0 < counts["cg"] < 0.6 * counts["cg-jacobi"]
 
@@ -206,3 +206,46 @@ def test_bench_solver_measures_every_method_on_the_same_matrices():
         assert r["residual"] <= (1e-6 if name.startswith("cg") else 1e-12)
     assert by["cg-jacobi warm"]["ratio"] == 1.0
     assert by["(info)"]["orderings"] >= 1 and by["(info)"]["analyses"] >= 1
+
+
+def test_a_reused_factorisation_solves_as_a_fresh_one(sheared):
+    """``reuse`` (the refinement of a trial solve) keeps the last call's ordered system and
+    factorisation: the answer is bit for bit the fresh solve's, and reaches the tolerance."""
+    f = sheared.frame
+    trial, x = PcgDilu(), np.zeros(f.rhs.size)
+    trial.solve(f, x, 1e-3, 2000)
+    assert 1e-6 < _residual(f, x) <= 1e-3
+    refined, fresh = x.copy(), x.copy()
+    it_reused, _ = trial.solve(f, refined, 1e-6, 2000, reuse=True)
+    it_fresh, _ = PcgDilu().solve(f, fresh, 1e-6, 2000)
+    assert it_reused == it_fresh > 0
+    assert np.array_equal(refined, fresh)
+    assert _residual(f, refined) <= 1e-6
+
+
+def test_trial_solves_end_the_step_on_a_solution_to_tol(sheared):
+    """The active set's trial solves (``friction_trial_tol`` = 1e-3, shipped) against full solves
+    (``friction_trial_tol = tol``) from the same state and step: both end on velocities within
+    ``tol`` of the system of the states they keep, with at most ``friction_tolerance`` of the
+    contacts left to switch on those velocities; the trial solves need fewer CG iterations."""
+    eng = sheared
+    fr = eng.effect("friction")
+    saved = fr.state(), fr._slip.copy(), eng.vel.copy(), eng.settings
+    dt = eng._dt_next
+    iterations = {}
+    try:
+        for trial_tol in (saved[3].tol, saved[3].friction_trial_tol):
+            fr.restore(saved[0])
+            fr._slip, eng.vel[:] = saved[1].copy(), saved[2]
+            eng.settings = dataclasses.replace(saved[3], friction_trial_tol=trial_tol)
+            ev = eng.evaluate(eng.pos, eng.strain_xy, eng.strain_zy, eng.time, dt)
+            assert _residual(eng.frame, ev.vel.ravel()) <= eng.settings.tol
+            switches, contacts = fr.revise(eng.frame, ev.vel, dt)
+            fr.settle()
+            assert contacts > 100 and switches <= eng.settings.friction_tolerance * contacts
+            iterations[trial_tol] = ev.iterations
+    finally:
+        fr.restore(saved[0])
+        fr._slip, eng.vel[:], eng.settings = saved[1], saved[2], saved[3]
+    assert saved[3].friction_trial_tol == 1e-3  # the shipped setting is the one tested
+    assert iterations[1e-3] < 0.8 * iterations[saved[3].tol]

@@ -136,9 +136,9 @@ def test_assembly_is_bit_identical_across_thread_counts_and_matches_the_twin(thr
     assert np.abs(to_dense_np(diag, off, pi, pj) - dense).max() <= 1e-12 * np.abs(dense).max()
 
 
-def _engines(*thread_counts: int, n: int = 400):
+def _engines(*thread_counts: int, n: int = 400, **overrides):
     """Engines of the shipped steady-shear scene (one packing: the same seed) per thread count."""
-    return [build_engine(small_scene(**{"system.n": n, "run.threads": t})) for t in thread_counts]
+    return [build_engine(small_scene(**{"system.n": n, "run.threads": t, **overrides})) for t in thread_counts]
 
 
 @two_threads
@@ -148,8 +148,13 @@ def test_one_and_two_threads_agree_to_the_solver_tolerance():
     bounding A from below), so after 10 steps the positions stay within the sum of those bounds
     times the steps (``|b|`` holds the spring forces, so the bound grows with kn; measured at the
     shipped kn = 1e7: 3.8e-5 a against 2.2e-4, where one stick/slip state of ~15 differs in the
-    10th step; 3e-6 against 3.7e-5 at 1e6), and the stress agrees to 0.1 %."""
-    e1, e2 = _engines(1, 2)
+    10th step; 3e-6 against 3.7e-5 at 1e6), and the stress agrees to 0.1 %.
+
+    Every solve runs to ``tol`` here (``friction_trial_tol = tol``): the shipped trial solves
+    decide the stick/slip states on solutions good to 1e-3, where the two thread counts' rounding
+    can already pick different states (admissible within the active set's 2 %, the stress then
+    0.6 % apart), and this test is about the kernels, not the active set's path."""
+    e1, e2 = _engines(1, 2, **{"run.friction_trial_tol": 1e-6})
     assert (e1.threads, e2.threads) == (1, 2)
     lam = np.linalg.eigvalsh(e1._one_body_diagonal()).min()
 

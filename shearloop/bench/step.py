@@ -98,15 +98,16 @@ def _finish(timers: Sequence[StepTimer]) -> list[StepStats]:
 def bench_step(ns: Sequence[int], phi: float = 0.55, steps: int = 30, warmup: int = 3,
                preshear: float = 0.0, rounds: int | None = None,
                on_block: Callable[[StepTimer, float], None] | None = None,
-               scene_name: str = "steady-shear", threads: Sequence[int] = (0,)) -> StepBench:
-    """Time ``steps`` steps of ``scene_name`` at each N and each ``run.threads`` of ``threads``
-    (interleaved in ``rounds`` blocks; one packing per N).
+               scene_name: str = "steady-shear", threads: Sequence[int] = (0,),
+               overrides: Sequence[str] = ()) -> StepBench:
+    """Time ``steps`` steps of ``scene_name`` (with the scene ``overrides``) at each N and each
+    ``run.threads`` of ``threads`` (interleaved in ``rounds`` blocks; one packing per N).
 
     tracemalloc is on while the largest N is packed, built and warmed up (not while timing).
     """
     from sim_server.simulation import build_engine
 
-    base = [f"system.phi={phi!r}"]
+    base = [f"system.phi={phi!r}", *overrides]
     # validate every configuration before spending time on any
     scenes = [(n, t, _scene(scene_name, base + [f"system.n={n}", f"run.threads={t}"])) for n in ns for t in threads]
     timers: list[StepTimer] = []
@@ -155,12 +156,14 @@ class EffectsBench:
 
 def bench_effects(n: int = 500, phi: float = 0.55, steps: int = 30, warmup: int = 3, preshear: float = 0.0,
                   rounds: int | None = None, on_block: Callable[[StepTimer, float], None] | None = None,
-                  configs: Sequence[tuple[str, list[str]]] = EFFECT_CONFIGS) -> EffectsBench:
-    """Full physics and each effect removed in turn, from one shared packing, timed interleaved."""
+                  configs: Sequence[tuple[str, list[str]]] = EFFECT_CONFIGS,
+                  overrides: Sequence[str] = ()) -> EffectsBench:
+    """Full physics and each effect removed in turn (with the scene ``overrides``), from one shared
+    packing, timed interleaved."""
     from sim_server.packing import random_packing
     from sim_server.simulation import build_engine
 
-    base = [f"system.n={n}", f"system.phi={phi!r}"]
+    base = [f"system.n={n}", f"system.phi={phi!r}", *overrides]
     scenes = [(label, ovr, _scene("steady-shear", base + ovr)) for label, ovr in configs]
     timers: list[StepTimer] = []
     try:
@@ -225,7 +228,8 @@ def lfdem_compare(integrators: Sequence[str] = ("euler", "midpoint"), preshear: 
                   strain: float = 0.2, warmup: int = 3,
                   on_progress: Callable[[str, float], None] | None = None,
                   on_config: Callable[[WindowRun], None] | None = None,
-                  scene_name: str = "lfdem-reference", threads: Sequence[int] = (0,)) -> LfdemBench:
+                  scene_name: str = "lfdem-reference", threads: Sequence[int] = (0,),
+                  overrides: Sequence[str] = ()) -> LfdemBench:
     """Scene ``lfdem-reference`` per integrator: warm-up, untimed preshear, then a timed strain window.
 
     The window's wall time is measured around the whole stepping loop (engine steps only: no
@@ -233,7 +237,7 @@ def lfdem_compare(integrators: Sequence[str] = ("euler", "midpoint"), preshear: 
     """
     from sim_server.simulation import build_engine
 
-    scenes = [(integ, _scene(scene_name, [f"run.integrator={integ}", f"run.threads={nt}"]))
+    scenes = [(integ, _scene(scene_name, [*overrides, f"run.integrator={integ}", f"run.threads={nt}"]))
               for integ in integrators for nt in threads]
     out: list[WindowRun] = []
     clock = time.perf_counter
@@ -359,6 +363,8 @@ def register(subparsers) -> None:
     bs.add_argument("--lfdem-strain", type=positive_float, default=0.2, metavar="S",
                     help="strain of the timed LF_DEM window (default 0.2)")
     bs.add_argument("--plot", metavar="FILE.png", help="write a PNG of ms/step against N with the fitted exponent")
+    bs.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="extra scene override for every configuration (the LF_DEM case included)")
     bs.set_defaults(func=cmd_bench_step)
 
     be = subparsers.add_parser("effects", help="cost of each physical effect (scene steady-shear)",
@@ -374,6 +380,8 @@ def register(subparsers) -> None:
     be.add_argument("--rounds", type=positive_int, default=None, metavar="R",
                     help="split the timed steps into R round-robin blocks over all configurations "
                          "(default: K, i.e. one step at a time)")
+    be.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="extra scene override for every configuration")
     be.set_defaults(func=cmd_bench_effects)
 
 
@@ -391,6 +399,10 @@ def _timing_note(args: argparse.Namespace, what: str) -> str:
              else f"timed round-robin over all {what}s in {rounds} rounds")
     return (f"{args.steps} timed steps per {what} after {args.warmup} warm-up steps{pre}; {order}; "
             "numba compilation excluded")
+
+
+def _overrides_note(args: argparse.Namespace) -> str:
+    return f", with {' '.join(args.overrides)}" if args.overrides else ""
 
 
 def _block_progress(bar):
@@ -412,12 +424,13 @@ def cmd_bench_step(args: argparse.Namespace, out: TextIO | None = None) -> int:
     ns = sorted(set(args.n))
     for line in machine_lines():
         print(line, file=out)
-    print(f"\nbench step: scene steady-shear (full physics) at phi = {args.phi}; "
+    print(f"\nbench step: scene steady-shear (full physics) at phi = {args.phi}{_overrides_note(args)}; "
           + _timing_note(args, "N"), file=out)
     bar = _bar(len(ns) * len(set(args.threads)) + (2 * len(set(args.threads)) if args.lfdem else 0), "bench step")
     threads = list(dict.fromkeys(args.threads))
     res = bench_step(ns, phi=args.phi, steps=args.steps, warmup=args.warmup, preshear=args.preshear,
-                     rounds=args.rounds or args.steps, on_block=_block_progress(bar), threads=threads)
+                     rounds=args.rounds or args.steps, on_block=_block_progress(bar), threads=threads,
+                     overrides=args.overrides)
     if res.interrupted or not args.lfdem:
         bar.close()
     if res.stats:
@@ -465,7 +478,7 @@ def _lfdem_section(args: argparse.Namespace, out: TextIO, bar) -> int:
         bar.set_postfix_str(f"lfdem {what}: strain {s:.3f}")
 
     res = lfdem_compare(preshear=args.lfdem_preshear, strain=args.lfdem_strain, warmup=args.warmup,
-                        threads=list(dict.fromkeys(args.threads)), on_progress=progress,
+                        threads=list(dict.fromkeys(args.threads)), on_progress=progress, overrides=args.overrides,
                         on_config=lambda run: bar.update(1))
     if res.runs:
         print(lfdem_table(res.runs), file=out)
@@ -496,12 +509,12 @@ def cmd_bench_effects(args: argparse.Namespace, out: TextIO | None = None) -> in
     out = out or sys.stdout
     for line in machine_lines():
         print(line, file=out)
-    print(f"\nbench effects: scene steady-shear at N = {args.n}, phi = {args.phi}, one shared packing; "
-          + _timing_note(args, "configuration"), file=out)
+    print(f"\nbench effects: scene steady-shear at N = {args.n}, phi = {args.phi}{_overrides_note(args)}, one "
+          "shared packing; " + _timing_note(args, "configuration"), file=out)
     bar = _bar(len(EFFECT_CONFIGS), "bench effects")
     res = bench_effects(n=args.n, phi=args.phi, steps=args.steps, warmup=args.warmup,
                               preshear=args.preshear, rounds=args.rounds or args.steps,
-                              on_block=_block_progress(bar))
+                              on_block=_block_progress(bar), overrides=args.overrides)
     bar.close()
     if res.stats:
         print(effects_table(res.stats), file=out)

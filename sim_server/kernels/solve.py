@@ -58,6 +58,7 @@ class PcgDilu:
         self._pi = self._pj = None
         self._perm = self._inv = None
         self.order = order
+        self._system = None  # the last solve's ordered system and preconditioner
         self.orderings = 0
         self.fallbacks = 0  # solves where a pivot was not positive definite (block Jacobi used)
 
@@ -84,39 +85,45 @@ class PcgDilu:
         self._inv[self._perm] = np.arange(n)
         self.orderings += 1
 
-    def solve(self, f, x: np.ndarray, tol: float, max_iter: int) -> tuple[int, float]:
-        """Solve in place from the initial guess ``x``; as :func:`pcg_jacobi`."""
+    def solve(self, f, x: np.ndarray, tol: float, max_iter: int, reuse: bool = False) -> tuple[int, float]:
+        """Solve in place from the initial guess ``x``; as :func:`pcg_jacobi`. ``reuse``: ``f``
+        holds the system of the last call unchanged (matrix and right-hand side), so its ordered
+        copy and factorisation are reused (the refinement of a trial solve)."""
+        if not reuse or self._system is None:
+            self._system = self._factor(f)
+        if self._system is None:
+            self.fallbacks += 1
+            return pcg_jacobi(f, x, tol, max_iter)
+        n, d = f.diag.shape[0], f.diag.shape[1]
+        system, pre = self._system
+        xp = x.reshape(n, d)[self._perm].ravel()
+        if self._bounds is not None:
+            it, res = pcg_dilu_levels(*system[:4], *pre, self._bounds, self.parts, system[4], xp, tol, max_iter)
+        else:
+            it, res = pcg_dilu(*system[:4], *pre, system[4], xp, tol, max_iter)
+        x.reshape(n, d)[self._perm] = xp.reshape(n, d)
+        return it, res
+
+    def _factor(self, f):
+        """The system in the solve's order ``(diag, off, pi, pj, rhs)`` and its preconditioner
+        (the arguments :func:`pcg_dilu` or :func:`pcg_dilu_levels` take between the system and
+        the right-hand side), or None when a pivot is not positive definite."""
         self._ordering(f)
         n, d = f.diag.shape[0], f.diag.shape[1]
         perm, inv = self._perm, self._inv
         act = np.flatnonzero(f.coupled)
         diag = f.diag[perm]
         off, pi, pj = f.off[act], inv[f.pi[act]], inv[f.pj[act]]
-        rhs = f.rhs.reshape(n, d)[perm].ravel()
+        system = (diag, off, pi, pj, f.rhs.reshape(n, d)[perm].ravel())
         if self._bounds is not None:
-            return self._solve_levels(f, x, tol, max_iter, diag, off, pi, pj, rhs)
+            pre = factor_levels_all(diag, off, pi, pj, self._bounds, self.parts)
+            return None if pre is None else (system, pre)
         lo_ptr, lo_col, lo_pair = pair_rows(pi, pj, n)
         chol, cinv, khat = np.empty_like(diag), np.empty_like(diag), np.empty_like(diag)
         lhat = np.empty_like(off)
         if dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat) >= 0:
-            self.fallbacks += 1
-            return pcg_jacobi(f, x, tol, max_iter)
-        xp = x.reshape(n, d)[perm].ravel()
-        it, res = pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, rhs, xp, tol, max_iter)
-        x.reshape(n, d)[perm] = xp.reshape(n, d)
-        return it, res
-
-    def _solve_levels(self, f, x, tol, max_iter, diag, off, pi, pj, rhs) -> tuple[int, float]:
-        """The level-scheduled solve of :mod:`.dilu_parts` on the ordered system."""
-        n, d = diag.shape[0], diag.shape[1]
-        pre = factor_levels_all(diag, off, pi, pj, self._bounds, self.parts)
-        if pre is None:
-            self.fallbacks += 1
-            return pcg_jacobi(f, x, tol, max_iter)
-        xp = x.reshape(n, d)[self._perm].ravel()
-        it, res = pcg_dilu_levels(diag, off, pi, pj, *pre, self._bounds, self.parts, rhs, xp, tol, max_iter)
-        x.reshape(n, d)[self._perm] = xp.reshape(n, d)
-        return it, res
+            return None
+        return system, (lo_ptr, lo_col, chol, cinv, lhat, khat)
 
 
 def direct_solve(f) -> np.ndarray:

@@ -131,6 +131,7 @@ class Engine:
         self._dt_next = self.dt_cap()
         self.rejected_steps = 0
         self.friction_unconverged = 0
+        self._first_solve_settles = False  # the last active set settled on its first solve
         wrap_positions(self.pos, self.box, self.shift)
 
     def effect(self, name: str) -> Effect | None:
@@ -179,7 +180,11 @@ class Engine:
         (friction's stick/slip) are solved as an active set, with or without a solve: solve,
         let them revise their states against the solution, re-assemble them and solve again,
         until at most ``settings.friction_tolerance`` of their states would still switch (at most
-        ``settings.friction_passes`` solves); the step then keeps the states it was solved with."""
+        ``settings.friction_passes`` solves); the step then keeps the states it was solved with.
+        While the states move, the solves stop at ``settings.friction_trial_tol``; once they
+        settle on such a trial solution, the same system is solved on to ``settings.tol`` (its
+        factorisation reused) and checked again, so the step always ends on a solution to
+        ``tol``. The first solve is a full one when the last evaluation's first guess held."""
         f = self.frame
         f.rate_xy, f.rate_zy = self.flow.rates(t)
         f.pos, f.box = pos, self.box
@@ -198,7 +203,10 @@ class Engine:
         assemble, refine = True, False
         while True:
             passes += 1
-            trial = active_set and not refine and passes < s.friction_passes
+            # trial solves while the states move; none when the first guess tends to hold (a
+            # trial solve would only add a refinement)
+            trial = (self.implicit and active_set and not refine and passes < s.friction_passes
+                     and not (passes == 1 and self._first_solve_settles))
             tol = max(s.tol, s.friction_trial_tol) if trial else s.tol
             if assemble:
                 for e in self.effects:
@@ -214,6 +222,8 @@ class Engine:
                     sw, m = e.revise(f, vel, dt)
                     switches, states = switches + sw, states + m
             settled = switches <= s.friction_tolerance * states
+            if passes == 1:
+                self._first_solve_settles = settled
             if settled and tol > s.tol:
                 # settled on a trial solution: solve the same system (states) to the full tolerance
                 for e in self.effects:

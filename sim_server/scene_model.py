@@ -225,7 +225,7 @@ class RunConfig(StrictModel):
     friction_tolerance: number(ge=0, le=1) = 0.02
     #: solver tolerance of the active set's trial solves: once the states settle on a trial
     #: solution, the same system is solved on to ``tol`` and the states checked again (so the step
-    #: ends as with ``tol`` throughout; 1.5x fewer CG iterations, README *Performance*); ``<= tol``:
+    #: ends as with ``tol`` throughout; about half the CG iterations, README *Performance*); ``<= tol``:
     #: every solve to ``tol``
     friction_trial_tol: number(gt=0, lt=1) = 1e-3
     #: LF_DEM's stress split by velocity source at each sample window's end (one more solve per

@@ -29,6 +29,7 @@ is the time mean), on a copy of the state: the run's trajectory is unchanged.
 
 What it relies on from the engine (read only): ``Engine.evaluate`` and ``Engine._update_pairs`` (the
 pair list the next step would use), ``_dt_next``/``implicit`` (the step the next evaluation uses),
+``_first_solve_settles`` (the active set's memory, restored with the velocities),
 ``frame`` (the evaluation's geometry), the effects' public parameters (``lub.delta, cutoff, full,
 rigid, dashpot``, ``contacts.kn_scene, kt_scene``, ``stokes_drag.diagonal``, by
 :meth:`Engine.effect`) and every effect's ``state()`` / ``restore()``. The coefficients are
@@ -99,13 +100,13 @@ def split_by_velocity_source(engine) -> StressSplit:
         raise ValueError("the stress split by velocity source needs lubrication (a velocity solve)")
     c = engine.effect("contacts")
     engine._update_pairs()  # what the next step would do first; the state is saved after it
-    saved_vel = engine.vel.copy()
+    saved_vel, saved_first = engine.vel.copy(), engine._first_solve_settles
     saved_states = [e.state() for e in engine.effects]
     dt = engine._dt_next if engine.implicit else 0.0
     try:
         ev = engine.evaluate(engine.pos, engine.strain_xy, engine.strain_zy, engine.time, dt)
     finally:
-        engine.vel = saved_vel
+        engine.vel, engine._first_solve_settles = saved_vel, saved_first
         for e, state in zip(engine.effects, saved_states):
             if state is not None:
                 e.restore(state)

@@ -238,6 +238,7 @@ def test_trial_solves_end_the_step_on_a_solution_to_tol(sheared):
             fr.restore(saved[0])
             fr._slip, eng.vel[:] = saved[1].copy(), saved[2]
             eng.settings = dataclasses.replace(saved[3], friction_trial_tol=trial_tol)
+            eng._first_solve_settles = False  # this step's first guess needs revising: trial solves
             ev = eng.evaluate(eng.pos, eng.strain_xy, eng.strain_zy, eng.time, dt)
             assert _residual(eng.frame, ev.vel.ravel()) <= eng.settings.tol
             switches, contacts = fr.revise(eng.frame, ev.vel, dt)

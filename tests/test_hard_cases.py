@@ -111,18 +111,21 @@ def test_two_particles_driven_to_minimum_gap(make_engine):
 @pytest.mark.slow
 def test_integrator_damping_is_flagged_and_shrinks_with_the_step():
     """The springs' backward-Euler damping, k (v dt)^2 / 2 a step, is O(dt) per unit time: on a
-    jammed packing (phi = 0.62, shipped contacts) four times the shipped step lets it pass 5 % of
-    the power put in, and the run summary says so; the shipped step, from the same packing, keeps
-    it at about a quarter of that and under the limit. (The coarse step is the point here: at the
-    shipped step no short run reaches the limit.)"""
+    jammed packing (phi = 0.62, shipped contacts) six times the shipped step lets it pass 5 % of
+    the power put in (6.3 % measured; 4x gave 6.2 % on one engine and 4.9 % on one that differs
+    only in rounding, so the margin is kept), and the run summary says so; the shipped step, from
+    the same packing, keeps it near a fifth of that and under the limit (1.3 %; less than first
+    order at the coarse end, where the speed limit shortens the steps). (The coarse step is the
+    point here: at the shipped step no short run reaches the limit.)"""
+    coarse = 6e-3
     runs = {d: simulate(small_scene(**{"system.n": 60, "system.phi": 0.62, "run.preshear": 0.0, "run.strain": 0.1,
                                        "run.sample_every": 0.01, "run.disp_max": d}))
-            for d in (4e-3, 1e-3)}
+            for d in (coarse, 1e-3)}
     share = {d: r.summary["energy"]["diss_numerical"] / r.summary["energy"]["power"] for d, r in runs.items()}
-    assert share[4e-3] > NUMERICAL_LIMIT > share[1e-3] > 0
-    assert 2.0 < share[4e-3] / share[1e-3] < 8.0  # first order in the step (4x; 4.2 measured)
-    warning = runs[4e-3].summary["energy_warning"]
-    assert warning.startswith(f"integrator damping: {share[4e-3]:.1%} of the power") and "run.disp_max" in warning
+    assert share[coarse] > NUMERICAL_LIMIT > share[1e-3] > 0
+    assert 2.0 < share[coarse] / share[1e-3] < 12.0  # grows with the step (6x; 4.7 measured)
+    warning = runs[coarse].summary["energy_warning"]
+    assert warning.startswith(f"integrator damping: {share[coarse]:.1%} of the power") and "run.disp_max" in warning
     assert runs[1e-3].summary["energy_warning"] is None
     for r in runs.values():
         assert abs(r.summary["energy"]["remainder"]) <= REMAINDER_LIMIT * r.summary["energy"]["power"]  # still closes

@@ -3,6 +3,7 @@ against the exact solve on a real sheared packing, and a short run unchanged in 
 from __future__ import annotations
 
 import dataclasses
+from copy import deepcopy
 from types import SimpleNamespace
 
 import numpy as np
@@ -223,30 +224,26 @@ def test_a_reused_factorisation_solves_as_a_fresh_one(sheared):
     assert _residual(f, refined) <= 1e-6
 
 
-def test_trial_solves_end_the_step_on_a_solution_to_tol(sheared):
+def test_trial_solves_end_the_step_on_a_solution_to_tol():
     """The active set's trial solves (``friction_trial_tol`` = 1e-3, shipped) against full solves
     (``friction_trial_tol = tol``) from the same state and step: both end on velocities within
     ``tol`` of the system of the states they keep, with at most ``friction_tolerance`` of the
-    contacts left to switch on those velocities; the trial solves need fewer CG iterations."""
-    eng = sheared
-    fr = eng.effect("friction")
-    saved = fr.state(), fr._slip.copy(), eng.vel.copy(), eng.settings
-    dt = eng._dt_next
+    contacts left to switch on those velocities. Over ten steps from the same state the trial
+    solves need fewer CG iterations (one step alone may settle at once either way)."""
+    eng = _sheared()  # its own (the fixture's may hold an LDL factorisation, which does not copy)
+    assert eng.settings.friction_trial_tol == 1e-3  # the shipped setting is the one tested
     iterations = {}
-    try:
-        for trial_tol in (saved[3].tol, saved[3].friction_trial_tol):
-            fr.restore(saved[0])
-            fr._slip, eng.vel[:] = saved[1].copy(), saved[2]
-            eng.settings = dataclasses.replace(saved[3], friction_trial_tol=trial_tol)
-            eng._first_solve_settles = False  # this step's first guess needs revising: trial solves
-            ev = eng.evaluate(eng.pos, eng.strain_xy, eng.strain_zy, eng.time, dt)
-            assert _residual(eng.frame, ev.vel.ravel()) <= eng.settings.tol
-            switches, contacts = fr.revise(eng.frame, ev.vel, dt)
-            fr.settle()
-            assert contacts > 100 and switches <= eng.settings.friction_tolerance * contacts
-            iterations[trial_tol] = ev.iterations
-    finally:
-        fr.restore(saved[0])
-        fr._slip, eng.vel[:], eng.settings = saved[1], saved[2], saved[3]
-    assert saved[3].friction_trial_tol == 1e-3  # the shipped setting is the one tested
-    assert iterations[1e-3] < 0.8 * iterations[saved[3].tol]
+    for trial_tol in (eng.settings.tol, eng.settings.friction_trial_tol):
+        copy = deepcopy(eng)
+        copy.settings = dataclasses.replace(eng.settings, friction_trial_tol=trial_tol)
+        copy._first_solve_settles = False  # this step's first guess needs revising: trial solves
+        fr = copy.effect("friction")
+        ev = copy.evaluate(copy.pos, copy.strain_xy, copy.strain_zy, copy.time, copy._dt_next)
+        assert _residual(copy.frame, ev.vel.ravel()) <= copy.settings.tol
+        switches, contacts = fr.revise(copy.frame, ev.vel, copy._dt_next)
+        fr.settle()
+        assert contacts > 100 and switches <= copy.settings.friction_tolerance * contacts
+        copy = deepcopy(eng)
+        copy.settings = dataclasses.replace(eng.settings, friction_trial_tol=trial_tol)
+        iterations[trial_tol] = sum(copy.step()[1].iterations for _ in range(10))
+    assert iterations[1e-3] < 0.8 * iterations[eng.settings.tol]

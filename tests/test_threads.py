@@ -127,13 +127,18 @@ def test_assembly_is_bit_identical_across_thread_counts_and_matches_the_twin(thr
         out.append((diag, off, rhs))
     for a, b in zip(*out):
         assert np.array_equal(a, b)
-    dense = np.zeros((n * dof, n * dof))
+    dense, rhs_np = np.zeros((n * dof, n * dof)), np.zeros(n * dof)
+    strain_rate = np.array([[0, 0.35, 0], [0.35, 0, -0.1], [0, -0.1, 0]])  # E of rates (0.7, -0.2)
     for p, (i, j) in enumerate(zip(pi, pj)):
         m = mode_matrix_np(sep[p], coef[p], dof)
         idx = np.r_[i * dof:(i + 1) * dof, j * dof:(j + 1) * dof]
         dense[np.ix_(idx, idx)] += m
-    diag, off, _ = out[0]
+        affine = np.zeros(2 * dof)  # the pair's affine motion: U_j - U_i = E (c_i + c_j) n
+        affine[dof:dof + 3] = strain_rate @ (sep[p] / dist[p]) * (coef[p, 3] + coef[p, 4])
+        rhs_np[idx] -= m @ affine
+    diag, off, rhs = out[0]
     assert np.abs(to_dense_np(diag, off, pi, pj) - dense).max() <= 1e-12 * np.abs(dense).max()
+    assert np.abs(rhs - rhs_np).max() <= 1e-12 * np.abs(rhs_np).max()
 
 
 def _engines(*thread_counts: int, n: int = 400, **overrides):

@@ -117,63 +117,88 @@ def _skip(coef, p):
 
 
 @njit(cache=True)
-def _pair_blocks(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, g, w, off, own, vec):
+def pair_resistance(nx, ny, nz, bx, by, br, ci, cj, dof, ell, rate_xy, rate_zy, mi, mj, mo, v):
+    """One pair's resistance ``M = sum_k beta_k g_k^T g_k`` in closed form, by blocks: ``mi`` (i-i),
+    ``mj`` (j-j), ``mo`` (i-j), each (dof, dof) and written, and ``v`` (2, dof) its ``M U_inf`` on
+    i and j. With ``P = I - n n``, ``N = [n]_x`` (``N^T N = P``, ``P N = N P = N``):
+    ``T = bx n n + by P``; ``mi = [[T, -by ci N], [by ci N, (by ci^2 + br) P]]``,
+    ``mj = [[T, by cj N], [-by cj N, (by cj^2 + br) P]]``,
+    ``mo = [[-T, -by cj N], [-by ci N, (by ci cj - br) P]]``; ``M U_inf`` on ``U_i`` is
+    ``-ell (bx (n.E.n) n + by P E n)``, on ``U_j`` its negative, on ``Omega_i``, ``Omega_j``
+    ``-by c ell n x E n`` (the mode rows of :func:`mode_operator` multiplied out)."""
+    n = (nx, ny, nz)
+    enx = 0.5 * rate_xy * ny
+    eny = 0.5 * (rate_xy * nx + rate_zy * nz)
+    enz = 0.5 * rate_zy * ny
+    nen = nx * enx + ny * eny + nz * enz
+    en = (enx, eny, enz)
+    for a in range(3):
+        for b in range(3):
+            nn = n[a] * n[b]
+            t = bx * nn + by * ((1.0 if a == b else 0.0) - nn)
+            mi[a, b] = t
+            mj[a, b] = t
+            mo[a, b] = -t
+        u = ell * (bx * nen * n[a] + by * (en[a] - nen * n[a]))
+        v[0, a] = -u
+        v[1, a] = u
+    if dof == 3:
+        return
+    nmat = ((0.0, -nz, ny), (nz, 0.0, -nx), (-ny, nx, 0.0))
+    rii, rjj, rij = by * ci * ci + br, by * cj * cj + br, by * ci * cj - br
+    for a in range(3):
+        for b in range(3):
+            nab = nmat[a][b]
+            p_ab = (1.0 if a == b else 0.0) - n[a] * n[b]
+            mi[a, 3 + b] = -by * ci * nab
+            mi[3 + a, b] = by * ci * nab
+            mi[3 + a, 3 + b] = rii * p_ab
+            mj[a, 3 + b] = by * cj * nab
+            mj[3 + a, b] = -by * cj * nab
+            mj[3 + a, 3 + b] = rjj * p_ab
+            mo[a, 3 + b] = -by * cj * nab
+            mo[3 + a, b] = -by * ci * nab
+            mo[3 + a, 3 + b] = rij * p_ab
+    cross = (ny * enz - nz * eny, nz * enx - nx * enz, nx * eny - ny * enx)  # n x E n
+    for a in range(3):
+        v[0, 3 + a] = -by * ci * ell * cross[a]
+        v[1, 3 + a] = -by * cj * ell * cross[a]
+
+
+@njit(cache=True)
+def _pair_blocks(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, mo, off, own, vec):
     """Pair ``p``'s resistance: its i-j block added to ``off[p]``, its i-i and j-j blocks to
     ``own[p, 0]``, ``own[p, 1]`` and its ``M U_inf`` to ``vec[p, 0]``, ``vec[p, 1]`` (written)."""
     r = dist[p]
-    nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
-    nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
-    ell = coef[p, 3] + coef[p, 4]
-    affine_mode_velocities(nx, ny, nz, ell, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
-    for a in range(2 * dof):
-        s = 0.0
-        for k in range(nrow):
-            s += g[k, a] * w[k]
-        vec[p, a // dof, a % dof] = s
-        for b in range(2 * dof):
-            m_ab = 0.0
-            for k in range(nrow):
-                m_ab += g[k, a] * g[k, b]
-            if a < dof and b < dof:
-                own[p, 0, a, b] = m_ab
-            elif a >= dof and b >= dof:
-                own[p, 1, a - dof, b - dof] = m_ab
-            elif a < dof and b >= dof:
-                off[p, a, b - dof] += m_ab
+    pair_resistance(sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r, coef[p, 0], coef[p, 1], coef[p, 2],
+                    coef[p, 3], coef[p, 4], dof, coef[p, 3] + coef[p, 4], rate_xy, rate_zy,
+                    own[p, 0], own[p, 1], mo, vec[p])
+    for a in range(dof):
+        for b in range(dof):
+            off[p, a, b] += mo[a, b]
 
 
 @njit(cache=True)
 def _assemble_sequential(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs):
     """:func:`assemble_modes` in one loop over the pairs (the same sums in the same order)."""
-    g = np.empty((N_MODES, 2 * dof))
-    w = np.empty(N_MODES)
+    mi = np.empty((dof, dof))
+    mj = np.empty((dof, dof))
+    mo = np.empty((dof, dof))
+    v = np.empty((2, dof))
     for p in range(pi.shape[0]):
         if _skip(coef, p):
             continue
         i, j = pi[p], pj[p]
         r = dist[p]
-        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
-        nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
-        ell = coef[p, 3] + coef[p, 4]
-        affine_mode_velocities(nx, ny, nz, ell, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
-        for a in range(2 * dof):
-            s = 0.0
-            for k in range(nrow):
-                s += g[k, a] * w[k]
-            if a < dof:
-                rhs[i * dof + a] -= s
-            else:
-                rhs[j * dof + a - dof] -= s
-            for b in range(2 * dof):
-                m_ab = 0.0
-                for k in range(nrow):
-                    m_ab += g[k, a] * g[k, b]
-                if a < dof and b < dof:
-                    diag[i, a, b] += m_ab
-                elif a >= dof and b >= dof:
-                    diag[j, a - dof, b - dof] += m_ab
-                elif a < dof and b >= dof:
-                    off[p, a, b - dof] += m_ab
+        pair_resistance(sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r, coef[p, 0], coef[p, 1], coef[p, 2],
+                        coef[p, 3], coef[p, 4], dof, coef[p, 3] + coef[p, 4], rate_xy, rate_zy, mi, mj, mo, v)
+        for a in range(dof):
+            rhs[i * dof + a] -= v[0, a]
+            rhs[j * dof + a] -= v[1, a]
+            for b in range(dof):
+                diag[i, a, b] += mi[a, b]
+                diag[j, a, b] += mj[a, b]
+                off[p, a, b] += mo[a, b]
 
 
 def assemble_modes(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs) -> None:
@@ -199,11 +224,10 @@ def _assemble_parallel(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off
     vec = np.empty((m, 2, dof))
     bounds = chunk_bounds(m, CHUNK)
     for c in prange(bounds.shape[0] - 1):
-        g = np.empty((N_MODES, 2 * dof))
-        w = np.empty(N_MODES)
+        mo = np.empty((dof, dof))
         for p in range(bounds[c], bounds[c + 1]):
             if not _skip(coef, p):
-                _pair_blocks(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, g, w, off, own, vec)
+                _pair_blocks(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, mo, off, own, vec)
     inc_ptr, inc_pair = incidence(pi, pj, n)
     for i in prange(n):
         for e in range(inc_ptr[i], inc_ptr[i + 1]):

@@ -9,7 +9,7 @@ import pytest
 from sim_server.kernels.blocks import block_matvec, to_dense_np
 from sim_server.kernels.dilu import dilu_factor, pair_rows, unit_backward, unit_forward
 from sim_server.kernels.dilu_parts import backward_levels, factor_levels_all, forward_levels
-from sim_server.kernels.modes import CHUNK, assemble_modes, mode_matrix_np
+from sim_server.kernels.modes import CHUNK, assemble_modes, mode_forces, mode_matrix_np
 from sim_server.kernels.solve import PcgDilu
 from sim_server.simulation import build_engine
 
@@ -139,6 +139,22 @@ def test_assembly_is_bit_identical_across_thread_counts_and_matches_the_twin(thr
     diag, off, rhs = out[0]
     assert np.abs(to_dense_np(diag, off, pi, pj) - dense).max() <= 1e-12 * np.abs(dense).max()
     assert np.abs(rhs - rhs_np).max() <= 1e-12 * np.abs(rhs_np).max()
+    # the pair forces, stresslets and dissipation at random velocities, against the same twin
+    vel = rng.normal(size=(n, dof))
+    stress, force = np.zeros((3, 3)), np.zeros((pi.size, 3))
+    diss = mode_forces(pi, pj, sep, dist, coef, dof, 0.7, -0.2, vel, stress, force)
+    stress_np, diss_np = np.zeros((3, 3)), 0.0
+    for p, (i, j) in enumerate(zip(pi, pj)):
+        m = mode_matrix_np(sep[p], coef[p], dof)
+        lever = (coef[p, 3] + coef[p, 4]) * sep[p] / dist[p]
+        u = np.concatenate([vel[i], vel[j]])
+        u[dof:dof + 3] += strain_rate @ lever
+        f_i = -(m @ u)[:3]
+        np.testing.assert_allclose(force[p], f_i, rtol=1e-9, atol=1e-12 * np.abs(m).max() * np.abs(u).max())
+        stress_np += 0.5 * (np.outer(f_i, lever) + np.outer(lever, f_i))
+        diss_np += u @ m @ u
+    np.testing.assert_allclose(stress, stress_np, rtol=1e-10)
+    assert diss == pytest.approx(diss_np, rel=1e-10)
 
 
 def _engines(*thread_counts: int, n: int = 400, **overrides):

@@ -4,7 +4,8 @@ A pair interaction that is linear in the velocities is written as up to three fr
 modes with coefficients ``coef = (beta_X, beta_Y, beta_R, c_i, c_j)`` (see
 :mod:`sim_server.kernels.lubrication`): squeeze ``v_X = n.(U_j - U_i)``, shear
 ``v_Y = P (U_j - U_i) + c_i n x Omega_i + c_j n x Omega_j`` and rolling ``v_R = P (Omega_i - Omega_j)``.
-Its resistance is ``M = sum_k beta_k g_k^T g_k`` (symmetric positive semi-definite), it dissipates
+With ``v_k = g_k U`` (the mode rows ``g_k``), its resistance is ``M = sum_k beta_k g_k^T g_k``
+(symmetric positive semi-definite, assembled in closed form by :func:`pair_resistance`), it dissipates
 ``sum_k beta_k v_k^2`` and exerts ``-M U`` on the pair. In a background flow the mode velocities
 have affine parts ``v_X^inf = l n.E.n``, ``v_Y^inf = l P E n``, ``v_R^inf = 0`` with the pair's
 lever length ``l = c_i + c_j``, and a pair's stresslet is ``sym(F_i (x) l n)``. For contact springs
@@ -16,64 +17,8 @@ Unknowns per particle: ``[U (3), Omega (3)]`` for ``dof = 6``, ``[U (3)]`` for `
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import get_num_threads, njit, prange
-
-N_MODES = 7  # rows of the mode operator: 1 squeeze + 3 shear + 3 rolling
-
-
-@njit(cache=True)
-def mode_operator(nx, ny, nz, bx, by, br, ci, cj, dof, g):
-    """Fill ``g`` (7, 2 dof) with the mode rows scaled by sqrt(beta), so that ``M = g^T g``;
-    return the number of rows in use."""
-    g[:, :] = 0.0
-    n = (nx, ny, nz)
-    sx, sy, sr = math.sqrt(bx), math.sqrt(by), math.sqrt(br)
-    for a in range(3):
-        g[0, a] = -sx * n[a]
-        g[0, dof + a] = sx * n[a]
-    if by == 0.0:
-        return 1
-    for a in range(3):
-        for b in range(3):
-            p_ab = (1.0 if a == b else 0.0) - n[a] * n[b]
-            g[1 + a, b] = -sy * p_ab
-            g[1 + a, dof + b] = sy * p_ab
-    if dof == 3:
-        return 4
-    # (n x w)_a = N_ab w_b with N = [[0,-nz,ny],[nz,0,-nx],[-ny,nx,0]]
-    nmat = ((0.0, -nz, ny), (nz, 0.0, -nx), (-ny, nx, 0.0))
-    for a in range(3):
-        for b in range(3):
-            g[1 + a, 3 + b] = sy * ci * nmat[a][b]
-            g[1 + a, 9 + b] = sy * cj * nmat[a][b]
-    if br == 0.0:
-        return 4
-    for a in range(3):
-        for b in range(3):
-            p_ab = (1.0 if a == b else 0.0) - n[a] * n[b]
-            g[4 + a, 3 + b] = sr * p_ab
-            g[4 + a, 9 + b] = -sr * p_ab
-    return 7
-
-
-@njit(cache=True)
-def affine_mode_velocities(nx, ny, nz, r, rate_xy, rate_zy, bx, by, w):
-    """Fill ``w`` (7,) with sqrt(beta) * affine mode velocities for ``u = (rate_xy y, 0, rate_zy y)``;
-    ``r`` is the pair's lever length ``c_i + c_j``."""
-    # E n with E_xy = E_yx = rate_xy/2, E_zy = E_yz = rate_zy/2
-    enx = 0.5 * rate_xy * ny
-    eny = 0.5 * (rate_xy * nx + rate_zy * nz)
-    enz = 0.5 * rate_zy * ny
-    nen = nx * enx + ny * eny + nz * enz
-    w[:] = 0.0
-    w[0] = math.sqrt(bx) * r * nen
-    sy = math.sqrt(by)
-    w[1] = sy * r * (enx - nen * nx)
-    w[2] = sy * r * (eny - nen * ny)
-    w[3] = sy * r * (enz - nen * nz)
 
 
 @njit(cache=True)
@@ -125,7 +70,7 @@ def pair_resistance(nx, ny, nz, bx, by, br, ci, cj, dof, ell, rate_xy, rate_zy, 
     ``mj = [[T, by cj N], [-by cj N, (by cj^2 + br) P]]``,
     ``mo = [[-T, -by cj N], [-by ci N, (by ci cj - br) P]]``; ``M U_inf`` on ``U_i`` is
     ``-ell (bx (n.E.n) n + by P E n)``, on ``U_j`` its negative, on ``Omega_i``, ``Omega_j``
-    ``-by c ell n x E n`` (the mode rows of :func:`mode_operator` multiplied out)."""
+    ``-by c ell n x E n`` (the module docstring's modes multiplied out; twin :func:`mode_matrix_np`)."""
     n = (nx, ny, nz)
     enx = 0.5 * rate_xy * ny
     eny = 0.5 * (rate_xy * nx + rate_zy * nz)
@@ -242,29 +187,39 @@ def _assemble_parallel(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off
 
 
 @njit(cache=True)
-def _pair_forces(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, g, w, stress, force_i):
+def _pair_forces(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, force_i):
     """Pair ``p``'s force on i (added to ``force_i[p]``) and stresslet (added to ``stress``);
-    returns its dissipated power."""
+    returns its dissipated power. In closed form: the mode velocities ``v_X = n.dU + l n.E.n``,
+    ``v_Y = P dU + c_i n x Omega_i + c_j n x Omega_j + l P E n`` (``dU = U_j - U_i``, ``v_Y`` is
+    normal to ``n``), ``v_R = P (Omega_i - Omega_j)``; the force on i is ``bx v_X n + by v_Y``."""
     i, j = pi[p], pj[p]
     r = dist[p]
     nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
-    nrow = mode_operator(nx, ny, nz, coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4], dof, g)
-    ell = coef[p, 3] + coef[p, 4]
-    affine_mode_velocities(nx, ny, nz, ell, rate_xy, rate_zy, coef[p, 0], coef[p, 1], w)
-    diss = 0.0
-    for k in range(nrow):
-        s = w[k]
-        for b in range(dof):
-            s += g[k, b] * vel[i, b] + g[k, dof + b] * vel[j, b]
-        w[k] = s
-        diss += s * s
-    f0 = 0.0
-    f1 = 0.0
-    f2 = 0.0
-    for k in range(nrow):
-        f0 -= g[k, 0] * w[k]
-        f1 -= g[k, 1] * w[k]
-        f2 -= g[k, 2] * w[k]
+    bx, by, br, ci, cj = coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4]
+    ell = ci + cj
+    enx = 0.5 * rate_xy * ny
+    eny = 0.5 * (rate_xy * nx + rate_zy * nz)
+    enz = 0.5 * rate_zy * ny
+    nen = nx * enx + ny * eny + nz * enz
+    dx, dy, dz = vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2]
+    ndu = nx * dx + ny * dy + nz * dz
+    vx = ndu + ell * nen
+    y0 = dx - ndu * nx + ell * (enx - nen * nx)
+    y1 = dy - ndu * ny + ell * (eny - nen * ny)
+    y2 = dz - ndu * nz + ell * (enz - nen * nz)
+    vr2 = 0.0
+    if dof == 6:
+        wx, wy, wz = ci * vel[i, 3] + cj * vel[j, 3], ci * vel[i, 4] + cj * vel[j, 4], ci * vel[i, 5] + cj * vel[j, 5]
+        y0 += ny * wz - nz * wy
+        y1 += nz * wx - nx * wz
+        y2 += nx * wy - ny * wx
+        if br != 0.0:
+            ox, oy, oz = vel[i, 3] - vel[j, 3], vel[i, 4] - vel[j, 4], vel[i, 5] - vel[j, 5]
+            no = nx * ox + ny * oy + nz * oz
+            vr2 = (ox - no * nx) ** 2 + (oy - no * ny) ** 2 + (oz - no * nz) ** 2
+    f0 = bx * vx * nx + by * y0
+    f1 = bx * vx * ny + by * y1
+    f2 = bx * vx * nz + by * y2
     force_i[p, 0] += f0
     force_i[p, 1] += f1
     force_i[p, 2] += f2
@@ -273,7 +228,7 @@ def _pair_forces(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, g, w, s
     for a in range(3):
         for b in range(3):
             stress[a, b] += 0.5 * (f[a] * d[b] + f[b] * d[a])
-    return diss
+    return bx * vx * vx + by * (y0 * y0 + y1 * y1 + y2 * y2) + br * vr2
 
 
 @njit(parallel=True, cache=True)
@@ -289,13 +244,10 @@ def mode_forces(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, for
     part_s = np.zeros((nc, 3, 3))
     part_d = np.zeros(nc)
     for c in prange(nc):
-        g = np.empty((N_MODES, 2 * dof))
-        w = np.empty(N_MODES)
         acc = 0.0
         for p in range(bounds[c], bounds[c + 1]):
             if not _skip(coef, p):
-                acc += _pair_forces(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, g, w, part_s[c],
-                                    force_i)
+                acc += _pair_forces(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, part_s[c], force_i)
         part_d[c] = acc
     diss = 0.0
     for c in range(nc):

@@ -34,7 +34,7 @@ from .effects.base import Effect, Frame
 from .evaluation import Evaluation, average, merge
 from .geometry import le_shift, pair_geometry, wrap_positions
 from .kernels.blocks import block_apply, block_inverse
-from .kernels.solve import SOLVERS, PcgDilu, ReusedLDL, direct_solve, pcg_jacobi
+from .kernels.solve import ITERATIVE, SOLVERS, PcgDilu, ReusedLDL, direct_solve, pcg_jacobi
 from .neighbours import PairList
 
 #: a step is redone when its solved speeds move something farther than REJECT x disp_max
@@ -203,10 +203,10 @@ class Engine:
         assemble, refine = True, False
         while True:
             passes += 1
-            # trial solves while the states move; none when the first guess tends to hold (a
-            # trial solve would only add a refinement)
-            trial = (self.implicit and active_set and not refine and passes < s.friction_passes
-                     and not (passes == 1 and self._first_solve_settles))
+            # trial solves (iterative solvers only) while the states move; none when the first
+            # guess tends to hold (a trial solve would only add a refinement)
+            trial = (self.implicit and s.solver in ITERATIVE and active_set and not refine
+                     and passes < s.friction_passes and not (passes == 1 and self._first_solve_settles))
             tol = max(s.tol, s.friction_trial_tol) if trial else s.tol
             if assemble:
                 for e in self.effects:

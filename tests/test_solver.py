@@ -247,3 +247,24 @@ def test_trial_solves_end_the_step_on_a_solution_to_tol():
         copy.settings = dataclasses.replace(eng.settings, friction_trial_tol=trial_tol)
         iterations[trial_tol] = sum(copy.step()[1].iterations for _ in range(10))
     assert iterations[1e-3] < 0.8 * iterations[eng.settings.tol]
+
+
+@pytest.mark.parametrize("solver", ["ldl", "direct"])
+def test_exact_solvers_take_no_trial_solves(sheared, solver):
+    """A trial solve is only cheaper for an iterative solver: with an exact one each active-set
+    pass is one solve, with or without ``friction_trial_tol``."""
+    eng = sheared
+    fr = eng.effect("friction")
+    saved = fr.state(), fr._slip.copy(), eng.vel.copy(), eng.settings
+    passes = {}
+    try:
+        for trial_tol in (1e-3, 1e-6):
+            fr.restore(saved[0])
+            fr._slip, eng.vel[:] = saved[1].copy(), saved[2]
+            eng.settings = dataclasses.replace(saved[3], solver=solver, friction_trial_tol=trial_tol)
+            eng._first_solve_settles = False
+            passes[trial_tol] = eng.evaluate(eng.pos, eng.strain_xy, eng.strain_zy, eng.time, eng._dt_next).passes
+    finally:
+        fr.restore(saved[0])
+        fr._slip, eng.vel[:], eng.settings = saved[1], saved[2], saved[3]
+    assert passes[1e-3] == passes[1e-6] >= 1

@@ -22,6 +22,8 @@ from .dilu_parts import factor_levels_all, pcg_dilu_levels, slab_levels
 
 #: the methods, as the scene key ``run.solver`` names them
 SOLVERS = ("cg", "cg-jacobi", "ldl", "direct")
+#: the methods that stop at a tolerance (the others solve exactly)
+ITERATIVE = ("cg", "cg-jacobi")
 
 
 def pcg_jacobi(f, x: np.ndarray, tol: float, max_iter: int, dinv: np.ndarray | None = None) -> tuple[int, float]:

@@ -217,7 +217,9 @@ def test_a_reused_factorisation_solves_as_a_fresh_one(sheared):
     trial.solve(f, x, 1e-3, 2000)
     assert 1e-6 < _residual(f, x) <= 1e-3
     refined, fresh = x.copy(), x.copy()
+    kept = trial._system
     it_reused, _ = trial.solve(f, refined, 1e-6, 2000, reuse=True)
+    assert trial._system is kept  # not factorised again
     it_fresh, _ = PcgDilu().solve(f, fresh, 1e-6, 2000)
     assert it_reused == it_fresh > 0
     assert np.array_equal(refined, fresh)

@@ -56,7 +56,9 @@ def test_the_command_prints_the_table_and_writes_the_plot(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args, word", [(["--case", "rk4:1e-3"], "rk4"), (["--set", "system.n=-3"], "system.n"),
-                                        (["--strain", "0.01", "--block", "0.02"], "--strain")])
+                                        (["--strain", "0.01", "--block", "0.02"], "--strain"),
+                                        (["--init", "no-such-file.dat", "--strain", "0.02", "--block", "0.01"],
+                                         "no-such-file.dat")])
 def test_bad_input_is_one_clear_error(args, word, capsys):
     assert cli.main(["bench", "step-error", *args]) == 2
     err = capsys.readouterr().err

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -145,15 +146,17 @@ def plot(runs: Sequence[CaseRun], reference: CaseRun, path: str, title: str) -> 
 
 
 def run(args: argparse.Namespace) -> int:
+    from sim_server.scene import SceneError, load_scene
+
     try:
         cases = [parse_case(c) for c in (args.case or DEFAULT_CASES)]
         reference = parse_case(args.reference)
         if not (args.block > 0 and args.strain >= 2 * args.block):
             raise ValueError(f"need --block > 0 and --strain >= 2 blocks (got strain {args.strain}, block {args.block})")
-        from sim_server.scene import load_scene
-
         load_scene(args.scene, args.overrides)  # a bad scene or override fails here, before any run
-    except Exception as exc:  # ValueError, SceneError
+        if args.init is not None and not os.path.isfile(args.init):
+            raise ValueError(f"configuration {args.init!r}: not found")
+    except (ValueError, SceneError) as exc:
         print(f"{PROG}: error: bench step-error: {exc}", file=sys.stderr)
         return 2
     start = args.init or "the scene's packing"

@@ -221,8 +221,12 @@ class RunConfig(StrictModel):
     solver: Literal["cg", "cg-jacobi", "ldl", "direct"] = "cg"
     tol: number(gt=0) = 1e-6
     max_iter: integer(ge=1) = 2000
-    friction_passes: integer(ge=1) = 8
-    friction_tolerance: number(ge=0, le=1) = 0.02
+    #: the stick/slip active set solves until at most ``friction_tolerance`` of the contacts would
+    #: still switch, at most ``friction_passes`` times; 0.02 (the default until 2026-12-24) counted
+    #: up to 2 % of the contacts as sliding whose slip had reversed (sliding fraction 15-70 % high);
+    #: 0 costs 1.5-2x a step and grows with N (README *Performance*, *The active set's tolerance*)
+    friction_passes: integer(ge=1) = 30
+    friction_tolerance: number(ge=0, le=1) = 0.005
     #: solver tolerance of the active set's trial solves: once the states settle on a trial
     #: solution, the same system is solved on to ``tol`` and the states checked again (so the step
     #: ends as with ``tol`` throughout; about half the CG iterations, README *Performance*); ``<= tol``:

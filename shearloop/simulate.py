@@ -123,7 +123,7 @@ def _fmt(x: Any, spec: str) -> str:
 def print_summary(summary: dict, out: TextIO, target: str | None = None) -> None:
     s = summary
     head = "interrupted run" if s.get("interrupted") else "run"
-    phi = f"{s['phi']:.6g} (from {s['phi_source']})" if s.get("phi_source") else s["phi"]
+    phi = f"{s['phi']:.6g}" + (f" (from {s['phi_source']})" if s.get("phi_source") else "")
     print(f"{head}: scene {s['scene']}, N = {s['n']}, phi = {phi}, "
           f"effects: {', '.join(s['effects']) or 'none'}; integrator {s['integrator']}, solver {s['solver']}",
           file=out)

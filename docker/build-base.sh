@@ -4,7 +4,7 @@
 #     made with debootstrap from the apt mirror this machine uses and `docker import`
 #     (skipped when the image exists; --force-base rebuilds it);
 #  2. wheels of the project and all its dependencies in docker/.build/wheels (pip on the host;
-#     wheels already there are reused, the project's own wheel is always rebuilt).
+#     wheels already there are reused, stale ones dropped, the project's own wheel always rebuilt).
 # Needs root (debootstrap), docker, and a host Python 3.11 (the base's Python) with pip.
 # Env: BASE_IMAGE (default shearloop-base:bookworm), MIRROR (default: from apt's sources),
 #      PYTHON (default: the project's .venv python if present, else python3).
@@ -53,9 +53,15 @@ pyver="$("$PYTHON" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
 t0=$SECONDS
 # dependencies in .build/wheels (one image layer, cached while they do not change), the project
 # itself in .build/project (rebuilt every time: a small layer of its own)
+# The wheels pip resolves now go to a fresh folder (those already built are reused through
+# --find-links) that then replaces the old one: wheels left from an earlier resolution (a package
+# PyPI has since released anew) would otherwise sit beside the new ones, and the image's
+# `pip install /wheels/*.whl` refuses two versions of one package.
 mkdir -p "$build/wheels" "$build/project"
+rm -rf "$build/wheels.new" && mkdir "$build/wheels.new"
 rm -f "$build/wheels"/shearloop-*.whl "$build/project"/*.whl
-"$PYTHON" -m pip wheel --find-links "$build/wheels" -w "$build/wheels" "$repo" > "$build/wheel.log" 2>&1 \
+"$PYTHON" -m pip wheel --find-links "$build/wheels" -w "$build/wheels.new" "$repo" > "$build/wheel.log" 2>&1 \
   || { tail -30 "$build/wheel.log"; exit 1; }
+rm -rf "$build/wheels" && mv "$build/wheels.new" "$build/wheels"
 mv "$build/wheels"/shearloop-*.whl "$build/project/"
 echo "wheels ready in $build/wheels + $build/project ($(ls "$build/wheels" | wc -l) + 1 files, $((SECONDS - t0)) s)"

@@ -27,8 +27,9 @@ each is LF_DEM's viscosity column of that name. The split needs one more evaluat
 so it is taken at the end of each sample window (instantaneous values; their mean over many windows
 is the time mean), on a copy of the state: the run's trajectory is unchanged.
 
-What it relies on from the engine (read, or saved and restored around its evaluation): ``Engine.evaluate`` and ``Engine._update_pairs`` (the
-pair list the next step would use), ``_dt_next``/``implicit`` (the step the next evaluation uses),
+What it relies on from the engine (read, or saved and restored around its evaluation):
+``Engine.evaluate`` and ``Engine._update_pairs`` (the pair list the next step would use),
+``_dt_next``/``implicit`` (the step the next evaluation uses),
 ``_first_solve_settles`` (the active set's memory, restored with the velocities),
 ``frame`` (the evaluation's geometry), the effects' public parameters (``lub.delta, cutoff, full,
 rigid, dashpot``, ``contacts.kn_scene, kt_scene``, ``stokes_drag.diagonal``, by

@@ -75,19 +75,15 @@ def run_case(scene_name: str, init: str | None, case: Case, strain: float, block
              overrides: Sequence[str] = (), progress: Callable[[float], None] | None = None) -> CaseRun:
     """Shear the start state for ``strain`` with this case's integrator and step; eta_r per block."""
     from sim_server.scene import load_scene
-    from sim_server.simulation import build_engine, simulate
+    from sim_server.simulation import simulate
 
+    from ..configs import engine_for
     from .lfdem import blocks
 
     scene = load_scene(scene_name, [*overrides, "run.preshear=0", f"run.strain={strain!r}",
                                     f"run.sample_every={block / 10!r}", f"run.integrator={case.integrator}",
                                     f"run.disp_max={case.disp_max!r}", "run.stress_split=false"])
-    if init is not None:
-        from sim_server.config_io import engine_from_file
-
-        engine = engine_from_file(scene, init)
-    else:
-        engine = build_engine(scene)
+    engine = engine_for(scene, init)
     c0 = time.process_time()
     res = simulate(scene, engine=engine, progress=progress)
     cpu = time.process_time() - c0

@@ -21,6 +21,7 @@ from typing import Any, Callable, TextIO
 
 from .args import positive_float
 from .configs import add_init_option
+from .progress import advance, strain_bar
 
 __all__ = ["register", "cmd_scenes", "cmd_simulate", "RunState", "run_scene", "summarize_interrupted",
            "print_summary"]
@@ -182,18 +183,13 @@ def cmd_simulate(args: argparse.Namespace, out: TextIO | None = None) -> int:
 
     bar = None
     if not args.quiet:
-        from tqdm import tqdm
-
-        total = scene.run.preshear + scene.run.strain
-        bar = tqdm(total=total, unit="strain", desc=f"{scene.name} N={scene.system.n}", file=sys.stderr,
-                   disable=None, dynamic_ncols=True,
-                   bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} strain [{elapsed}<{remaining}{postfix}]")
+        bar = strain_bar(scene.run.preshear + scene.run.strain, f"{scene.name} N={scene.system.n}", rate=False)
     state = RunState()
 
     def progress(d: float) -> None:
         if bar is None:
             return
-        bar.update(min(d, max(bar.total - bar.n, 0.0)))
+        advance(bar, d)
         elapsed = time.perf_counter() - state.wall0  # since the packing was built
         if bar.n > 0 and elapsed > 0:
             rate = bar.n / elapsed  # strain per second

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from shearloop import cli
-from shearloop.bench.step_error import Case, parse_case, relative_errors, run_case
+from shearloop.bench.step_error import Case, parse_case, relative_errors, run_case, sliding_errors
 
 SMALL = ("system.n=60",)
 
@@ -36,6 +36,8 @@ def test_the_step_error_shrinks_with_the_step_and_the_run_is_deterministic():
     assert len(ref.blocks) == 5 and np.all(np.isfinite(ref.blocks)) and min(ref.blocks) > 1.0
     assert again.blocks == fine.blocks
     assert np.all(relative_errors(ref, ref) == 0.0)
+    assert len(ref.sliding) == 5 and all(0.0 <= x <= 1.0 for x in ref.sliding) and max(ref.sliding) > 0.0
+    assert again.sliding == fine.sliding and np.all(sliding_errors(ref, ref) == 0.0)
     e_coarse = np.abs(relative_errors(coarse, ref)[1:]).max()
     e_fine = np.abs(relative_errors(fine, ref)[1:]).max()
     assert 0.0 < e_fine < e_coarse / 3, (e_coarse, e_fine)
@@ -52,6 +54,7 @@ def test_the_command_prints_the_table_and_writes_the_plot(tmp_path, capsys):
     out = capsys.readouterr().out
     assert rc == 0
     assert "euler 0.002" in out and "midpoint 0.001" in out and "midpoint 0.0005 (ref)" in out
+    assert "max |d slide|" in out and "sliding fraction per block:" in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

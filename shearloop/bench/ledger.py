@@ -16,7 +16,8 @@ import argparse
 import time
 
 import numpy as np
-from tqdm import tqdm
+
+from ..progress import advance, strain_bar
 
 
 #: the default settings compared: (label, overrides)
@@ -115,9 +116,8 @@ def run(args: argparse.Namespace) -> int:
         bar.write(f"done: {line(r)}" + (f"\n  {args.block:g}-strain blocks of eta_r: {blocks}" if blocks else ""))
 
     total = (args.preshear if args.paired else 0.0) + len(cases) * (args.strain + (0.0 if args.paired else args.preshear))
-    with tqdm(total=round(total, 6), desc="strain", unit="strain",
-              bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} strain [{elapsed}<{remaining}, {rate_fmt}]") as bar:
-        rows = measure(args.scene, base, cases, bar.update, paired=args.paired, block=args.block, done=done)
+    with strain_bar(total, "strain") as bar:
+        rows = measure(args.scene, base, cases, lambda d: advance(bar, d), paired=args.paired, block=args.block, done=done)
     print(head)
     for r in rows:
         print(line(r))

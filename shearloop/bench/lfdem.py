@@ -28,7 +28,8 @@ import sys
 import time
 
 import numpy as np
-from tqdm import tqdm
+
+from ..progress import advance, strain_bar
 
 
 PROG = "shearloop"
@@ -76,14 +77,14 @@ def blocks(rows: list[dict], skip: float, block: float) -> list[float]:
     return out
 
 
-def split_blocks(rows: list[dict], key: str, skip: float, block: float) -> list[float]:
-    """Mean of the window-end values ``row[key] / rate_xy`` per block of ``block`` strain after
-    ``skip`` (same blocks as :func:`blocks`)."""
+def split_blocks(rows: list[dict], key: str, skip: float, block: float, per_rate: bool = True) -> list[float]:
+    """Mean of the window-end values ``row[key] / rate_xy`` (``row[key]`` if not ``per_rate``) per
+    block of ``block`` strain after ``skip`` (same blocks as :func:`blocks`)."""
     out, vals, g_sum = [], [], 0.0
     for r in rows:
         if r["strain_xy"] <= skip + 1e-9:
             continue
-        vals.append(r[key] / r["rate_xy"])
+        vals.append(r[key] / r["rate_xy"] if per_rate else r[key])
         g_sum += r["rate_xy"] * r["duration"]
         if g_sum >= block * (1 - 1e-9):
             out.append(float(np.mean(vals)))
@@ -257,9 +258,8 @@ def run(args: argparse.Namespace) -> int:
           + (f" (relaxation time {scene.contacts.relaxation_time:g})" if scene.contacts.damping == "dashpot" else "")
           + f", integrator {scene.run.integrator}, preshear {scene.run.preshear:g}")
     try:
-        with tqdm(total=scene.run.preshear + scene.run.strain, unit="strain", desc="bench lfdem", file=sys.stderr,
-                  disable=None) as bar:
-            m = measure(scene, args.init, args.skip, args.block, lambda d: bar.update(min(d, max(bar.total - bar.n, 0.0))),
+        with strain_bar(scene.run.preshear + scene.run.strain, "bench lfdem") as bar:
+            m = measure(scene, args.init, args.skip, args.block, lambda d: advance(bar, d),
                         forms=args.forms, dt0=args.dt_effect)
     except (OSError, ValueError) as exc:
         print(f"{PROG}: error: bench lfdem: {exc}", file=sys.stderr)

@@ -16,7 +16,9 @@ short enough that the finest cases still agree.
 
 Printed per case: steps and process CPU seconds per unit strain (the whole run: engine, sampling,
 measurements), the relative error of each block against the reference, and its largest and rms
-value. ``--plot``: largest relative error against CPU seconds per strain, one line per integrator.
+value; with friction also the largest difference of the block's mean sliding fraction (the
+window-end values) from the reference's. ``--plot``: largest relative error against CPU seconds
+per strain, one line per integrator.
 """
 from __future__ import annotations
 
@@ -25,13 +27,14 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
-from tqdm import tqdm
 
-__all__ = ["Case", "CaseRun", "parse_case", "run_case", "relative_errors", "table", "register"]
+from ..progress import advance, strain_bar
+
+__all__ = ["Case", "CaseRun", "parse_case", "run_case", "relative_errors", "sliding_errors", "table", "register"]
 
 PROG = "shearloop"
 DEFAULT_CASES = ("euler:2e-3", "euler:1e-3", "euler:5e-4", "midpoint:2e-3", "midpoint:1e-3", "midpoint:5e-4")
@@ -54,6 +57,7 @@ class CaseRun:
     blocks: list[float]  # eta_r per block of strain
     steps_per_strain: float
     cpu_per_strain: float
+    sliding: list[float] = field(default_factory=list)  # mean sliding fraction per block (window ends)
 
 
 def parse_case(text: str) -> Case:
@@ -78,7 +82,7 @@ def run_case(scene_name: str, init: str | None, case: Case, strain: float, block
     from sim_server.simulation import simulate
 
     from ..configs import engine_for
-    from .lfdem import blocks
+    from .lfdem import blocks, split_blocks
 
     scene = load_scene(scene_name, [*overrides, "run.preshear=0", f"run.strain={strain!r}",
                                     f"run.sample_every={block / 10!r}", f"run.integrator={case.integrator}",
@@ -89,7 +93,8 @@ def run_case(scene_name: str, init: str | None, case: Case, strain: float, block
     cpu = time.process_time() - c0
     done = res.rows[-1]["strain_xy"] if res.rows else 0.0
     return CaseRun(case=case, blocks=blocks(res.rows, 0.0, block), steps_per_strain=res.summary["steps"] / max(done, 1e-300),
-                   cpu_per_strain=cpu / max(done, 1e-300))
+                   cpu_per_strain=cpu / max(done, 1e-300),
+                   sliding=split_blocks(res.rows, "sliding_fraction", 0.0, block, per_rate=False))
 
 
 def relative_errors(run: CaseRun, reference: CaseRun) -> np.ndarray:
@@ -99,18 +104,30 @@ def relative_errors(run: CaseRun, reference: CaseRun) -> np.ndarray:
     return (np.asarray(run.blocks[:m]) - ref) / ref
 
 
+def sliding_errors(run: CaseRun, reference: CaseRun) -> np.ndarray:
+    """Sliding fraction less the reference's, block by block (absolute; empty without friction)."""
+    m = min(len(run.sliding), len(reference.sliding))
+    return np.asarray(run.sliding[:m]) - np.asarray(reference.sliding[:m])
+
+
 def table(runs: Sequence[CaseRun], reference: CaseRun) -> str:
     """The printed table: cost and error per case, the reference last."""
-    head = f"{'case':<18} {'steps/strain':>12} {'CPU s/strain':>12} {'max |err|':>10} {'rms err':>9}  relative error per block"
+    head = (f"{'case':<18} {'steps/strain':>12} {'CPU s/strain':>12} {'max |err|':>10} {'rms err':>9} "
+            f"{'max |d slide|':>13}  relative error per block")
     lines = [head, "-" * len(head)]
     for r in sorted(runs, key=lambda r: (r.case.integrator, -r.case.disp_max)):
         e = relative_errors(r, reference)
+        ds = sliding_errors(r, reference)
         lines.append(f"{r.case.label:<18} {r.steps_per_strain:>12.0f} {r.cpu_per_strain:>12.1f} "
-                     f"{np.abs(e).max():>10.2e} {math.sqrt(float(np.mean(e**2))):>9.2e}  "
+                     f"{np.abs(e).max():>10.2e} {math.sqrt(float(np.mean(e**2))):>9.2e} "
+                     f"{(f'{np.abs(ds).max():.2e}' if ds.size else '-'):>13}  "
                      + " ".join(f"{x:+.1e}" for x in e))
     lines.append(f"{reference.case.label + ' (ref)':<18} {reference.steps_per_strain:>12.0f} "
-                 f"{reference.cpu_per_strain:>12.1f} {'-':>10} {'-':>9}  eta_r per block: "
+                 f"{reference.cpu_per_strain:>12.1f} {'-':>10} {'-':>9} {'-':>13}  eta_r per block: "
                  + " ".join(f"{x:.3f}" for x in reference.blocks))
+    if reference.sliding:
+        lines.append(f"{'':<18} {'':>12} {'':>12} {'':>10} {'':>9} {'':>13}  sliding fraction per block: "
+                     + " ".join(f"{x:.4f}" for x in reference.sliding))
     return "\n".join(lines)
 
 
@@ -161,11 +178,11 @@ def run(args: argparse.Namespace) -> int:
     all_cases = [reference] + [c for c in cases if c != reference]
     runs: list[CaseRun] = []
     try:
-        with tqdm(total=round(args.strain * len(all_cases), 9), unit="strain", desc="step-error", file=sys.stderr) as bar:
+        with strain_bar(args.strain * len(all_cases), "step-error") as bar:
             for c in all_cases:
                 bar.set_postfix_str(c.label)
                 runs.append(run_case(args.scene, args.init, c, args.strain, args.block, args.overrides,
-                                     lambda d: bar.update(min(d, max(bar.total - bar.n, 0.0)))))
+                                     lambda d: advance(bar, d)))
     except KeyboardInterrupt:
         print("interrupted: the cases completed so far follow", file=sys.stderr)
     except (OSError, ValueError) as exc:

@@ -100,7 +100,7 @@ def summarize_interrupted(scene, st: RunState, strain: float | None = None) -> d
                 "preshear": 0.0, "eta_r_mean": math.nan, "eta_r_sem": math.nan, "steps": 0, "wall_s": wall,
                 "wall_s_per_strain": math.nan, "steps_per_strain": math.nan, "max_overlap": math.nan,
                 "solver_fallbacks": 0, "effects": scene.effects(), "integrator": rc.integrator,
-                "solver": rc.solver, "samples": 0, "interrupted": True,
+                "springs": rc.springs, "solver": rc.solver, "samples": 0, "interrupted": True,
                 "strain_requested": rc.strain if strain is None else float(strain)}
     # during preshear the protocol clock has not started; after it, engine.time counts the protocol
     done = engine.time * rate if st.rows else 0.0
@@ -125,8 +125,9 @@ def print_summary(summary: dict, out: TextIO, target: str | None = None) -> None
     s = summary
     head = "interrupted run" if s.get("interrupted") else "run"
     phi = f"{s['phi']:.6g}" + (f" (from {s['phi_source']})" if s.get("phi_source") else "")
+    explicit = " with explicit springs" if s.get("springs") == "explicit" else ""
     print(f"{head}: scene {s['scene']}, N = {s['n']}, phi = {phi}, "
-          f"effects: {', '.join(s['effects']) or 'none'}; integrator {s['integrator']}, solver {s['solver']}",
+          f"effects: {', '.join(s['effects']) or 'none'}; integrator {s['integrator']}{explicit}, solver {s['solver']}",
           file=out)
     strain_txt = f"{_fmt(s['strain'], '.4g')}"
     if s.get("interrupted"):

@@ -19,6 +19,16 @@ advance by ``rate * dt``, positions wrap through the Lees-Edwards boundaries, an
 predictor-corrector (Heun) variant: a second evaluation at the predicted state, then the average
 of both velocities.
 
+Springs (``settings.springs``). ``"implicit"`` (default): each evaluation puts the contact springs'
+change over the step, ``k dt``, into the matrix (backward Euler; stable at any stiffness). Under
+Heun's scheme that makes the two evaluations use the springs at the step's end and one step past
+it; for one spring against a resistance R (``h = k dt / R``) the overlap then shrinks by
+``1 - h + 1.5 h^2`` a step against the exact ``1 - h + h^2 / 2``: first order in the springs.
+``"explicit"``: forces from the springs as they are (LF_DEM's contacts); Heun's mean of the two
+is then the trapezoid, second order, but stable only while ``h`` stays below ~2, so the scene edge
+allows it only with lubrication (its resistance bounds ``h`` at soft contacts such as LF_DEM's
+``kn = 1e4``).
+
 Units: a = 1 (small radius), eta = 1, time in 1/rate_ref; stress in eta * rate_ref.
 """
 from __future__ import annotations
@@ -64,6 +74,7 @@ class StepSettings:
 
     disp_max: float = 1e-3
     integrator: str = "euler"  # or "midpoint"
+    springs: str = "implicit"  # contact springs in the solve over the step, or "explicit" (module docstring)
     solver: str = "cg"  # D-ILU PCG; "cg-jacobi", "ldl", "direct" (:mod:`.kernels.solve`)
     tol: float = 1e-6
     max_iter: int = 2000
@@ -90,7 +101,8 @@ class Engine:
 
     The engine solves for the velocities only when some effect :attr:`~Effect.couples` particles
     (lubrication, the contacts' implicit springs); then every spring is implicit over the step
-    (``implicit``). Otherwise the system is block diagonal (one-body effects only).
+    (``implicit``) unless ``settings.springs`` is ``"explicit"``. Otherwise the system is block
+    diagonal (one-body effects only).
     """
 
     def __init__(self, positions, radii, box, effects: list[Effect], rotation: bool, flow: Flow,
@@ -170,6 +182,18 @@ class Engine:
         for e in self.effects:
             e.on_pairs_rebuilt(old_keys, new_keys)
 
+    @property
+    def _implicit_springs(self) -> bool:
+        """Springs implicit over the step: ``settings.springs``, and only within a solve."""
+        return self.implicit and self.settings.springs == "implicit"
+
+    @property
+    def _springs_paid(self) -> bool:
+        """Whether the particles pay the springs' energy change in full: implicit springs, or
+        explicit ones under Heun's scheme (the mean of the start and end forces, a trapezoid);
+        explicit Euler springs gain ``k |v dt|^2 / 2`` a step unpaid."""
+        return self._implicit_springs or self.settings.integrator == "midpoint"
+
     # -- one force evaluation --------------------------------------------------------------------
     def evaluate(self, pos: np.ndarray, strain_xy: float, strain_zy: float, t: float,
                  dt: float = 0.0) -> Evaluation:
@@ -190,7 +214,7 @@ class Engine:
         f.pos, f.box = pos, self.box
         pair_geometry(pos, self.radii, self.box, le_shift(self.box, strain_xy, strain_zy),
                       f.pi, f.pj, f.sep, f.dist, f.gap)
-        dt_matrix = dt if self.implicit else 0.0  # no solve: nothing implicit
+        dt_matrix = dt if self._implicit_springs else 0.0
         prepared = sum(e.prepare(f, dt) for e in self.effects)
         f.clear_system()
         for e in self.effects:
@@ -333,7 +357,7 @@ class Engine:
             pos1 = self.pos + disp0
             sxy1, szy1 = self.strain_xy + ev0.rate_xy * dt, self.strain_zy + ev0.rate_zy * dt
             for e, motion in zip(self.effects, ev0.motions):
-                e.advance(self.frame, dt, motion, self.implicit)
+                e.advance(self.frame, dt, motion, self._springs_paid)
             # rates at the end of the step, but from inside the same protocol phase
             t1 = self.time + dt
             ev1 = self.evaluate(pos1, sxy1, szy1, math.nextafter(t1, -math.inf) if dt > 0 else t1, dt)
@@ -357,7 +381,7 @@ class Engine:
             ev = ev0
         unpaid = 0.0
         for e, motion in zip(self.effects, motions):
-            d_slide, d_unpaid = e.advance(self.frame, dt, motion, self.implicit)
+            d_slide, d_unpaid = e.advance(self.frame, dt, motion, self._springs_paid)
             slid += d_slide
             unpaid += d_unpaid
         if unpaid and dt > 0:

@@ -53,18 +53,26 @@ def energy_ledger(rows: list[dict]) -> dict[str, float] | None:
     return out
 
 
-def ledger_warning(ledger: dict[str, float] | None) -> str | None:
+def ledger_warning(ledger: dict[str, float] | None, springs: str = "implicit") -> str | None:
     """A one-line warning when the contacts create energy, the ledger does not close, or the
-    integrator's damping of the springs takes more than ``NUMERICAL_LIMIT`` of the power; else None."""
+    integrator's damping of the springs takes more than ``NUMERICAL_LIMIT`` of the power; else None.
+    With ``springs = "explicit"`` the first two name the likely cause: springs too stiff for an
+    explicit step."""
     if not ledger or not math.isfinite(ledger["power"]) or ledger["power"] <= 0:
         return None
     p = ledger["power"]
+    if springs == "explicit":
+        friction_fix = ledger_fix = ("explicit springs are unstable where k dt exceeds the pairs' resistance: "
+                                     "set run.springs = 'implicit' or lower run.disp_max")
+    else:
+        friction_fix = "lower run.disp_max or raise run.friction_passes"
+        ledger_fix = "lower run.disp_max or run.tol, or raise run.friction_passes"
     if ledger["contact_dissipation"] < -REMAINDER_LIMIT * p:
         return (f"friction not resolved: the contacts delivered {-ledger['contact_dissipation'] / p:.1%} of the "
-                f"power put in (a passive contact cannot); lower run.disp_max or raise run.friction_passes")
+                f"power put in (a passive contact cannot); {friction_fix}")
     if abs(ledger["remainder"]) > REMAINDER_LIMIT * p:
         return (f"energy ledger does not close: {ledger['remainder'] / p:+.1%} of the power put in is unexplained; "
-                f"lower run.disp_max or run.tol, or raise run.friction_passes")
+                f"{ledger_fix}")
     if ledger["diss_numerical"] > NUMERICAL_LIMIT * p:
         return (f"integrator damping: {ledger['diss_numerical'] / p:.1%} of the power put in is backward Euler's "
                 f"damping of the stiff contact springs, not physics (it shrinks with the step); lower run.disp_max")

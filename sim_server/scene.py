@@ -293,6 +293,9 @@ def _validate(data: Any, label: str, default_name: str, source: str,
     if (contacts is not None and contacts.present and contacts.damping == "dashpot"
             and (lubr is None or not lubr.present)):
         raise_problems(label, [("physics.contacts.damping", "'dashpot' replaces the lubrication at contact: needs physics.lubrication")])
+    if parsed.run.springs == "explicit" and (lubr is None or not lubr.present):
+        raise_problems(label, [("run.springs", "'explicit' springs are stable only against a pair resistance larger "
+                                "than k dt: needs physics.lubrication (with Stokes drag alone use 'implicit')")])
     if parsed.run.stress_split and (lubr is None or not lubr.present):
         raise_problems(label, [("run.stress_split", "the split by velocity source needs a velocity solve: needs physics.lubrication")])
     return _build(parsed, source)

@@ -218,6 +218,10 @@ class RunConfig(StrictModel):
     disp_max: number(gt=0) = 1e-3
     sample_every: number(gt=0) = 0.01
     integrator: Literal["euler", "midpoint"] = "euler"
+    #: contact springs in the velocity solve over the step (backward Euler, stable at any
+    #: stiffness) or explicit (LF_DEM's; with ``midpoint`` second order, but only stable while
+    #: ``k dt`` stays below the pair's resistance: needs lubrication; :mod:`sim_server.engine`)
+    springs: Literal["implicit", "explicit"] = "implicit"
     solver: Literal["cg", "cg-jacobi", "ldl", "direct"] = "cg"
     tol: number(gt=0) = 1e-6
     max_iter: integer(ge=1) = 2000

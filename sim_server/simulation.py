@@ -126,7 +126,7 @@ def build_engine(scene: Scene, positions=None, radii=None, box=None) -> Engine:
 def step_settings(scene: Scene) -> StepSettings:
     """The engine's step and solver settings from the scene's ``[run]`` table."""
     rc = scene.run
-    return StepSettings(disp_max=rc.disp_max, integrator=rc.integrator, solver=rc.solver,
+    return StepSettings(disp_max=rc.disp_max, integrator=rc.integrator, springs=rc.springs, solver=rc.solver,
                         tol=rc.tol, max_iter=rc.max_iter, friction_passes=rc.friction_passes,
                         friction_tolerance=rc.friction_tolerance, friction_trial_tol=rc.friction_trial_tol,
                         threads=rc.threads)
@@ -399,14 +399,15 @@ def summarize(scene: Scene, engine: Engine, rows: list[dict], strain: float, pre
         "kn": engine.effect("contacts").kn_scene if scene.contacts is not None else None,
         "kn_auto": bool(scene.contacts is not None and scene.contacts.auto),
         "energy": ledger,
-        "energy_warning": ledger_warning(ledger),
+        "energy_warning": ledger_warning(ledger, scene.run.springs),
         "solver_fallbacks": engine.solver_failures,
         "rejected_steps": engine.rejected_steps,
         "solver_passes_per_step": (sum(r["solver_passes"] for r in rows) / max(sum(r["steps"] for r in rows), 1)
                                    if rows else math.nan),
         "friction_unsettled": engine.friction_unconverged,
         "effects": scene.effects(),
-        "integrator": scene.run.integrator, "solver": scene.run.solver, "threads": engine.threads,
+        "integrator": scene.run.integrator, "springs": scene.run.springs, "solver": scene.run.solver,
+        "threads": engine.threads,
         "samples": len(rows),
     }
 

@@ -81,7 +81,7 @@ class StepSettings:
     skin: float = 0.3
     friction_passes: int = 30  # most solves of the stick/slip active set per evaluation
     friction_tolerance: float = 0.005  # fraction of contacts that may still switch when it stops
-    friction_trial_tol: float = 1e-3  # solver tolerance of the active set's trial solves (tol if smaller)
+    friction_trial_tol: float = 1e-2  # solver tolerance of the active set's trial solves (tol if smaller)
     threads: int = 0  # numba threads of the kernels; 0: all the process may use (:func:`resolve_threads`)
 
 

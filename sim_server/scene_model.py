@@ -234,8 +234,8 @@ class RunConfig(StrictModel):
     #: solver tolerance of the active set's trial solves: once the states settle on a trial
     #: solution, the same system is solved on to ``tol`` and the states checked again (so the step
     #: ends as with ``tol`` throughout; about half the CG iterations, README *Performance*); ``<= tol``:
-    #: every solve to ``tol``
-    friction_trial_tol: number(gt=0, lt=1) = 1e-3
+    #: every solve to ``tol``. 1e-2 since 2026-12-24 (1e-3 before: 1.2-1.4x the CG iterations)
+    friction_trial_tol: number(gt=0, lt=1) = 1e-2
     #: LF_DEM's stress split by velocity source at each sample window's end (one more solve per
     #: window; :mod:`sim_server.stress_split`); needs lubrication
     stress_split: StrictBool = False

@@ -111,20 +111,20 @@ def test_two_particles_driven_to_minimum_gap(make_engine):
 @pytest.mark.slow
 def test_integrator_damping_is_flagged_and_shrinks_with_the_step():
     """The springs' backward-Euler damping, k (v dt)^2 / 2 a step, is O(dt) per unit time: on a
-    jammed packing (phi = 0.62, shipped contacts) ten times the shipped step lets it pass 5 % of
-    the power put in (6.4 % measured; six times gave 6.3 % while the active set stopped at 2 % of
-    its contacts switching, 4.3 % since it settles them: fewer wrong states, less spring work), and
-    the run summary says so; the shipped step, from the same packing, keeps it near a sixth of
-    that and under the limit (1.1 %; less than first order at the coarse end, where the speed limit
-    shortens the steps). (The coarse step is the point here: at the shipped step no short run
-    reaches the limit.)"""
-    coarse = 1e-2
+    jammed packing (phi = 0.62, shipped contacts) fifteen times the shipped step lets it pass 5 %
+    of the power put in (6.1 % measured; ten times gave 6.4 % with trial solves at 1e-3 and 4.6 %
+    at 1e-2, whose path differs, with the ledger's remainder then at 3.5 %; six times 6.3 % while
+    the active set stopped at 2 % of its contacts switching), and the run summary says so; the
+    shipped step, from the same packing, keeps it near a sixth of that and under the limit (1.0 %;
+    less than first order at the coarse end, where the speed limit shortens the steps). (The coarse
+    step is the point here: at the shipped step no short run reaches the limit.)"""
+    coarse = 1.5e-2
     runs = {d: simulate(small_scene(**{"system.n": 60, "system.phi": 0.62, "run.preshear": 0.0, "run.strain": 0.1,
                                        "run.sample_every": 0.01, "run.disp_max": d}))
             for d in (coarse, 1e-3)}
     share = {d: r.summary["energy"]["diss_numerical"] / r.summary["energy"]["power"] for d, r in runs.items()}
     assert share[coarse] > NUMERICAL_LIMIT > share[1e-3] > 0
-    assert 2.0 < share[coarse] / share[1e-3] < 12.0  # grows with the step (10x; 5.8 measured)
+    assert 2.0 < share[coarse] / share[1e-3] < 18.0  # grows with the step (15x; 6.3 measured)
     warning = runs[coarse].summary["energy_warning"]
     assert warning.startswith(f"integrator damping: {share[coarse]:.1%} of the power") and "run.disp_max" in warning
     assert runs[1e-3].summary["energy_warning"] is None

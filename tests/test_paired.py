@@ -47,8 +47,11 @@ def test_continued_copy_takes_a_new_contact_stiffness():
     following kn / 2, friction's cone with them) and the overlaps shrink, the original keeps its own.
     The preshear runs at kn = 1e6, ten times softer than the scene's, so that the stiffer copy has
     overlaps to shrink: from a state presheared at 1e7 both copies reached 2.1 % of a in this
-    0.03 strain at N = 24 (measured), where the largest overlap is still the preshear's."""
-    dense = {**SETS, "system.phi": 0.55}
+    0.03 strain at N = 24 (measured), where the largest overlap is still the preshear's. phi = 0.52:
+    at 0.55 these 24 particles jam on some paths, and a jammed network's overlaps are set by the
+    strain, not by kn (one path kept 1.2 % of a at 1e7 for 0.01 strain; 0.07 % at 1e6 and 0.01 %
+    at 1e7 here)."""
+    dense = {**SETS, "system.phi": 0.52}
     scene = small_scene(**{**dense, "run.preshear": 0.05, "physics.contacts.kn": 1e6})
     start = build_engine(scene)
     preshear(start, scene)

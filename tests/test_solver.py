@@ -227,15 +227,16 @@ def test_a_reused_factorisation_solves_as_a_fresh_one(sheared):
 
 
 def test_trial_solves_end_the_step_on_a_solution_to_tol():
-    """The active set's trial solves (``friction_trial_tol`` = 1e-3, shipped) against full solves
+    """The active set's trial solves (``friction_trial_tol`` = 1e-2, shipped) against full solves
     (``friction_trial_tol = tol``) from the same state and step: both end on velocities within
     ``tol`` of the system of the states they keep, with at most ``friction_tolerance`` of the
     contacts left to switch on those velocities. Over ten steps from the same state the trial
     solves need fewer CG iterations (one step alone may settle at once either way)."""
     eng = _sheared()  # its own (the fixture's may hold an LDL factorisation, which does not copy)
-    assert eng.settings.friction_trial_tol == 1e-3  # the shipped setting is the one tested
+    shipped = eng.settings.friction_trial_tol
+    assert shipped == 1e-2  # the shipped setting is the one tested
     iterations = {}
-    for trial_tol in (eng.settings.tol, eng.settings.friction_trial_tol):
+    for trial_tol in (eng.settings.tol, shipped):
         copy = deepcopy(eng)
         copy.settings = dataclasses.replace(eng.settings, friction_trial_tol=trial_tol)
         copy._first_solve_settles = False  # this step's first guess needs revising: trial solves
@@ -248,7 +249,7 @@ def test_trial_solves_end_the_step_on_a_solution_to_tol():
         copy = deepcopy(eng)
         copy.settings = dataclasses.replace(eng.settings, friction_trial_tol=trial_tol)
         iterations[trial_tol] = sum(copy.step()[1].iterations for _ in range(10))
-    assert iterations[1e-3] < 0.8 * iterations[eng.settings.tol]
+    assert iterations[shipped] < 0.8 * iterations[eng.settings.tol]
 
 
 @pytest.mark.parametrize("solver", ["ldl", "direct"])

@@ -104,7 +104,7 @@ class Effect:
     number of discrete states (e.g. stick/slip) that must switch — the engine re-assembles the
     effects that :attr:`iterates` and solves again; ``settle()`` keep the states the last solve
     used; ``measure(f, vel)`` the :class:`Measurement`; and once per step ``advance(f, dt, motion,
-    implicit)`` per-pair state in time, returning ``(dissipated, unpaid)`` energies (``rewind()``
+    paid)`` per-pair state in time, returning ``(dissipated, unpaid)`` energies (``rewind()``
 undoes it for the midpoint corrector).
 
     Declarations: :attr:`reach` pair range in units of ``a_i + a_j`` (0: one-body); :attr:`couples`
@@ -136,7 +136,7 @@ undoes it for the midpoint corrector).
     def measure(self, f: Frame, vel: np.ndarray) -> Measurement:
         return Measurement()
 
-    def advance(self, f: Frame, dt: float, motion: np.ndarray | None, implicit: bool) -> tuple[float, float]:
+    def advance(self, f: Frame, dt: float, motion: np.ndarray | None, paid: bool) -> tuple[float, float]:
         return 0.0, 0.0
 
     def rewind(self) -> None:

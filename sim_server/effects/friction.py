@@ -107,17 +107,18 @@ class Friction(Effect):
         return Measurement(dissipation={"contact": damping}, elastic=self.energy,
                            counts={"sliding": self.n_sliding}, speed=speed, motion=self._slip.copy())
 
-    def advance(self, f: Frame, dt: float, motion: np.ndarray | None, implicit: bool) -> tuple[float, float]:
+    def advance(self, f: Frame, dt: float, motion: np.ndarray | None, paid: bool) -> tuple[float, float]:
         """Advance the springs by ``dt`` with the slip ``motion``: sticking springs stretch, sliding
         ones are return-mapped onto the cone. Returns ``(sliding dissipation, unpaid energy)``: the
         work of the sliding forces less the spring energy they gained, and the energy explicit
-        sticking springs gain without work (``kt |v dt|^2 / 2``, zero when ``implicit``), which
-        the engine books as negative numerical dissipation."""
+        sticking springs gain without work (``kt |v dt|^2 / 2``; zero when ``paid``, the step's
+        forces having paid it, as implicit springs and Heun's mean of explicit ones do), which the
+        engine books as negative numerical dissipation."""
         kn, kt, mu, scaled = self._material()
         self._before_advance = self.spring.copy()
         return k.advance_springs(f.pi, f.pj, f.sep, f.dist, f.radii, kn, kt, mu, self.spring,
                                  self._slip if motion is None else motion, dt, self.sliding, self.direction,
-                                 implicit, scaled)
+                                 paid, scaled)
 
     def rewind(self) -> None:
         """Undo the last :meth:`advance` (the midpoint predictor's); states are kept."""

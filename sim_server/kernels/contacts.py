@@ -322,7 +322,7 @@ def guess_states(pi, pj, sep, dist, radii, kn, kt, mu, dt, spring, slip, sliding
 
 
 @njit(cache=True)
-def advance_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, slip, dt, sliding, direction, implicit,
+def advance_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, slip, dt, sliding, direction, paid,
                     scaled=False):
     """Advance every contact's spring by ``dt``; return ``(sliding dissipation, unpaid energy)``.
 
@@ -330,8 +330,8 @@ def advance_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, slip, dt, slid
     in the solve when ``implicit``). Sliding contacts: return mapping of that trial spring onto the
     cone, ``u = (mu kn delta / kt) u_trial / |u_trial|``; the step's force was ``mu kn delta t``, so the
     sliding dissipation is its work ``mu kn delta (t . v_slip) dt`` less the spring energy gained.
-    ``unpaid`` is the energy explicit sticking springs gain without work, ``kt |v dt|^2 / 2``
-    (explicit stepping only).
+    ``unpaid`` is the energy explicit sticking springs gain without work, ``kt |v dt|^2 / 2``, unless
+    ``paid`` (implicit springs, or explicit ones under Heun's scheme, whose mean force pays it).
     """
     dissipated = 0.0
     unpaid = 0.0
@@ -350,7 +350,7 @@ def advance_springs(pi, pj, sep, dist, radii, kn, kt, mu, spring, slip, dt, slid
             f = limit / (ktp * tn) if tn > 0.0 else 0.0
             tx, ty, tz = tx * f, ty * f, tz * f
             dissipated += work - (0.5 * ktp * (tx * tx + ty * ty + tz * tz) - e0)
-        elif not implicit:
+        elif not paid:
             unpaid += 0.5 * ktp * (slip[p, 0] ** 2 + slip[p, 1] ** 2 + slip[p, 2] ** 2) * dt * dt
         spring[p, 0] = tx
         spring[p, 1] = ty

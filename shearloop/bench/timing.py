@@ -310,6 +310,8 @@ def plot_scaling(stats: Sequence[StepStats], exponent: float, path: str, title: 
         c = np.polyfit(np.log(ns), np.log(ms), 1)
         xs = np.geomspace(ns.min(), ns.max(), 50)
         ax.loglog(xs, np.exp(np.polyval(c, np.log(xs))), "-", label=f"fit: cost ~ N^{exponent:.2f}")
+    ax.set_xticks(ns, [f"{n:g}" for n in ns])  # the measured N, not crowded minor-tick labels
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("N (particles)")
     ax.set_ylabel("ms per step (median)")
     ax.set_title(title or "engine cost per step")

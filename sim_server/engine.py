@@ -27,7 +27,10 @@ it; for one spring against a resistance R (``h = k dt / R``) the overlap then sh
 ``"explicit"``: forces from the springs as they are (LF_DEM's contacts); Heun's mean of the two
 is then the trapezoid, second order, but stable only while ``h`` stays below ~2, so the scene edge
 allows it only with lubrication (its resistance bounds ``h`` at soft contacts such as LF_DEM's
-``kn = 1e4``).
+``kn = 1e4``). The stick/slip states are then explicit too, as in LF_DEM's friction law: each
+evaluation takes the states its effects guess before the solve (a spring on the cone slides, a
+sliding contact whose last slip would not reach the cone sticks) and solves once, with no active
+set; with implicit springs the states are iterated against the solve (:meth:`Engine.evaluate`).
 
 Units: a = 1 (small radius), eta = 1, time in 1/rate_ref; stress in eta * rate_ref.
 """
@@ -201,7 +204,8 @@ class Engine:
 
         ``dt`` is the step: implicit springs are integrated over it when a solve exists (explicit
         springs otherwise), and the states are checked at its end. Effects with discrete states
-        (friction's stick/slip) are solved as an active set, with or without a solve: solve,
+        (friction's stick/slip) are solved as an active set, with or without a solve, unless the
+        springs are explicit (``settings.springs``; their states are then explicit: one solve): solve,
         let them revise their states against the solution, re-assemble them and solve again,
         until at most ``settings.friction_tolerance`` of their states would still switch (at most
         ``settings.friction_passes`` solves); the step then keeps the states it was solved with.
@@ -220,7 +224,7 @@ class Engine:
         for e in self.effects:
             if not e.iterates:
                 e.assemble(f, dt_matrix)
-        active_set = self.iterates and dt > 0.0
+        active_set = self.iterates and dt > 0.0 and self.settings.springs == "implicit"  # module docstring
         fixed = f.save_system() if active_set else None
         s = self.settings
         iterations = passes = 0

@@ -59,6 +59,19 @@ def test_explicit_springs_keep_the_ledger_closed_in_the_lfdem_case():
     assert res.summary["springs"] == "explicit" and res.summary["energy_warning"] is None
 
 
+def test_explicit_springs_take_explicit_states_and_one_solve_an_evaluation():
+    """With explicit springs the stick/slip states are explicit too (LF_DEM's friction law): each
+    evaluation solves once, two solves a Heun step, while contacts do slide (so there were states
+    an active set would have iterated: with implicit springs, from the same packing, it takes more
+    solves a step)."""
+    sets = {"system.n": 60, "run.preshear": 0.1, "run.strain": 0.05, "run.sample_every": 0.01}
+    explicit = simulate(small_scene("lfdem-reference", **sets))
+    implicit = simulate(small_scene("lfdem-reference", **{**sets, "run.springs": "implicit"}))
+    assert explicit.summary["solver_passes_per_step"] == 2.0
+    assert max(r["sliding_fraction"] for r in explicit.rows) > 0.0
+    assert implicit.summary["solver_passes_per_step"] > 2.2
+
+
 def test_explicit_springs_need_lubrication():
     with pytest.raises(SceneError, match=r"run\.springs.*needs physics\.lubrication"):
         small_scene("contact-only", **{"run.springs": "explicit"})

@@ -3,6 +3,11 @@
 The resistance matrix is stored as ``diag`` (n, d, d), one block per particle, and ``off``
 (m, d, d), the i-j block of each listed pair ``(pi[p], pj[p])`` (the j-i block is its transpose).
 Pairs whose block is zero (outside the lubrication cut-off) cost a little bandwidth and nothing else.
+
+Kernels over blocks are written once with the block size ``d`` as an argument (``_name``, inlined)
+and called by a wrapper that passes ``d = 6`` or ``3`` as a constant, so that LLVM unrolls and
+vectorises the block loops (2-3.6x a sweep at d = 6, same operations in the same order: the
+results are bit-identical to the loops over a run-time ``d``). :mod:`.dilu` does the same.
 """
 from __future__ import annotations
 
@@ -17,10 +22,10 @@ def block_inverse(diag, out):
         out[i] = np.linalg.inv(diag[i])
 
 
-@njit(cache=True)
-def block_matvec(diag, off, pi, pj, x, y):
-    """``y = A x`` for x, y (n * d,)."""
-    n, d = diag.shape[0], diag.shape[1]
+@njit(inline="always")
+def _block_matvec(diag, off, pi, pj, x, y, d):
+    """:func:`block_matvec` with the block size ``d`` as an argument (constant where inlined)."""
+    n = diag.shape[0]
     xb = x.reshape(n, d)
     yb = y.reshape(n, d)
     for i in range(n):
@@ -47,15 +52,39 @@ def block_matvec(diag, off, pi, pj, x, y):
 
 
 @njit(cache=True)
-def block_apply(blocks, x, y):
-    """``y_i = blocks[i] x_i`` (block-diagonal product)."""
-    n, d = blocks.shape[0], blocks.shape[1]
+def block_matvec(diag, off, pi, pj, x, y):
+    """``y = A x`` for x, y (n * d,)."""
+    d = diag.shape[1]
+    if d == 6:
+        _block_matvec(diag, off, pi, pj, x, y, 6)
+    elif d == 3:
+        _block_matvec(diag, off, pi, pj, x, y, 3)
+    else:
+        _block_matvec(diag, off, pi, pj, x, y, d)
+
+
+@njit(inline="always")
+def _block_apply(blocks, x, y, d):
+    """:func:`block_apply` with the block size ``d`` as an argument (constant where inlined)."""
+    n = blocks.shape[0]
     for i in range(n):
         for a in range(d):
             s = 0.0
             for b in range(d):
                 s += blocks[i, a, b] * x[i * d + b]
             y[i * d + a] = s
+
+
+@njit(cache=True)
+def block_apply(blocks, x, y):
+    """``y_i = blocks[i] x_i`` (block-diagonal product)."""
+    d = blocks.shape[1]
+    if d == 6:
+        _block_apply(blocks, x, y, 6)
+    elif d == 3:
+        _block_apply(blocks, x, y, 3)
+    else:
+        _block_apply(blocks, x, y, d)
 
 
 @njit(cache=True)

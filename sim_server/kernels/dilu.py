@@ -90,15 +90,9 @@ def dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat):
     return factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, 0, diag.shape[0])
 
 
-@njit(cache=True)
-def factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1):
-    """The D-ILU(0) of ``A`` in unit-pivot form (module docstring): ``chol[i] = C_i`` with
-    ``C_i C_i^T = D_i``, ``cinv[i] = C_i^-1``, ``lhat[q] = C_i^-1 A_ik C_k^-T`` for row ``i``'s
-    pair ``q`` and ``khat[i] = 2 I - C_i^-1 A_ii C_i^-T``. With ``W = A_ik C_k^-T`` the pivot is
-    ``D_i = A_ii - sum W W^T``. Rows ``r0 .. r1-1`` only (their lower pairs must lie in the same
-    range: :mod:`.dilu_parts` factors disjoint ranges at once). Returns the first row whose pivot is
-    not positive definite, or -1."""
-    d = diag.shape[1]
+@njit(inline="always")
+def _factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, d):
+    """:func:`factor_rows` with the block size ``d`` as an argument (constant where inlined)."""
     s = np.empty((d, d))
     t = np.empty((d, d))
     for i in range(r0, r1):
@@ -160,6 +154,22 @@ def factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, 
 
 
 @njit(cache=True)
+def factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1):
+    """The D-ILU(0) of ``A`` in unit-pivot form (module docstring): ``chol[i] = C_i`` with
+    ``C_i C_i^T = D_i``, ``cinv[i] = C_i^-1``, ``lhat[q] = C_i^-1 A_ik C_k^-T`` for row ``i``'s
+    pair ``q`` and ``khat[i] = 2 I - C_i^-1 A_ii C_i^-T``. With ``W = A_ik C_k^-T`` the pivot is
+    ``D_i = A_ii - sum W W^T``. Rows ``r0 .. r1-1`` only (their lower pairs must lie in the same
+    range: :mod:`.dilu_parts` factors disjoint ranges at once). Returns the first row whose pivot is
+    not positive definite, or -1."""
+    d = diag.shape[1]
+    if d == 6:
+        return _factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, 6)
+    if d == 3:
+        return _factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, 3)
+    return _factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, d)
+
+
+@njit(cache=True)
 def _dot(a, b):
     acc = 0.0
     for k in range(a.shape[0]):
@@ -173,10 +183,9 @@ def unit_forward(lo_ptr, lo_col, lhat, r, y):
     forward_rows(lo_ptr, lo_col, lhat, r, y, 0, lo_ptr.shape[0] - 1)
 
 
-@njit(cache=True)
-def forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
-    """:func:`unit_forward` on rows ``r0 .. r1-1`` (whose lower pairs lie in that range)."""
-    d = lhat.shape[1]
+@njit(inline="always")
+def _forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, d):
+    """:func:`forward_rows` with the block size ``d`` as an argument (constant where inlined)."""
     w = np.empty(d)
     for i in range(r0, r1):
         for a in range(d):
@@ -194,15 +203,26 @@ def forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
 
 
 @njit(cache=True)
+def forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
+    """:func:`unit_forward` on rows ``r0 .. r1-1`` (whose lower pairs lie in that range)."""
+    d = lhat.shape[1]
+    if d == 6:
+        _forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, 6)
+    elif d == 3:
+        _forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, 3)
+    else:
+        _forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, d)
+
+
+@njit(cache=True)
 def unit_backward(lo_ptr, lo_col, lhat, r, y):
     """Solve ``(I + Lhat^T) y = r`` (rows descending, ``Lhat^T`` column by column)."""
     backward_rows(lo_ptr, lo_col, lhat, r, y, 0, lo_ptr.shape[0] - 1)
 
 
-@njit(cache=True)
-def backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
-    """:func:`unit_backward` on rows ``r0 .. r1-1`` (whose lower pairs lie in that range)."""
-    d = lhat.shape[1]
+@njit(inline="always")
+def _backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, d):
+    """:func:`backward_rows` with the block size ``d`` as an argument (constant where inlined)."""
     for k in range(r0 * d, r1 * d):
         y[k] = r[k]
     for i in range(r1 - 1, r0 - 1, -1):
@@ -217,9 +237,21 @@ def backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
 
 
 @njit(cache=True)
-def _unit_lower_mul(lo_ptr, lo_col, lhat, v, out):
-    """``out = (I + Lhat) v``."""
-    n, d = lo_ptr.shape[0] - 1, lhat.shape[1]
+def backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
+    """:func:`unit_backward` on rows ``r0 .. r1-1`` (whose lower pairs lie in that range)."""
+    d = lhat.shape[1]
+    if d == 6:
+        _backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, 6)
+    elif d == 3:
+        _backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, 3)
+    else:
+        _backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, d)
+
+
+@njit(inline="always")
+def _unit_lower_mul_d(lo_ptr, lo_col, lhat, v, out, d):
+    """:func:`_unit_lower_mul` with the block size ``d`` as an argument (constant where inlined)."""
+    n = lo_ptr.shape[0] - 1
     for i in range(n):
         for a in range(d):
             acc = v[i * d + a]
@@ -231,9 +263,21 @@ def _unit_lower_mul(lo_ptr, lo_col, lhat, v, out):
 
 
 @njit(cache=True)
-def _lower_tri_mul(blocks, x, y, transpose):
-    """``y_i = T_i x_i`` (or ``T_i^T x_i``) for lower triangular blocks ``T_i``."""
-    n, d = blocks.shape[0], blocks.shape[1]
+def _unit_lower_mul(lo_ptr, lo_col, lhat, v, out):
+    """``out = (I + Lhat) v``."""
+    d = lhat.shape[1]
+    if d == 6:
+        _unit_lower_mul_d(lo_ptr, lo_col, lhat, v, out, 6)
+    elif d == 3:
+        _unit_lower_mul_d(lo_ptr, lo_col, lhat, v, out, 3)
+    else:
+        _unit_lower_mul_d(lo_ptr, lo_col, lhat, v, out, d)
+
+
+@njit(inline="always")
+def _lower_tri_mul_d(blocks, x, y, transpose, d):
+    """:func:`_lower_tri_mul` with the block size ``d`` as an argument (constant where inlined)."""
+    n = blocks.shape[0]
     for i in range(n):
         for a in range(d):
             acc = 0.0
@@ -244,6 +288,18 @@ def _lower_tri_mul(blocks, x, y, transpose):
                 for b in range(a + 1):
                     acc += blocks[i, a, b] * x[i * d + b]
             y[i * d + a] = acc
+
+
+@njit(cache=True)
+def _lower_tri_mul(blocks, x, y, transpose):
+    """``y_i = T_i x_i`` (or ``T_i^T x_i``) for lower triangular blocks ``T_i``."""
+    d = blocks.shape[1]
+    if d == 6:
+        _lower_tri_mul_d(blocks, x, y, transpose, 6)
+    elif d == 3:
+        _lower_tri_mul_d(blocks, x, y, transpose, 3)
+    else:
+        _lower_tri_mul_d(blocks, x, y, transpose, d)
 
 
 @njit(cache=True)

@@ -35,8 +35,9 @@ the step ``dt`` that is taken (backward Euler), with Coulomb's law imposed at th
 Without a solve (no lubrication) the springs are explicit and the step is bounded by their
 stability limit. With ``run.springs = "explicit"`` (lubrication present) the forces are the
 springs' as they are and the states are those :func:`prepare_springs` and :func:`guess_states`
-set before the solve: no active set (LF_DEM's friction law; :mod:`sim_server.engine`). The numpy twins below and the analytic tests in ``tests/test_contacts.py`` check
-each kernel; :mod:`sim_server.ledger` checks the energy budget of a whole run.
+set before the solve: no active set (LF_DEM's friction law; :mod:`sim_server.engine`). The
+numpy twins below and the analytic tests in ``tests/test_contacts.py`` check each kernel;
+:mod:`sim_server.ledger` checks the energy budget of a whole run.
 """
 from __future__ import annotations
 

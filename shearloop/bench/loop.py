@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"bench loop: scene {args.scene}, the engine plant ticked as the sim server does, after an untimed "
           f"preshear of {args.preshear} and one untimed tick; omega held at the scene's initial value")
     rows = []
-    with tqdm(total=len(args.n) * args.ticks, desc="ticks", unit="tick") as bar:
+    with tqdm(total=len(args.n) * args.ticks, desc="ticks", unit="tick", disable=None) as bar:  # off without a terminal
         for n in args.n:
             rows.append(measure(args.scene, n, args.ticks, args.preshear, args.overrides, bar.update))
     print(f"{'N':>5} {'strain/tick':>11} {'median s/tick':>13} {'mean s/tick':>11} {'ticks/s':>8} "

@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     mus = [float(m) for m in args.mu.split(",")]
     print(f"steady-shear eta_r vs phi: N={args.n}, preshear {args.preshear}, strain {args.strain}, seed {args.seed}"
           + (f", overrides {' '.join(args.overrides)}" if args.overrides else ""))
-    with tqdm(total=len(phis) * len(mus), desc="runs", unit="run") as bar:
+    with tqdm(total=len(phis) * len(mus), desc="runs", unit="run", disable=None) as bar:  # off without a terminal
         rows = measure(phis, mus, args.n, args.strain, args.preshear, args.seed, bar.update, tuple(args.overrides))
     print(f"{'mu':>5} {'phi':>6} {'eta_r':>10} {'+-sem':>8} {'max overlap':>12} {'wall s':>8}")
     for r in rows:

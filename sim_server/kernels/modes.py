@@ -125,7 +125,19 @@ def _pair_blocks(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, mo, off, own
 
 @njit(cache=True)
 def _assemble_sequential(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs):
-    """:func:`assemble_modes` in one loop over the pairs (the same sums in the same order)."""
+    """:func:`assemble_modes` in one loop over the pairs (the same sums in the same order), for a
+    constant block size (:mod:`.blocks`)."""
+    if dof == 6:
+        _assemble_sequential_d(pi, pj, sep, dist, coef, 6, rate_xy, rate_zy, diag, off, rhs)
+    elif dof == 3:
+        _assemble_sequential_d(pi, pj, sep, dist, coef, 3, rate_xy, rate_zy, diag, off, rhs)
+    else:
+        _assemble_sequential_d(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs)
+
+
+@njit(inline="always")
+def _assemble_sequential_d(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off, rhs):
+    """:func:`_assemble_sequential` with ``dof`` an argument (constant where inlined)."""
     mi = np.empty((dof, dof))
     mj = np.empty((dof, dof))
     mo = np.empty((dof, dof))

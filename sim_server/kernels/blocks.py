@@ -4,7 +4,7 @@ The resistance matrix is stored as ``diag`` (n, d, d), one block per particle, a
 (m, d, d), the i-j block of each listed pair ``(pi[p], pj[p])`` (the j-i block is its transpose).
 Pairs whose block is zero (outside the lubrication cut-off) cost a little bandwidth and nothing else.
 
-Kernels over blocks are written once with the block size ``d`` as an argument (``_name``, inlined)
+Kernels over blocks are written once with the block size ``d`` as an argument (``_name_d``, inlined)
 and called by a wrapper that passes ``d = 6`` or ``3`` as a constant, so that LLVM unrolls and
 vectorises the block loops (2-3.6x a sweep at d = 6, same operations in the same order: the
 results are bit-identical to the loops over a run-time ``d``). :mod:`.dilu` does the same.
@@ -23,7 +23,7 @@ def block_inverse(diag, out):
 
 
 @njit(inline="always")
-def _block_matvec(diag, off, pi, pj, x, y, d):
+def _block_matvec_d(diag, off, pi, pj, x, y, d):
     """:func:`block_matvec` with the block size ``d`` as an argument (constant where inlined)."""
     n = diag.shape[0]
     xb = x.reshape(n, d)
@@ -56,15 +56,15 @@ def block_matvec(diag, off, pi, pj, x, y):
     """``y = A x`` for x, y (n * d,)."""
     d = diag.shape[1]
     if d == 6:
-        _block_matvec(diag, off, pi, pj, x, y, 6)
+        _block_matvec_d(diag, off, pi, pj, x, y, 6)
     elif d == 3:
-        _block_matvec(diag, off, pi, pj, x, y, 3)
+        _block_matvec_d(diag, off, pi, pj, x, y, 3)
     else:
-        _block_matvec(diag, off, pi, pj, x, y, d)
+        _block_matvec_d(diag, off, pi, pj, x, y, d)
 
 
 @njit(inline="always")
-def _block_apply(blocks, x, y, d):
+def _block_apply_d(blocks, x, y, d):
     """:func:`block_apply` with the block size ``d`` as an argument (constant where inlined)."""
     n = blocks.shape[0]
     for i in range(n):
@@ -80,11 +80,11 @@ def block_apply(blocks, x, y):
     """``y_i = blocks[i] x_i`` (block-diagonal product)."""
     d = blocks.shape[1]
     if d == 6:
-        _block_apply(blocks, x, y, 6)
+        _block_apply_d(blocks, x, y, 6)
     elif d == 3:
-        _block_apply(blocks, x, y, 3)
+        _block_apply_d(blocks, x, y, 3)
     else:
-        _block_apply(blocks, x, y, d)
+        _block_apply_d(blocks, x, y, d)
 
 
 @njit(cache=True)

@@ -91,7 +91,7 @@ def dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat):
 
 
 @njit(inline="always")
-def _factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, d):
+def _factor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, d):
     """:func:`factor_rows` with the block size ``d`` as an argument (constant where inlined)."""
     s = np.empty((d, d))
     t = np.empty((d, d))
@@ -163,10 +163,10 @@ def factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, 
     not positive definite, or -1."""
     d = diag.shape[1]
     if d == 6:
-        return _factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, 6)
+        return _factor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, 6)
     if d == 3:
-        return _factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, 3)
-    return _factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, d)
+        return _factor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, 3)
+    return _factor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, d)
 
 
 @njit(cache=True)
@@ -184,7 +184,7 @@ def unit_forward(lo_ptr, lo_col, lhat, r, y):
 
 
 @njit(inline="always")
-def _forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, d):
+def _forward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, d):
     """:func:`forward_rows` with the block size ``d`` as an argument (constant where inlined)."""
     w = np.empty(d)
     for i in range(r0, r1):
@@ -207,11 +207,11 @@ def forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
     """:func:`unit_forward` on rows ``r0 .. r1-1`` (whose lower pairs lie in that range)."""
     d = lhat.shape[1]
     if d == 6:
-        _forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, 6)
+        _forward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, 6)
     elif d == 3:
-        _forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, 3)
+        _forward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, 3)
     else:
-        _forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, d)
+        _forward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, d)
 
 
 @njit(cache=True)
@@ -221,7 +221,7 @@ def unit_backward(lo_ptr, lo_col, lhat, r, y):
 
 
 @njit(inline="always")
-def _backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, d):
+def _backward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, d):
     """:func:`backward_rows` with the block size ``d`` as an argument (constant where inlined)."""
     for k in range(r0 * d, r1 * d):
         y[k] = r[k]
@@ -241,11 +241,11 @@ def backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
     """:func:`unit_backward` on rows ``r0 .. r1-1`` (whose lower pairs lie in that range)."""
     d = lhat.shape[1]
     if d == 6:
-        _backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, 6)
+        _backward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, 6)
     elif d == 3:
-        _backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, 3)
+        _backward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, 3)
     else:
-        _backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1, d)
+        _backward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, d)
 
 
 @njit(inline="always")

@@ -61,6 +61,7 @@ class PcgDilu:
         self._perm = self._inv = None
         self.order = order
         self._system = None  # the last solve's ordered system and preconditioner
+        self._scratch = {}  # name -> array the factorisation refills (fresh arrays cost page faults)
         self.orderings = 0
         self.fallbacks = 0  # solves where a pivot was not positive definite (block Jacobi used)
 
@@ -106,6 +107,14 @@ class PcgDilu:
         x.reshape(n, d)[self._perm] = xp.reshape(n, d)
         return it, res
 
+    def _buffer(self, name: str, shape: tuple) -> np.ndarray:
+        """A float64 array of ``shape`` kept between factorisations (its leading dimension grown by a
+        quarter when too small); its contents are undefined."""
+        buf = self._scratch.get(name)
+        if buf is None or buf.shape[1:] != shape[1:] or buf.shape[0] < shape[0]:
+            buf = self._scratch[name] = np.empty((shape[0] + shape[0] // 4,) + shape[1:])
+        return buf[:shape[0]]
+
     def _factor(self, f):
         """The system in the solve's order ``(diag, off, pi, pj, rhs)`` and its preconditioner
         (the arguments :func:`pcg_dilu` or :func:`pcg_dilu_levels` take between the system and
@@ -114,15 +123,16 @@ class PcgDilu:
         n, d = f.diag.shape[0], f.diag.shape[1]
         perm, inv = self._perm, self._inv
         act = np.flatnonzero(f.coupled)
-        diag = f.diag[perm]
-        off, pi, pj = f.off[act], inv[f.pi[act]], inv[f.pj[act]]
+        diag = np.take(f.diag, perm, axis=0, out=self._buffer("diag", f.diag.shape))
+        off = np.take(f.off, act, axis=0, out=self._buffer("off", (act.size,) + f.off.shape[1:]))
+        pi, pj = inv[f.pi[act]], inv[f.pj[act]]
         system = (diag, off, pi, pj, f.rhs.reshape(n, d)[perm].ravel())
         if self._bounds is not None:
             pre = factor_levels_all(diag, off, pi, pj, self._bounds, self.parts)
             return None if pre is None else (system, pre)
         lo_ptr, lo_col, lo_pair = pair_rows(pi, pj, n)
-        chol, cinv, khat = np.empty_like(diag), np.empty_like(diag), np.empty_like(diag)
-        lhat = np.empty_like(off)
+        chol, cinv, khat = (self._buffer(name, diag.shape) for name in ("chol", "cinv", "khat"))
+        lhat = self._buffer("lhat", off.shape)
         if dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat) >= 0:
             return None
         return system, (lo_ptr, lo_col, chol, cinv, lhat, khat)

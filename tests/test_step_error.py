@@ -17,7 +17,11 @@ SMALL = ("system.n=60",)
 
 def test_cases_parse_and_bad_ones_are_named():
     assert parse_case("midpoint:1e-3") == Case("midpoint", 1e-3)
+    assert parse_case("euler:2e-3:1e-4") == Case("euler", 2e-3, 1e-4)
+    assert "run.tol=0.0001" in Case("euler", 2e-3, 1e-4).overrides
+    assert not any(o.startswith("run.tol") for o in Case("euler", 2e-3).overrides)
     for bad, word in (("rk4:1e-3", "euler or midpoint"), ("euler", "INTEGRATOR:DISP_MAX"),
+                      ("euler:1e-3:1e-4:1", "INTEGRATOR:DISP_MAX"), ("euler:1e-3:0", "tol must be positive"),
                       ("euler:fast", "not a number"), ("euler:-1e-3", "positive"), ("euler:nan", "positive")):
         with pytest.raises(ValueError, match=word):
             parse_case(bad)
@@ -49,11 +53,11 @@ def test_the_step_error_shrinks_with_the_step_and_the_run_is_deterministic():
 def test_the_command_prints_the_table_and_writes_the_plot(tmp_path, capsys):
     png = tmp_path / "step-error.png"
     rc = cli.main(["bench", "step-error", "--set", "system.n=30", "--strain", "0.04", "--block", "0.02",
-                   "--case", "euler:2e-3", "--case", "midpoint:1e-3", "--reference", "midpoint:5e-4",
+                   "--case", "euler:2e-3", "--case", "midpoint:1e-3:1e-4", "--reference", "midpoint:5e-4",
                    "--plot", str(png)])
     out = capsys.readouterr().out
     assert rc == 0
-    assert "euler 0.002" in out and "midpoint 0.001" in out and "midpoint 0.0005 (ref)" in out
+    assert "euler 0.002" in out and "midpoint 0.001 tol 0.0001" in out and "midpoint 0.0005 (ref)" in out
     assert "max |d slide|" in out and "sliding fraction per block:" in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -5,7 +5,8 @@
     shearloop bench step-error [--scene lfdem-reference] [--init FILE] [--strain 1] [--block 0.1]
                                [--case euler:2e-3 ...] [--reference midpoint:2.5e-4] [--plot FILE.png]
 
-Every case (``integrator:disp_max``) and the reference start from the same state (``--init`` or
+Every case (``integrator:disp_max``, or ``integrator:disp_max:tol`` with the velocity solver's
+tolerance ``run.tol`` of that case alone) and the reference start from the same state (``--init`` or
 the scene's seeded packing; no preshear) and shear for ``--strain``. Over the first strain units
 the trajectories are still correlated (the dynamics are deterministic and the cases differ only
 by their step), so the difference of eta_r over each ``--block`` of strain against the
@@ -45,10 +46,17 @@ DEFAULT_REFERENCE = "midpoint:2.5e-4"
 class Case:
     integrator: str
     disp_max: float
+    tol: float | None = None  # run.tol of this case (None: the scene's)
 
     @property
     def label(self) -> str:
-        return f"{self.integrator} {self.disp_max:g}"
+        return f"{self.integrator} {self.disp_max:g}" + ("" if self.tol is None else f" tol {self.tol:g}")
+
+    @property
+    def overrides(self) -> list[str]:
+        """The scene overrides that make a run this case."""
+        return [f"run.integrator={self.integrator}", f"run.disp_max={self.disp_max!r}",
+                *([] if self.tol is None else [f"run.tol={self.tol!r}"])]
 
 
 @dataclass
@@ -61,18 +69,21 @@ class CaseRun:
 
 
 def parse_case(text: str) -> Case:
-    """``"midpoint:1e-3"`` -> Case; raises ValueError naming the bad part."""
-    integ, sep, value = text.partition(":")
-    integ = integ.strip()
-    if not sep or integ not in ("euler", "midpoint"):
-        raise ValueError(f"case {text!r}: expected INTEGRATOR:DISP_MAX with INTEGRATOR euler or midpoint")
-    try:
-        d = float(value)
-    except ValueError:
-        raise ValueError(f"case {text!r}: {value!r} is not a number") from None
-    if not (math.isfinite(d) and d > 0):
-        raise ValueError(f"case {text!r}: disp_max must be positive and finite")
-    return Case(integ, d)
+    """``"midpoint:1e-3"`` or ``"midpoint:1e-3:1e-4"`` (with the solver tolerance) -> Case; raises
+    ValueError naming the bad part."""
+    integ, *numbers = (part.strip() for part in text.split(":"))
+    if integ not in ("euler", "midpoint") or len(numbers) not in (1, 2):
+        raise ValueError(f"case {text!r}: expected INTEGRATOR:DISP_MAX[:TOL] with INTEGRATOR euler or midpoint")
+    values = []
+    for name, value in zip(("disp_max", "tol"), numbers):
+        try:
+            v = float(value)
+        except ValueError:
+            raise ValueError(f"case {text!r}: {value!r} is not a number") from None
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"case {text!r}: {name} must be positive and finite")
+        values.append(v)
+    return Case(integ, *values)
 
 
 def run_case(scene_name: str, init: str | None, case: Case, strain: float, block: float,
@@ -85,8 +96,7 @@ def run_case(scene_name: str, init: str | None, case: Case, strain: float, block
     from .lfdem import blocks, split_blocks
 
     scene = load_scene(scene_name, [*overrides, "run.preshear=0", f"run.strain={strain!r}",
-                                    f"run.sample_every={block / 10!r}", f"run.integrator={case.integrator}",
-                                    f"run.disp_max={case.disp_max!r}", "run.stress_split=false"])
+                                    f"run.sample_every={block / 10!r}", *case.overrides, "run.stress_split=false"])
     engine = engine_for(scene, init)
     c0 = time.process_time()
     res = simulate(scene, engine=engine, progress=progress)
@@ -112,21 +122,21 @@ def sliding_errors(run: CaseRun, reference: CaseRun) -> np.ndarray:
 
 def table(runs: Sequence[CaseRun], reference: CaseRun) -> str:
     """The printed table: cost and error per case, the reference last."""
-    head = (f"{'case':<18} {'steps/strain':>12} {'CPU s/strain':>12} {'max |err|':>10} {'rms err':>9} "
+    head = (f"{'case':<26} {'steps/strain':>12} {'CPU s/strain':>12} {'max |err|':>10} {'rms err':>9} "
             f"{'max |d slide|':>13}  relative error per block")
     lines = [head, "-" * len(head)]
-    for r in sorted(runs, key=lambda r: (r.case.integrator, -r.case.disp_max)):
+    for r in sorted(runs, key=lambda r: (r.case.integrator, -r.case.disp_max, -(r.case.tol or 0.0))):
         e = relative_errors(r, reference)
         ds = sliding_errors(r, reference)
-        lines.append(f"{r.case.label:<18} {r.steps_per_strain:>12.0f} {r.cpu_per_strain:>12.1f} "
+        lines.append(f"{r.case.label:<26} {r.steps_per_strain:>12.0f} {r.cpu_per_strain:>12.1f} "
                      f"{np.abs(e).max():>10.2e} {math.sqrt(float(np.mean(e**2))):>9.2e} "
                      f"{(f'{np.abs(ds).max():.2e}' if ds.size else '-'):>13}  "
                      + " ".join(f"{x:+.1e}" for x in e))
-    lines.append(f"{reference.case.label + ' (ref)':<18} {reference.steps_per_strain:>12.0f} "
+    lines.append(f"{reference.case.label + ' (ref)':<26} {reference.steps_per_strain:>12.0f} "
                  f"{reference.cpu_per_strain:>12.1f} {'-':>10} {'-':>9} {'-':>13}  eta_r per block: "
                  + " ".join(f"{x:.3f}" for x in reference.blocks))
     if reference.sliding:
-        lines.append(f"{'':<18} {'':>12} {'':>12} {'':>10} {'':>9} {'':>13}  sliding fraction per block: "
+        lines.append(f"{'':<26} {'':>12} {'':>12} {'':>10} {'':>9} {'':>13}  sliding fraction per block: "
                      + " ".join(f"{x:.4f}" for x in reference.sliding))
     return "\n".join(lines)
 
@@ -146,7 +156,7 @@ def plot(runs: Sequence[CaseRun], reference: CaseRun, path: str, title: str) -> 
         err = [max(float(np.abs(relative_errors(r, reference)).max()), 1e-12) for r in rs]
         ax.loglog([r.cpu_per_strain for r in rs], err, marker + "-", label=integ)
         for r, e in zip(rs, err):
-            ax.annotate(f"{r.case.disp_max:g}", (r.cpu_per_strain, e), textcoords="offset points", xytext=(4, 4),
+            ax.annotate(r.case.label.split(" ", 1)[1], (r.cpu_per_strain, e), textcoords="offset points", xytext=(4, 4),
                         fontsize=7)
     ax.set_xlabel("CPU s per unit strain")
     ax.set_ylabel(f"largest |relative error| of eta_r per block\n(against {reference.case.label})")
@@ -210,9 +220,9 @@ def register(subparsers) -> None:
                                                   "default: the scene's seeded packing")
     p.add_argument("--strain", type=positive_float, default=1.0, help="strain of every run (default 1)")
     p.add_argument("--block", type=positive_float, default=0.1, help="block length in strain (default 0.1)")
-    p.add_argument("--case", action="append", metavar="INTEGRATOR:DISP_MAX",
+    p.add_argument("--case", action="append", metavar="INTEGRATOR:DISP_MAX[:TOL]",
                    help=f"a case (repeatable; default {', '.join(DEFAULT_CASES)})")
-    p.add_argument("--reference", default=DEFAULT_REFERENCE, metavar="INTEGRATOR:DISP_MAX",
+    p.add_argument("--reference", default=DEFAULT_REFERENCE, metavar="INTEGRATOR:DISP_MAX[:TOL]",
                    help=f"the reference case (default {DEFAULT_REFERENCE})")
     p.add_argument("--plot", metavar="FILE.png", help="write a PNG of error against cost")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

@@ -65,6 +65,15 @@ class PcgDilu:
         self.orderings = 0
         self.fallbacks = 0  # solves where a pivot was not positive definite (block Jacobi used)
 
+    def __getstate__(self) -> dict:
+        """Pickled (engine checkpoints) without the scratch arrays and the last system: caches
+        refilled by the next solve."""
+        return {**self.__dict__, "_scratch": {}, "_system": None}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.__dict__.setdefault("_scratch", {})  # checkpoints written before the scratch arrays
+
     def _ordering(self, f) -> None:
         if _same_pairs(self, f) and self._perm is not None:
             return

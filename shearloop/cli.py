@@ -35,7 +35,7 @@ from sim_server import command as sim_server_command
 
 from . import configs, fit_surrogate, run, simulate, sweep, tune
 from .args import Parser, UsageError
-from .bench import accuracy, fuzz, latency, ledger, lfdem, loop, solver, step, step_error, viscosity
+from .bench import accuracy, cost, fuzz, latency, ledger, lfdem, loop, solver, step, step_error, viscosity
 from .bench import viewer as bench_viewer
 from .recording import recorder, replay, sessions
 from .validation import command as validation_command
@@ -50,7 +50,7 @@ __all__ = ["main", "build_parser", "COMMANDS", "BENCHMARKS"]
 COMMANDS = (sim_server_command, run, controller_command, tune, fit_surrogate, sweep, validation_command, configs,
             recorder, replay, live, sessions, screenshot)
 #: modules adding ``bench`` subcommands, in the order ``shearloop bench --help`` lists them
-BENCHMARKS = (step, solver, viscosity, latency, loop, accuracy, step_error, fuzz, ledger, bench_viewer, lfdem)
+BENCHMARKS = (step, solver, viscosity, latency, loop, accuracy, step_error, cost, fuzz, ledger, bench_viewer, lfdem)
 
 
 def _say_error(message: str, stream: TextIO | None = None) -> None:

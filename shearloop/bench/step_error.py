@@ -162,7 +162,7 @@ def plot(runs: Sequence[CaseRun], reference: CaseRun, path: str, title: str) -> 
     ax.set_ylabel(f"largest |relative error| of eta_r per block\n(against {reference.case.label})")
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(title="integrator (labels: disp_max)", fontsize=8)
+    ax.legend(title="integrator (labels: disp_max [tol])", fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

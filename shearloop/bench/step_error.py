@@ -49,8 +49,13 @@ class Case:
     tol: float | None = None  # run.tol of this case (None: the scene's)
 
     @property
+    def setting(self) -> str:
+        """The step and, when the case sets one, the tolerance: ``"0.001 tol 0.0001"``."""
+        return f"{self.disp_max:g}" + ("" if self.tol is None else f" tol {self.tol:g}")
+
+    @property
     def label(self) -> str:
-        return f"{self.integrator} {self.disp_max:g}" + ("" if self.tol is None else f" tol {self.tol:g}")
+        return f"{self.integrator} {self.setting}"
 
     @property
     def overrides(self) -> list[str]:
@@ -156,7 +161,7 @@ def plot(runs: Sequence[CaseRun], reference: CaseRun, path: str, title: str) -> 
         err = [max(float(np.abs(relative_errors(r, reference)).max()), 1e-12) for r in rs]
         ax.loglog([r.cpu_per_strain for r in rs], err, marker + "-", label=integ)
         for r, e in zip(rs, err):
-            ax.annotate(r.case.label.split(" ", 1)[1], (r.cpu_per_strain, e), textcoords="offset points", xytext=(4, 4),
+            ax.annotate(r.case.setting, (r.cpu_per_strain, e), textcoords="offset points", xytext=(4, 4),
                         fontsize=7)
     ax.set_xlabel("CPU s per unit strain")
     ax.set_ylabel(f"largest |relative error| of eta_r per block\n(against {reference.case.label})")

@@ -153,7 +153,7 @@ def plot(runs: Sequence[CaseRun], reference: CaseRun, path: str, title: str) -> 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5.5, 4.0), dpi=120)
+    fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=120)
     for integ, marker in (("euler", "o"), ("midpoint", "s")):
         rs = sorted((r for r in runs if r.case.integrator == integ), key=lambda r: r.cpu_per_strain)
         if not rs:
@@ -167,7 +167,7 @@ def plot(runs: Sequence[CaseRun], reference: CaseRun, path: str, title: str) -> 
     ax.set_ylabel(f"largest |relative error| of eta_r per block\n(against {reference.case.label})")
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(title="integrator (labels: disp_max [tol])", fontsize=8)
+    ax.legend(title="integrator\n(labels: disp_max [tol])", fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

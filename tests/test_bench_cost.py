@@ -9,7 +9,7 @@ from __future__ import annotations
 from sim_server.scene import load_scene
 
 from shearloop import cli
-from shearloop.bench.cost import measure, shear_to, table
+from shearloop.bench.cost import CaseCost, measure, shear_to, table
 from shearloop.bench.step_error import Case
 from shearloop.configs import engine_for
 
@@ -34,6 +34,8 @@ def test_cases_start_from_one_state_and_step_with_their_own_settings():
     assert euler.steps < same.steps  # twice the step
     text = table(costs, against=300.0)
     assert "midpoint 0.001 tol 0.001" in text and "euler 0.002" in text and "fewer than 300" in text
+    # a case that an interrupt stopped before its first slice prints nan, not a ZeroDivisionError
+    assert "nan" in table([costs[0], CaseCost(Case("euler", 1e-3))]).splitlines()[-1]
 
 
 def test_the_command_prints_the_table_and_writes_the_plot(tmp_path, capsys):

@@ -11,7 +11,7 @@ strain ``--from`` once, with the scene's own settings and untimed. Each case
 state, and the copies are stepped **in turn**, ``--slice`` strain each, up to ``--to``: every
 case sees the same machine load at nearly the same moment, so their ratios hold even on a busy
 machine (a benchmark run after another compares two different moments). The time is the
-process's CPU time of the engine's steps (one thread each: the engine's ``run.threads``).
+process's CPU time of the engine's steps (all of its ``run.threads``; one by default).
 
 Printed per case: steps per strain, CPU ms per step, CG iterations per step, CPU seconds per unit
 strain and its ratio to the first case; with ``--against`` (e.g. LF_DEM's CPU seconds per strain
@@ -47,9 +47,13 @@ class CaseCost:
     steps: int = 0
     iterations: int = 0
 
+    def per_strain(self, value: float) -> float:
+        """``value`` per unit strain of this case (nan before it took any: an interrupted first slice)."""
+        return value / self.strain if self.strain > 0 else float("nan")
+
     @property
     def cpu_per_strain(self) -> float:
-        return self.cpu_s / self.strain if self.strain > 0 else float("nan")
+        return self.per_strain(self.cpu_s)
 
 
 def _with_case(engine, case: Case):
@@ -104,7 +108,7 @@ def table(costs: Sequence[CaseCost], against: float | None = None) -> str:
     first = costs[0].cpu_per_strain
     for c in costs:
         per_step = c.cpu_s / max(c.steps, 1)
-        lines.append(f"{c.case.label:<26} {c.steps / c.strain:>12.0f} {1e3 * per_step:>11.2f} "
+        lines.append(f"{c.case.label:<26} {c.per_strain(c.steps):>12.0f} {1e3 * per_step:>11.2f} "
                      f"{c.iterations / max(c.steps, 1):>10.1f} {c.cpu_per_strain:>12.1f} "
                      f"{c.cpu_per_strain / first:>7.3f}" + (f" {against / c.cpu_per_strain:>15.1f}x" if against else ""))
     return "\n".join(lines)

@@ -10,7 +10,7 @@ Two limits on the largest overlap ``delta`` (units of the small radius ``a``):
   stretch ``mu kn delta / kt`` (``2 delta`` for ``mu = 1``, ``kt = kn / 2``).  When these are as
   large as the cycle's displacement, the springs store the oscillation elastically instead of
   breaking and re-forming contacts, and the OCS effect is lost (measured at phi = 0.56: kn = 1e5
-  gives overlaps of 6-10 % of a and an AO viscosity that changes 5x with alpha; see README).
+  gives overlaps of 6-10 % of a and an AO viscosity that changes 5x with alpha; see docs/accuracy.md).
 
 Stick and slip are solved implicitly (an active set, :mod:`sim_server.kernels.contacts`), so a
 step may slip a contact by more than its Coulomb range ``2 delta`` without the friction going

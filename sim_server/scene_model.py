@@ -152,7 +152,7 @@ class StokesDragConfig(StrictModel):
     weight: number(gt=0) = 1.0
 
 
-#: default normal stiffness (scene units): the phi 0.55 scenes' value (1e6 is measurably too soft there, README)
+#: default normal stiffness (scene units): the phi 0.55 scenes' value (1e6 is measurably too soft there, docs/friction.md)
 DEFAULT_KN = 1e7
 
 
@@ -228,19 +228,19 @@ class RunConfig(StrictModel):
     #: the stick/slip active set solves until at most ``friction_tolerance`` of the contacts would
     #: still switch, at most ``friction_passes`` times; 0.02 (the default until 2026-12-24) counted
     #: up to 2 % of the contacts as sliding whose slip had reversed (sliding fraction 15-70 % high);
-    #: 0 costs 1.5-2x a step and grows with N (README *Performance*, *The active set's tolerance*)
+    #: 0 costs 1.5-2x a step and grows with N (docs/performance.md, *The active set's tolerance*)
     friction_passes: integer(ge=1) = 30
     friction_tolerance: number(ge=0, le=1) = 0.005
     #: solver tolerance of the active set's trial solves: once the states settle on a trial
     #: solution, the same system is solved on to ``tol`` and the states checked again (so the step
-    #: ends as with ``tol`` throughout; about half the CG iterations, README *Performance*); ``<= tol``:
+    #: ends as with ``tol`` throughout; about half the CG iterations, docs/performance.md); ``<= tol``:
     #: every solve to ``tol``. 1e-2 since 2026-12-24 (1e-3 before: 1.2-1.4x the CG iterations)
     friction_trial_tol: number(gt=0, lt=1) = 1e-2
     #: LF_DEM's stress split by velocity source at each sample window's end (one more solve per
     #: window; :mod:`sim_server.stress_split`); needs lubrication
     stress_split: StrictBool = False
     #: numba threads of the engine's kernels; 0: every core (os.cpu_count()). Default 1: two
-    #: threads were slower than one on every measurement here (README, *Both cores*). Results are
+    #: threads were slower than one on every measurement here (docs/performance.md, *Both cores*). Results are
     #: bit-identical run to run for a given count and agree to ``tol`` between counts
     threads: integer(ge=0) = 1
 

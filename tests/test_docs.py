@@ -108,3 +108,41 @@ def test_citation_check_flags_planted_mistakes(tmp_path):
     assert len(problems) == 2, problems
     assert problems[0].startswith("README.md:2 #friction") or problems[1].startswith("README.md:2 #friction")
     assert any(p.startswith("old.py:1 cites") for p in problems)
+
+
+_LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def broken_links(root: Path) -> list[str]:
+    """``file:line target`` of every relative Markdown link (``[text](path)``, images included) of
+    the project's ``.md`` files whose path does not exist, taken from the linking file's folder."""
+    problems = []
+    for path in text_files(root):
+        if path.suffix != ".md":
+            continue
+        fenced = False
+        for i, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+            if line.startswith("```"):
+                fenced = not fenced
+            if fenced:
+                continue
+            for target in _LINK.findall(line):
+                if re.match(r"^[a-z][a-z0-9+.-]*:", target) or target.startswith("#"):
+                    continue  # a URL, or an anchor of the same file
+                if not (path.parent / target.split("#", 1)[0]).exists():
+                    problems.append(f"{path.relative_to(root)}:{i} {target}")
+    return problems
+
+
+def test_markdown_links_resolve():
+    """The README links the measurement logs in docs/ and they link each other and their figures:
+    every relative link must name a file that exists (moving a document breaks no link silently)."""
+    problems = broken_links(ROOT)
+    assert not problems, "\n".join(problems)
+
+
+def test_link_check_flags_a_missing_file(tmp_path):
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "a.md").write_text("[b](b.md) [fig](fig.png) [web](https://x.org/y) [here](#top)\n")
+    (tmp_path / "docs" / "b.md").write_text("[a](a.md#top)\n```\n[not a link](nowhere.md)\n```\n")
+    assert broken_links(tmp_path) == ["docs/a.md:1 fig.png"]

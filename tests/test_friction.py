@@ -74,13 +74,13 @@ def test_rate_independence_at_shipped_settings(base):
     omega is the reduced frequency (angular frequency x gamma0 / rate), so scaling the rate scales
     the oscillation's frequency with it. At phi = 0.50 only: at 0.56, N = 100 (N = 60 jams outright) jams
     intermittently, and 1-2 strain per case (3-13 min) left block errors of 16-70 % on three packings
-    (README, *Friction at the shipped settings*).
+    (docs/friction.md).
 
     The sliding fraction is not asserted equal: it is not rate independent at kn = 1e7. Over seeds
     1-4 of these runs it fell at rate 0.1 in all eight cases, by 13-37 % for SO and 0.3-34 % for SS;
     the 30 % band this test once had held at seed 1 and failed three of the six others. Stiffer
-    contacts (kn = 1e8) lower it too (README, *Friction at the shipped settings*, *The step rule
-    without a |Omega|*). The eta_r band held in all eight."""
+    contacts (kn = 1e8) lower it too (docs/friction.md; docs/performance.md, *The step
+    rule without a |Omega|*). The eta_r band held in all eight."""
     runs = [_run(base, 0.50, strain=0.3, preshear=0.2, **{"protocol.rate": rate}) for rate in (1.0, 0.1)]
     fast, slow = (r.summary for r in runs)
     sem = math.hypot(fast["eta_r_sem"], slow["eta_r_sem"])
@@ -96,9 +96,9 @@ def test_time_step_convergence():
     packing over the same strain: the contact dynamics do not depend on the step beyond the
     integrator's own error. Band: 10 % plus twice the combined block error. At phi = 0.50: at 0.56
     (N = 100, where N = 60 jams) the fine run needs 1-2e5 steps per unit strain, and 1-2 strain per
-    case left block errors of 16-70 % on three packings (README, *Friction at the shipped settings*).
-    Sliding fractions within 30 %: over seeds 1-4 they differed by 15, 7, 28 and 22 % (README, *The step
-    rule without a |Omega|*)."""
+    case left block errors of 16-70 % on three packings (docs/friction.md).
+    Sliding fractions within 30 %: over seeds 1-4 they differed by 15, 7, 28 and 22 % (docs/performance.md,
+    *The step rule without a |Omega|*)."""
     runs = [_run("steady-shear", 0.50, strain=0.3, preshear=0.2, **{"run.disp_max": d}) for d in (1e-3, 2.5e-4)]
     coarse, fine = (r.summary for r in runs)
     sem = math.hypot(coarse["eta_r_sem"], fine["eta_r_sem"])

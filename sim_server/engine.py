@@ -240,7 +240,7 @@ class Engine:
                 for e in self.effects:
                     if e.iterates:
                         e.assemble(f, dt_matrix)
-            vel, it = self._solve(f, tol, reuse=not assemble)
+            vel, it = self._solve(f, tol, reuse=not assemble, similar=passes > 1)
             iterations += it
             if not active_set:
                 break
@@ -280,12 +280,14 @@ class Engine:
             rate_xy=f.rate_xy, rate_zy=f.rate_zy, motions=[r.motion for r in records],
             sliding_energy=prepared, passes=passes)
 
-    def _solve(self, f: Frame, tol: float, reuse: bool = False) -> tuple[np.ndarray, int]:
+    def _solve(self, f: Frame, tol: float, reuse: bool = False, similar: bool = False) -> tuple[np.ndarray, int]:
         """The non-affine velocities (n, dof) of the assembled system and the solver iterations:
         block-diagonal inversion when no effect couples particles, else the ``solver`` of the
         settings (:mod:`.kernels.solve`): ``"cg"`` D-ILU(0) PCG, ``"cg-jacobi"`` block-Jacobi PCG,
         both warm-started from the last velocities; ``"ldl"`` reused sparse LDL^T; ``"direct"``
-        SuperLU (also the fallback when PCG does not converge)."""
+        SuperLU (also the fallback when PCG does not converge). ``reuse`` and ``similar``: the
+        system is the last solve's, or the last solve's with some contacts switched
+        (:meth:`.kernels.solve.PcgDilu.solve`)."""
         x = np.empty(self.n * self.dof)
         if not self.implicit:
             block_inverse(f.diag, self._dinv)
@@ -302,7 +304,7 @@ class Engine:
         if s.solver == "cg-jacobi":
             it, _ = pcg_jacobi(f, x, tol, s.max_iter, self._dinv)
         elif s.solver == "cg":
-            it, _ = self._pcg.solve(f, x, tol, s.max_iter, reuse)
+            it, _ = self._pcg.solve(f, x, tol, s.max_iter, reuse, similar)
         else:
             raise ValueError(f"unknown solver {s.solver!r}: one of {', '.join(SOLVERS)}")
         if it < 0:

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from sim_server.kernels.blocks import block_matvec, to_dense_np
-from sim_server.kernels.dilu import dilu_dense_np, dilu_factor, pair_rows, pcg_dilu, unit_backward, unit_forward
+from sim_server.kernels.dilu import (dilu_dense_np, dilu_factor, pair_rows, pcg_dilu, refactor_rows, unit_backward,
+                                     unit_forward)
 from sim_server.kernels.solve import SOLVERS, PcgDilu, ReusedLDL, direct_solve
 from sim_server.simulation import build_engine, simulate
 
@@ -94,6 +95,101 @@ def test_pcg_dilu_solves_the_dense_system(small_frame):
     assert _residual(f, x) <= 1e-10
     exact = np.linalg.solve(to_dense_np(f.diag, f.off[act], f.pi[act], f.pj[act]), f.rhs)
     assert np.abs(x - exact).max() <= 1e-6 * np.abs(exact).max()
+
+
+def _switched(f, act, p: int):
+    """Copies of ``f``'s coupled system with pair ``act[p]`` given a tangential spring, as a contact
+    that sticks (``k dt`` on the tangent plane of its translations): ``(diag, off)``."""
+    diag, off = f.diag.copy(), f.off[act].copy()
+    i, j = f.pi[act[p]], f.pj[act[p]]
+    n_ij = f.sep[act[p]] / np.linalg.norm(f.sep[act[p]])
+    k = np.zeros((f.dof, f.dof))
+    k[:3, :3] = 300.0 * (np.eye(3) - np.outer(n_ij, n_ij))
+    diag[i] += k
+    diag[j] += k
+    off[p] -= k
+    return diag, off
+
+
+def _column_lists(lo_ptr, lo_col, n):
+    up_ptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(lo_col, minlength=n), out=up_ptr[1:])
+    return up_ptr, np.argsort(lo_col, kind="stable"), np.repeat(np.arange(n), np.diff(lo_ptr))
+
+
+def test_refactor_rows_over_every_row_is_the_full_factorisation(small_frame):
+    f, act = small_frame
+    n = f.diag.shape[0]
+    off, pi = f.off[act], f.pi[act]
+    _, (lo_ptr, lo_col, lo_pair), *full = _factor(f, act)
+    again = [np.full_like(a, np.nan) for a in full]
+    assert refactor_rows(f.diag, off, pi, lo_ptr, lo_col, lo_pair, *_column_lists(lo_ptr, lo_col, n),
+                         np.arange(n), *again) == -1
+    for a, b in zip(full, again):
+        assert np.array_equal(a, b)
+
+
+def test_refactored_rows_keep_eisenstats_identity_and_solve_the_new_system(small_frame):
+    """After a contact switches, only its rows and their later neighbours are factorised again;
+    the other pivots are the old matrix's, yet ``lhat`` and ``khat`` are the new matrix scaled by
+    one set of pivots, so the PCG solves the *new* system (``dilu`` module docstring)."""
+    f, act = small_frame
+    n, d = f.diag.shape[0], f.dof
+    pi, pj = f.pi[act], f.pj[act]
+    _, (lo_ptr, lo_col, lo_pair), chol, cinv, lhat, khat = _factor(f, act)
+    old_cinv = cinv.copy()
+    # a pair in the middle of the order: its refactorised rows have later neighbours that are not
+    # refactorised, whose pair blocks must be rescaled by the new pivots
+    p = int(np.argmin(np.abs(np.minimum(pi, pj) - n // 2)))
+    diag, off = _switched(f, act, p)
+    lists = _column_lists(lo_ptr, lo_col, n)
+    changed = np.zeros(n, bool)
+    changed[[pi[p], pj[p]]] = True
+    changed[lists[2][changed[lo_col]]] = True
+    rows = np.flatnonzero(changed)
+    assert refactor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, *lists, rows, chol, cinv, lhat, khat) == -1
+    kept = ~changed
+    assert kept.sum() > n // 2 and np.array_equal(cinv[kept], old_cinv[kept])
+    assert not np.isin(lists[2][np.isin(lo_col, rows)], rows).all()  # such neighbours exist
+    assert not np.allclose(cinv[changed], old_cinv[changed])
+    a = to_dense_np(diag, off, pi, pj)
+    for i in range(n):
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            k = lo_col[q]
+            a_ik = a[i * d:(i + 1) * d, k * d:(k + 1) * d]
+            assert np.abs(lhat[q] - cinv[i] @ a_ik @ cinv[k].T).max() <= 1e-10 * max(1.0, np.abs(lhat[q]).max())
+    assert np.abs(khat - (2.0 * np.eye(d) - np.einsum("nab,nbc,ndc->nad", cinv, diag, cinv))).max() <= 1e-10
+    x = np.zeros(f.rhs.size)
+    it, res = pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, f.rhs, x, 1e-10, 2000)
+    assert it > 0 and res <= 1e-10
+    exact = np.linalg.solve(a, f.rhs)
+    assert np.abs(x - exact).max() <= 1e-6 * np.abs(exact).max()
+
+
+def test_a_similar_solve_refactorises_part_and_needs_about_the_iterations_of_a_fresh_one(sheared):
+    """``PcgDilu.solve(similar=True)`` on the shipped N = 500 packing after one contact switched: a
+    solution to ``tol`` from a partial refactorisation (most pivots kept), within a few iterations
+    of a fresh factorisation's; with another pair list it orders and factorises afresh."""
+    f = deepcopy(sheared.frame)
+    act = np.flatnonzero(f.coupled)
+    tol = sheared.settings.tol
+    pcg = PcgDilu()
+    assert pcg.solve(f, np.zeros(f.rhs.size), tol, 2000)[0] > 0
+    old_cinv = pcg._system[1][3].copy()
+    diag, off = _switched(f, act, int(np.argmin(f.gap[act])))
+    f.diag[:], f.off[act] = diag, off
+    x_fresh, x_similar = np.zeros(f.rhs.size), np.zeros(f.rhs.size)
+    it_fresh, _ = PcgDilu().solve(f, x_fresh, tol, 2000)
+    it_similar, res = pcg.solve(f, x_similar, tol, 2000, similar=True)
+    assert 0 < it_similar <= it_fresh + 5 and res <= tol and _residual(f, x_similar) <= tol
+    moved = (pcg._system[1][3] != old_cinv).any(axis=(1, 2))
+    assert 2 <= moved.sum() < f.diag.shape[0] // 10
+    other = deepcopy(f)  # the same matrix over the pairs listed in reverse
+    for name in ("pi", "pj", "off", "coupled"):
+        setattr(other, name, getattr(f, name)[::-1].copy())
+    x = np.zeros(f.rhs.size)
+    assert pcg.solve(other, x, tol, 2000, similar=True)[1] <= tol and pcg.orderings == 2
+    assert np.abs(x - x_fresh).max() <= 1e-3 * np.abs(x_fresh).max()
 
 
 def test_broken_pivot_is_reported_and_falls_back_to_block_jacobi():

@@ -91,65 +91,84 @@ def dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat):
 
 
 @njit(inline="always")
+def _scaled_lower(blk, forward, lk, w, d):
+    """``w = A_ik C_k^-T``, with ``A_ik = blk`` (``forward``) or ``blk^T``, ``lk = C_k^-1``."""
+    if forward:
+        for a in range(d):
+            for b in range(d):
+                acc = 0.0
+                for c in range(b + 1):
+                    acc += blk[a, c] * lk[b, c]
+                w[a, b] = acc
+    else:
+        for a in range(d):
+            for b in range(d):
+                acc = 0.0
+                for c in range(b + 1):
+                    acc += blk[c, a] * lk[b, c]
+                w[a, b] = acc
+
+
+@njit(inline="always")
+def _left_scale(li, w, t, d):
+    """``w = C_i^-1 w`` in place (``li = C_i^-1``, lower triangular; ``t`` scratch)."""
+    t[:, :] = w
+    for a in range(d):
+        for b in range(d):
+            acc = 0.0
+            for c in range(a + 1):
+                acc += li[a, c] * t[c, b]
+            w[a, b] = acc
+
+
+@njit(inline="always")
+def _factor_row_d(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, s, t, d):
+    """Row ``i`` of :func:`factor_rows` from the pivots of its lower neighbours as they stand:
+    ``chol[i]``, ``cinv[i]``, ``khat[i]`` and ``lhat`` of its lower pairs; False if the pivot is not
+    positive definite."""
+    s[:, :] = diag[i]
+    for q in range(lo_ptr[i], lo_ptr[i + 1]):
+        p = lo_pair[q]
+        w = lhat[q]  # W = A_ik C_k^-T, with A_ik = off[p] if pi[p] == i else off[p]^T
+        _scaled_lower(off[p], pi[p] == i, cinv[lo_col[q]], w, d)
+        for a in range(d):  # s -= W W^T, upper triangle
+            for b in range(a, d):
+                acc = 0.0
+                for c in range(d):
+                    acc += w[a, c] * w[b, c]
+                s[a, b] -= acc
+    for a in range(d):
+        for b in range(a + 1, d):
+            s[b, a] = s[a, b]
+    li = cinv[i]
+    if not _chol_inv(s, chol[i], li):
+        return False
+    for q in range(lo_ptr[i], lo_ptr[i + 1]):  # lhat = C_i^-1 W
+        _left_scale(li, lhat[q], t, d)
+    di = diag[i]
+    for a in range(d):
+        for b in range(d):
+            acc = 0.0
+            for c in range(a + 1):
+                acc += li[a, c] * di[c, b]
+            t[a, b] = acc
+    for a in range(d):
+        for b in range(d):
+            acc = 0.0
+            for c in range(b + 1):
+                acc += t[a, c] * li[b, c]
+            khat[i, a, b] = (2.0 if a == b else 0.0) - acc
+    return True
+
+
+@njit(inline="always")
 def _factor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, d):
     """:func:`factor_rows` with the block size ``d`` as an argument (constant where inlined)."""
     s = np.empty((d, d))
     t = np.empty((d, d))
     for i in range(r0, r1):
-        s[:, :] = diag[i]
-        for q in range(lo_ptr[i], lo_ptr[i + 1]):
-            p = lo_pair[q]
-            blk = off[p]
-            lk = cinv[lo_col[q]]
-            w = lhat[q]  # W = A_ik C_k^-T, with A_ik = off[p] if pi[p] == i else off[p]^T
-            if pi[p] == i:
-                for a in range(d):
-                    for b in range(d):
-                        acc = 0.0
-                        for c in range(b + 1):
-                            acc += blk[a, c] * lk[b, c]
-                        w[a, b] = acc
-            else:
-                for a in range(d):
-                    for b in range(d):
-                        acc = 0.0
-                        for c in range(b + 1):
-                            acc += blk[c, a] * lk[b, c]
-                        w[a, b] = acc
-            for a in range(d):  # s -= W W^T, upper triangle
-                for b in range(a, d):
-                    acc = 0.0
-                    for c in range(d):
-                        acc += w[a, c] * w[b, c]
-                    s[a, b] -= acc
-        for a in range(d):
-            for b in range(a + 1, d):
-                s[b, a] = s[a, b]
-        li = cinv[i]
-        if not _chol_inv(s, chol[i], li):
+        if not _factor_row_d(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, s, t, d):
             return i
-        for q in range(lo_ptr[i], lo_ptr[i + 1]):  # lhat = C_i^-1 W
-            w = lhat[q]
-            t[:, :] = w
-            for a in range(d):
-                for b in range(d):
-                    acc = 0.0
-                    for c in range(a + 1):
-                        acc += li[a, c] * t[c, b]
-                    w[a, b] = acc
-        di = diag[i]
-        for a in range(d):
-            for b in range(d):
-                acc = 0.0
-                for c in range(a + 1):
-                    acc += li[a, c] * di[c, b]
-                t[a, b] = acc
-        for a in range(d):
-            for b in range(d):
-                acc = 0.0
-                for c in range(b + 1):
-                    acc += t[a, c] * li[b, c]
-                khat[i, a, b] = (2.0 if a == b else 0.0) - acc
     return -1
 
 
@@ -167,6 +186,46 @@ def factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, 
     if d == 3:
         return _factor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, 3)
     return _factor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, d)
+
+
+@njit(inline="always")
+def _refactor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, up_ptr, up_q, q_row, rows, chol, cinv, lhat,
+                     khat, d):
+    s = np.empty((d, d))
+    t = np.empty((d, d))
+    for i in rows:
+        if not _factor_row_d(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, s, t, d):
+            return i
+        for u in range(up_ptr[i], up_ptr[i + 1]):  # the pairs (j, i), j > i: rescaled by the new C_i
+            q = up_q[u]
+            p = lo_pair[q]
+            j = q_row[q]
+            _scaled_lower(off[p], pi[p] == j, cinv[i], lhat[q], d)
+            _left_scale(cinv[j], lhat[q], t, d)
+    return -1
+
+
+@njit(cache=True)
+def refactor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, up_ptr, up_q, q_row, rows, chol, cinv, lhat, khat):
+    """Update a D-ILU(0) of :func:`factor_rows` after the blocks of ``rows`` (ascending; every row
+    whose diagonal block or a lower pair's block changed) changed: each such row's pivot is formed
+    again from its lower neighbours' pivots as they stand, and every pair block touching it is
+    rescaled, while the other rows keep their pivots. The other rows' pivots are then those of the
+    old matrix, so ``M`` is an approximation of the new one's D-ILU(0) (exact again after a full
+    :func:`factor_rows`); but ``lhat`` and ``khat`` are again the new ``A`` scaled by one set of
+    pivots, which is all Eisenstat's identity ``S^-1 A S^-T = Phat + Phat^T - Khat`` needs, so
+    :func:`pcg_dilu` still solves the new system exactly. ``up_ptr``, ``up_q``: for each column
+    ``k``, the pairs ``q`` with ``lo_col[q] = k``; ``q_row[q]``: the row of pair ``q``. Returns the
+    first row whose pivot is not positive definite, or -1."""
+    d = diag.shape[1]
+    if d == 6:
+        return _refactor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, up_ptr, up_q, q_row, rows, chol, cinv,
+                                lhat, khat, 6)
+    if d == 3:
+        return _refactor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, up_ptr, up_q, q_row, rows, chol, cinv,
+                                lhat, khat, 3)
+    return _refactor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, up_ptr, up_q, q_row, rows, chol, cinv,
+                            lhat, khat, d)
 
 
 @njit(cache=True)

@@ -4,7 +4,9 @@ engine offers (``run.solver``) — one place, so ``shearloop bench solver`` time
 * ``"cg"`` (default): PCG preconditioned by the block D-ILU(0) of :mod:`.dilu` over the coupled
   pairs, the particles in reverse Cuthill-McKee order of the pair graph (computed once per pair
   list; it makes the incomplete factor stronger and the sweeps cache-friendly); block Jacobi if a
-  pivot is not positive definite.
+  pivot is not positive definite. Between the passes of the stick/slip active set only the rows
+  whose blocks changed, and their later neighbours, are factorised again
+  (:func:`.dilu.refactor_rows`; ``similar``).
 * ``"cg-jacobi"``: PCG preconditioned by block Jacobi (the engine's solver before issue 14).
 * ``"ldl"``: exact sparse LDL^T (qdldl) over all listed pairs; its ordering and elimination tree
   are kept while the pair list is unchanged and only the numbers are refactorised each solve.
@@ -17,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .blocks import block_inverse, pcg, to_csc
-from .dilu import dilu_factor, pair_rows, pcg_dilu
+from .dilu import dilu_factor, pair_rows, pcg_dilu, refactor_rows
 from .dilu_parts import factor_levels_all, pcg_dilu_levels, slab_levels
 
 #: the methods, as the scene key ``run.solver`` names them
@@ -61,6 +63,7 @@ class PcgDilu:
         self._perm = self._inv = None
         self.order = order
         self._system = None  # the last solve's ordered system and preconditioner
+        self._pattern = None  # its coupled pairs and row / column lists (for refactor_rows)
         self._scratch = {}  # name -> array the factorisation refills (fresh arrays cost page faults)
         self.orderings = 0
         self.fallbacks = 0  # solves where a pivot was not positive definite (block Jacobi used)
@@ -68,7 +71,7 @@ class PcgDilu:
     def __getstate__(self) -> dict:
         """Pickled (engine checkpoints) without the scratch arrays and the last system: caches
         refilled by the next solve."""
-        return {**self.__dict__, "_scratch": {}, "_system": None}
+        return {**self.__dict__, "_scratch": {}, "_system": None, "_pattern": None}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
@@ -97,12 +100,18 @@ class PcgDilu:
         self._inv[self._perm] = np.arange(n)
         self.orderings += 1
 
-    def solve(self, f, x: np.ndarray, tol: float, max_iter: int, reuse: bool = False) -> tuple[int, float]:
+    def solve(self, f, x: np.ndarray, tol: float, max_iter: int, reuse: bool = False,
+              similar: bool = False) -> tuple[int, float]:
         """Solve in place from the initial guess ``x``; as :func:`pcg_jacobi`. ``reuse``: ``f``
         holds the system of the last call unchanged (matrix and right-hand side), so its ordered
-        copy and factorisation are reused (the refinement of a trial solve)."""
-        if not reuse or self._system is None:
+        copy and factorisation are reused (the refinement of a trial solve). ``similar``: ``f``
+        holds the last call's pairs with some blocks changed (a pass of the stick/slip active set:
+        the contacts that switched), so only the rows they touch are factorised again
+        (:func:`.dilu.refactor_rows`)."""
+        if self._system is None or not (reuse or similar):
             self._system = self._factor(f)
+        elif similar and not reuse:
+            self._system = self._update(f)
         if self._system is None:
             self.fallbacks += 1
             return pcg_jacobi(f, x, tol, max_iter)
@@ -144,7 +153,33 @@ class PcgDilu:
         lhat = self._buffer("lhat", off.shape)
         if dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat) >= 0:
             return None
+        up_q = np.argsort(lo_col, kind="stable")
+        up_ptr = np.zeros(n + 1, np.int64)
+        np.cumsum(np.bincount(lo_col, minlength=n), out=up_ptr[1:])
+        q_row = np.repeat(np.arange(n, dtype=np.int64), np.diff(lo_ptr))
+        self._pattern = (act, lo_pair, up_ptr, up_q, q_row)
         return system, (lo_ptr, lo_col, chol, cinv, lhat, khat)
+
+    def _update(self, f):
+        """The last factorisation updated to ``f``'s blocks where they changed (the same pair list
+        and coupled pairs), as :meth:`_factor` returns it; a fresh one otherwise."""
+        act = np.flatnonzero(f.coupled)
+        pattern = self._pattern
+        if (self._system is None or pattern is None or self._bounds is not None or not np.array_equal(act, pattern[0])
+                or not (np.array_equal(self._pi, f.pi) and np.array_equal(self._pj, f.pj))):
+            return self._factor(f)
+        (diag, off, pi, pj, _), pre = self._system
+        lo_ptr, lo_col, chol, cinv, lhat, khat = pre
+        new_diag, new_off = f.diag[self._perm], f.off[act]
+        changed = (new_diag != diag).any(axis=(1, 2))
+        changed[np.maximum(pi, pj)[(new_off != off).any(axis=(1, 2))]] = True
+        changed[pattern[4][changed[lo_col]]] = True  # and their later neighbours, whose pivots they feed
+        diag[:], off[:] = new_diag, new_off
+        rows = np.flatnonzero(changed)
+        if refactor_rows(diag, off, pi, lo_ptr, lo_col, *pattern[1:], rows, chol, cinv, lhat, khat) >= 0:
+            return self._factor(f)
+        n, d = diag.shape[0], diag.shape[1]
+        return (diag, off, pi, pj, f.rhs.reshape(n, d)[self._perm].ravel()), pre
 
 
 def direct_solve(f) -> np.ndarray:

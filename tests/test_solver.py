@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from sim_server.kernels.blocks import block_matvec, to_dense_np
-from sim_server.kernels.dilu import (dilu_dense_np, dilu_factor, pair_rows, pcg_dilu, refactor_rows, unit_backward,
-                                     unit_forward)
+from sim_server.kernels.dilu import (changed_rows, column_lists, dilu_factor, dilu_dense_np, pair_rows, pcg_dilu,
+                                     refactor_rows, translation_deflation, unit_backward, unit_forward)
 from sim_server.kernels.solve import SOLVERS, PcgDilu, ReusedLDL, direct_solve
 from sim_server.simulation import build_engine, simulate
 
@@ -53,6 +53,11 @@ def _factor(f, act):
     return bad, rows, chol, cinv, lhat, khat
 
 
+def _no_deflation(size: int):
+    """The deflation arguments of :func:`pcg_dilu` for plain (undeflated) PCG."""
+    return np.empty((size, 0)), np.empty((size, 0)), np.empty((0, 0))
+
+
 def test_dilu_factor_and_sweeps_match_the_numpy_twin(small_frame):
     f, act = small_frame
     n, d = f.diag.shape[0], f.dof
@@ -85,16 +90,79 @@ def test_dilu_factor_and_sweeps_match_the_numpy_twin(small_frame):
     assert np.abs(z - ref).max() <= 1e-8 * np.abs(ref).max()
 
 
+def test_unrolled_6x6_kernels_are_the_generic_loops_bit_for_bit(small_frame):
+    """The mat-vec and the sweeps written out for 6 x 6 blocks do the generic loops' sums in the
+    same order: equal results, not merely close ones (a trajectory does not move with them)."""
+    from sim_server.kernels.blocks import _block_matvec_d, block_apply
+    from sim_server.kernels.dilu import _backward_rows_d, _forward_rows_d, _minus_block_apply
+
+    f, act = small_frame
+    n, d = f.diag.shape[0], f.dof
+    assert d == 6
+    _, (lo_ptr, lo_col, _), chol, cinv, lhat, khat = _factor(f, act)
+    r = np.random.default_rng(5).normal(size=n * d)
+    fast, generic = np.empty_like(r), np.empty_like(r)
+    block_matvec(f.diag, f.off[act], f.pi[act], f.pj[act], r, fast)
+    _block_matvec_d(f.diag, f.off[act], f.pi[act], f.pj[act], r, generic, d)
+    assert np.array_equal(fast, generic)
+    unit_forward(lo_ptr, lo_col, lhat, r, fast)
+    _forward_rows_d(lo_ptr, lo_col, lhat, r, generic, 0, n, d)
+    assert np.array_equal(fast, generic)
+    unit_backward(lo_ptr, lo_col, lhat, r, fast)
+    _backward_rows_d(lo_ptr, lo_col, lhat, r, generic, 0, n, d)
+    assert np.array_equal(fast, generic)
+    p = np.random.default_rng(6).normal(size=n * d)
+    _minus_block_apply(khat, r, p, fast)
+    block_apply(khat, r, generic)
+    assert np.array_equal(fast, p - generic)
+
+
 def test_pcg_dilu_solves_the_dense_system(small_frame):
     f, act = small_frame
     _, rows, chol, cinv, lhat, khat = _factor(f, act)
-    x = np.zeros(f.rhs.size)
-    it, res = pcg_dilu(f.diag, f.off[act], f.pi[act], f.pj[act], rows[0], rows[1], chol, cinv, lhat, khat,
-                       f.rhs, x, 1e-10, 2000)
-    assert it > 0 and res <= 1e-10
-    assert _residual(f, x) <= 1e-10
-    exact = np.linalg.solve(to_dense_np(f.diag, f.off[act], f.pi[act], f.pj[act]), f.rhs)
-    assert np.abs(x - exact).max() <= 1e-6 * np.abs(exact).max()
+    system = (f.diag, f.off[act], f.pi[act], f.pj[act])
+    exact = np.linalg.solve(to_dense_np(*system), f.rhs)
+    counts = {}
+    for name, deflation in (("plain", _no_deflation(f.rhs.size)),
+                            ("deflated", translation_deflation(*system, rows[0], rows[1], chol, cinv, lhat))):
+        x = np.zeros(f.rhs.size)
+        it, res = pcg_dilu(*system, rows[0], rows[1], chol, cinv, lhat, khat, f.rhs, x, 1e-10, 2000, *deflation)
+        assert it > 0 and res <= 1e-10
+        assert _residual(f, x) <= 1e-10
+        assert np.abs(x - exact).max() <= 1e-6 * np.abs(exact).max()
+        counts[name] = it
+    assert counts["deflated"] < counts["plain"]
+
+
+def test_translation_deflation_is_the_drag_felt_by_the_whole_suspension(small_frame):
+    """``Z`` (all particles translating together) in the unit-pivot system, against dense twins:
+    ``zt = W^T Z``, ``c = W^-1 A Z`` with ``M = W W^T``, ``W = S Phat``; and ``Z^T A Z`` is the sum of
+    the particles' Stokes drags ``6 pi a`` (pair resistances and springs act on relative motion
+    only), though the pair blocks are far larger."""
+    f, act = small_frame
+    n, d = f.diag.shape[0], f.dof
+    system = (f.diag, f.off[act], f.pi[act], f.pj[act])
+    _, (lo_ptr, lo_col, _), chol, cinv, lhat, khat = _factor(f, act)
+    zt, c, einv = translation_deflation(*system, lo_ptr, lo_col, chol, cinv, lhat)
+    z = np.zeros((n * d, 3))
+    for a in range(3):
+        z[a::d, a] = 1.0
+    phat = np.eye(n * d)
+    for i in range(n):
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            k = lo_col[q]
+            phat[i * d:(i + 1) * d, k * d:(k + 1) * d] = lhat[q]
+    s = np.zeros((n * d, n * d))
+    for i in range(n):
+        s[i * d:(i + 1) * d, i * d:(i + 1) * d] = chol[i]
+    w = s @ phat
+    a = to_dense_np(*system)
+    assert np.abs(zt - w.T @ z).max() <= 1e-10 * np.abs(zt).max()
+    assert np.abs(c - np.linalg.solve(w, a @ z)).max() <= 1e-8 * np.abs(c).max()
+    drag = 6.0 * np.pi * f.radii.sum()
+    e = np.linalg.inv(einv)
+    assert np.abs(e - drag * np.eye(3)).max() <= 1e-6 * drag
+    assert np.abs(f.diag[:, :3, :3]).max() > 30 * drag / n  # the mode is soft against the pair blocks
 
 
 def _switched(f, act, p: int):
@@ -111,19 +179,13 @@ def _switched(f, act, p: int):
     return diag, off
 
 
-def _column_lists(lo_ptr, lo_col, n):
-    up_ptr = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(lo_col, minlength=n), out=up_ptr[1:])
-    return up_ptr, np.argsort(lo_col, kind="stable"), np.repeat(np.arange(n), np.diff(lo_ptr))
-
-
 def test_refactor_rows_over_every_row_is_the_full_factorisation(small_frame):
     f, act = small_frame
     n = f.diag.shape[0]
     off, pi = f.off[act], f.pi[act]
     _, (lo_ptr, lo_col, lo_pair), *full = _factor(f, act)
     again = [np.full_like(a, np.nan) for a in full]
-    assert refactor_rows(f.diag, off, pi, lo_ptr, lo_col, lo_pair, *_column_lists(lo_ptr, lo_col, n),
+    assert refactor_rows(f.diag, off, pi, lo_ptr, lo_col, lo_pair, *column_lists(lo_ptr, lo_col, n),
                          np.arange(n), *again) == -1
     for a, b in zip(full, again):
         assert np.array_equal(a, b)
@@ -142,7 +204,7 @@ def test_refactored_rows_keep_eisenstats_identity_and_solve_the_new_system(small
     # refactorised, whose pair blocks must be rescaled by the new pivots
     p = int(np.argmin(np.abs(np.minimum(pi, pj) - n // 2)))
     diag, off = _switched(f, act, p)
-    lists = _column_lists(lo_ptr, lo_col, n)
+    lists = column_lists(lo_ptr, lo_col, n)
     changed = np.zeros(n, bool)
     changed[[pi[p], pj[p]]] = True
     changed[lists[2][changed[lo_col]]] = True
@@ -160,10 +222,37 @@ def test_refactored_rows_keep_eisenstats_identity_and_solve_the_new_system(small
             assert np.abs(lhat[q] - cinv[i] @ a_ik @ cinv[k].T).max() <= 1e-10 * max(1.0, np.abs(lhat[q]).max())
     assert np.abs(khat - (2.0 * np.eye(d) - np.einsum("nab,nbc,ndc->nad", cinv, diag, cinv))).max() <= 1e-10
     x = np.zeros(f.rhs.size)
-    it, res = pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, f.rhs, x, 1e-10, 2000)
+    it, res = pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, f.rhs, x, 1e-10, 2000,
+                       *translation_deflation(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat))
     assert it > 0 and res <= 1e-10
     exact = np.linalg.solve(a, f.rhs)
     assert np.abs(x - exact).max() <= 1e-6 * np.abs(exact).max()
+
+
+def test_changed_rows_copies_the_changed_blocks_and_lists_the_rows_to_refactorise(small_frame):
+    """The numba kernel against its numpy twin: after one contact switches, the rows whose blocks
+    changed (the pair's two particles) and their later neighbours; the ordered copy (here in
+    reverse order) holds the new blocks afterwards."""
+    f, act = small_frame
+    n = f.diag.shape[0]
+    perm = np.arange(n)[::-1].copy()
+    inv = np.empty(n, np.int64)
+    inv[perm] = np.arange(n)
+    pi, pj = inv[f.pi[act]], inv[f.pj[act]]
+    lo_ptr, lo_col, _ = pair_rows(pi, pj, n)
+    q_row = column_lists(lo_ptr, lo_col, n)[2]
+    p = int(np.argmin(np.abs(np.minimum(pi, pj) - n // 2)))
+    new_diag, new_off = _switched(f, act, p)
+    full_off = f.off.copy()
+    full_off[act] = new_off
+    diag, off = f.diag[perm].copy(), f.off[act].copy()
+    rows = changed_rows(new_diag, perm, full_off, act, diag, off, pi, pj, lo_col, q_row)
+    expected = np.zeros(n, bool)
+    expected[[pi[p], pj[p]]] = True
+    expected[q_row[expected[lo_col]]] = True
+    assert np.array_equal(rows, np.flatnonzero(expected)) and rows.size > 2
+    assert np.array_equal(diag, new_diag[perm]) and np.array_equal(off, new_off)
+    assert changed_rows(new_diag, perm, full_off, act, diag, off, pi, pj, lo_col, q_row).size == 0
 
 
 def test_a_similar_solve_refactorises_part_and_needs_about_the_iterations_of_a_fresh_one(sheared):
@@ -250,6 +339,33 @@ def test_dilu_needs_fewer_iterations_than_block_jacobi(sheared):
     assert 0 < counts["cg"] < 0.6 * counts["cg-jacobi"]
 
 
+def test_deflation_cuts_the_iterations_of_a_full_solve_not_of_a_trial(sheared):
+    """On the shipped N = 500 packing, deflating the common translation (the smallest eigenvalues:
+    the Stokes drag alone resists it) takes fewer iterations to the scene's tolerance, from the
+    same cold start, to velocities closer to the exact ones: its residual carries no net force
+    (``Z^T r = 0``), and since ``A Z`` is the drag alone, the particles' mean velocity is exact to
+    rounding, where plain D-ILU leaves its largest error. A solve looser than ``DEFLATE_BELOW``
+    (the active set's trials) runs undeflated, identical to plain D-ILU."""
+    from sim_server.kernels.solve import DEFLATE_BELOW
+
+    f, tol = sheared.frame, sheared.settings.tol
+    exact = direct_solve(f)
+    runs = {}
+    for deflate in (True, False):
+        for t in (tol, 10 * DEFLATE_BELOW):
+            x = np.zeros(f.rhs.size)
+            it, res = PcgDilu(deflate=deflate).solve(f, x, t, 2000)
+            assert it > 0 and res <= t
+            runs[deflate, t] = it, x
+    assert runs[True, tol][0] < 0.9 * runs[False, tol][0]
+    err = {deflate: runs[deflate, tol][1] - exact for deflate in (True, False)}
+    assert np.linalg.norm(err[True]) < np.linalg.norm(err[False]) <= tol * np.linalg.norm(exact) * 1e3
+    mean = {deflate: np.abs(e.reshape(f.n, -1)[:, :3].mean(axis=0)).max() for deflate, e in err.items()}
+    assert mean[True] < 1e-6 * np.abs(exact).max() < mean[False]
+    assert runs[True, 10 * DEFLATE_BELOW][0] == runs[False, 10 * DEFLATE_BELOW][0]
+    assert np.array_equal(runs[True, 10 * DEFLATE_BELOW][1], runs[False, 10 * DEFLATE_BELOW][1])
+
+
 def test_reused_ldl_keeps_its_analysis_while_the_pair_list_holds(sheared):
     f = sheared.frame
     ldl = ReusedLDL()
@@ -303,6 +419,16 @@ def test_bench_solver_measures_every_method_on_the_same_matrices():
         assert r["residual"] <= (1e-6 if name.startswith("cg") else 1e-12)
     assert by["cg-jacobi warm"]["ratio"] == 1.0
     assert by["(info)"]["orderings"] >= 1 and by["(info)"]["analyses"] >= 1
+
+
+def test_bench_solver_steps_time_each_variant_from_one_state():
+    """``bench solver --steps``: every variant (block Jacobi, D-ILU, D-ILU undeflated) steps from a
+    copy of the same state; ratios are to the first. n = 60, 3 steps: seconds."""
+    from shearloop.bench.solver import STEP_VARIANTS, measure_steps
+
+    rows = measure_steps(60, 0.55, 3, rounds=1)
+    assert [r["solver"] for r in rows] == list(STEP_VARIANTS)
+    assert all(r["cpu_ms"] > 0 and r["its"] > 0 for r in rows) and rows[0]["ratio"] == 1.0
 
 
 def test_a_reused_factorisation_solves_as_a_fresh_one(sheared):

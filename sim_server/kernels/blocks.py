@@ -7,7 +7,10 @@ Pairs whose block is zero (outside the lubrication cut-off) cost a little bandwi
 Kernels over blocks are written once with the block size ``d`` as an argument (``_name_d``, inlined)
 and called by a wrapper that passes ``d = 6`` or ``3`` as a constant, so that LLVM unrolls and
 vectorises the block loops (2-3.6x a sweep at d = 6, same operations in the same order: the
-results are bit-identical to the loops over a run-time ``d``). :mod:`.dilu` does the same.
+results are bit-identical to the loops over a run-time ``d``). :mod:`.dilu` does the same. The
+hottest, the mat-vec here and :mod:`.dilu`'s sweeps, are also written out for 6 x 6 blocks with
+the vectors' entries held in scalars (:func:`_row6`, :func:`_col6`): another 1.5x, measured
+(2026-12-25), again the same sums in the same order.
 """
 from __future__ import annotations
 
@@ -20,6 +23,35 @@ def block_inverse(diag, out):
     """``out[i] = inv(diag[i])`` for the (n, d, d) diagonal blocks (each symmetric positive definite)."""
     for i in range(diag.shape[0]):
         out[i] = np.linalg.inv(diag[i])
+
+
+@njit(inline="always")
+def _row6(m, q, a, y0, y1, y2, y3, y4, y5):
+    """Row ``a`` of the 6 x 6 block ``m[q]`` times ``(y0 .. y5)``, summed in index order."""
+    return m[q, a, 0] * y0 + m[q, a, 1] * y1 + m[q, a, 2] * y2 + m[q, a, 3] * y3 + m[q, a, 4] * y4 + m[q, a, 5] * y5
+
+
+@njit(inline="always")
+def _col6(m, q, b, y0, y1, y2, y3, y4, y5):
+    """Column ``b`` of the 6 x 6 block ``m[q]`` times ``(y0 .. y5)``, summed in index order."""
+    return m[q, 0, b] * y0 + m[q, 1, b] * y1 + m[q, 2, b] * y2 + m[q, 3, b] * y3 + m[q, 4, b] * y4 + m[q, 5, b] * y5
+
+
+@njit(inline="always")
+def _block_matvec_6(diag, off, pi, pj, x, y):
+    """:func:`_block_matvec_d` for 6 x 6 blocks, the entries of ``x`` held in scalars."""
+    for i in range(diag.shape[0]):
+        e = 6 * i
+        x0, x1, x2, x3, x4, x5 = x[e], x[e + 1], x[e + 2], x[e + 3], x[e + 4], x[e + 5]
+        for a in range(6):
+            y[e + a] = _row6(diag, i, a, x0, x1, x2, x3, x4, x5)
+    for p in range(pi.shape[0]):
+        i, j = 6 * pi[p], 6 * pj[p]
+        xi0, xi1, xi2, xi3, xi4, xi5 = x[i], x[i + 1], x[i + 2], x[i + 3], x[i + 4], x[i + 5]
+        xj0, xj1, xj2, xj3, xj4, xj5 = x[j], x[j + 1], x[j + 2], x[j + 3], x[j + 4], x[j + 5]
+        for a in range(6):
+            y[i + a] += _row6(off, p, a, xj0, xj1, xj2, xj3, xj4, xj5)
+            y[j + a] += _col6(off, p, a, xi0, xi1, xi2, xi3, xi4, xi5)
 
 
 @njit(inline="always")
@@ -56,7 +88,7 @@ def block_matvec(diag, off, pi, pj, x, y):
     """``y = A x`` for x, y (n * d,)."""
     d = diag.shape[1]
     if d == 6:
-        _block_matvec_d(diag, off, pi, pj, x, y, 6)
+        _block_matvec_6(diag, off, pi, pj, x, y)
     elif d == 3:
         _block_matvec_d(diag, off, pi, pj, x, y, 3)
     else:

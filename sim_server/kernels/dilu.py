@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .blocks import block_apply, block_matvec
+from .blocks import _col6, _row6, block_apply, block_matvec
 
 @njit(cache=True)
 def pair_rows(pi, pj, n):
@@ -205,6 +205,56 @@ def _refactor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, up_ptr, up_q, q_row
     return -1
 
 
+def column_lists(lo_ptr: np.ndarray, lo_col: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The column view of :func:`pair_rows`' lists that :func:`refactor_rows` needs: ``up_ptr``
+    (n + 1,) and ``up_q``, the pairs ``q`` with ``lo_col[q] = k`` at ``up_q[up_ptr[k]:up_ptr[k+1]]``
+    (ascending), and ``q_row`` (the row of each pair)."""
+    up_ptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(lo_col, minlength=n), out=up_ptr[1:])
+    return up_ptr, np.argsort(lo_col, kind="stable"), np.repeat(np.arange(n, dtype=np.int64), np.diff(lo_ptr))
+
+
+@njit(cache=True)
+def changed_rows(src_diag, perm, src_off, act, diag, off, pi, pj, lo_col, q_row):
+    """Bring the ordered system ``(diag, off)`` (row ``i`` is particle ``perm[i]``, pair ``q`` is
+    ``act[q]``; ``pi, pj`` in the new order) up to the blocks ``src_diag``, ``src_off``, copying only
+    those that differ, and return the rows :func:`refactor_rows` must factorise again (ascending):
+    those whose diagonal block or a pair's block (at the pair's higher row) changed, and their
+    later neighbours, whose pivots they feed (``q_row[q]`` of each pair with such a ``lo_col[q]``)."""
+    n, d = diag.shape[0], diag.shape[1]
+    changed = np.zeros(n, np.bool_)
+    for i in range(n):
+        src = perm[i]
+        for a in range(d):
+            for b in range(d):
+                v = src_diag[src, a, b]
+                if v != diag[i, a, b]:
+                    diag[i, a, b] = v
+                    changed[i] = True
+    for q in range(act.shape[0]):
+        src = act[q]
+        for a in range(d):
+            for b in range(d):
+                v = src_off[src, a, b]
+                if v != off[q, a, b]:
+                    off[q, a, b] = v
+                    changed[max(pi[q], pj[q])] = True
+    direct = changed.copy()
+    for q in range(lo_col.shape[0]):
+        if direct[lo_col[q]]:
+            changed[q_row[q]] = True
+    count = 0
+    for i in range(n):
+        count += changed[i]
+    rows = np.empty(count, np.int64)
+    count = 0
+    for i in range(n):
+        if changed[i]:
+            rows[count] = i
+            count += 1
+    return rows
+
+
 @njit(cache=True)
 def refactor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, up_ptr, up_q, q_row, rows, chol, cinv, lhat, khat):
     """Update a D-ILU(0) of :func:`factor_rows` after the blocks of ``rows`` (ascending; every row
@@ -261,12 +311,31 @@ def _forward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, d):
             y[i * d + a] = w[a]
 
 
+@njit(inline="always")
+def _forward_rows_6(lo_ptr, lo_col, lhat, r, y, r0, r1):
+    """:func:`_forward_rows_d` for 6 x 6 blocks, unrolled into scalars (1.5x faster, measured;
+    the same sums in the same order, so bit for bit the same result)."""
+    for i in range(r0, r1):
+        e = 6 * i
+        w0, w1, w2, w3, w4, w5 = r[e], r[e + 1], r[e + 2], r[e + 3], r[e + 4], r[e + 5]
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            k = 6 * lo_col[q]
+            y0, y1, y2, y3, y4, y5 = y[k], y[k + 1], y[k + 2], y[k + 3], y[k + 4], y[k + 5]
+            w0 -= _row6(lhat, q, 0, y0, y1, y2, y3, y4, y5)
+            w1 -= _row6(lhat, q, 1, y0, y1, y2, y3, y4, y5)
+            w2 -= _row6(lhat, q, 2, y0, y1, y2, y3, y4, y5)
+            w3 -= _row6(lhat, q, 3, y0, y1, y2, y3, y4, y5)
+            w4 -= _row6(lhat, q, 4, y0, y1, y2, y3, y4, y5)
+            w5 -= _row6(lhat, q, 5, y0, y1, y2, y3, y4, y5)
+        y[e], y[e + 1], y[e + 2], y[e + 3], y[e + 4], y[e + 5] = w0, w1, w2, w3, w4, w5
+
+
 @njit(cache=True)
 def forward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
     """:func:`unit_forward` on rows ``r0 .. r1-1`` (whose lower pairs lie in that range)."""
     d = lhat.shape[1]
     if d == 6:
-        _forward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, 6)
+        _forward_rows_6(lo_ptr, lo_col, lhat, r, y, r0, r1)
     elif d == 3:
         _forward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, 3)
     else:
@@ -295,12 +364,27 @@ def _backward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, d):
                 y[k + b] -= acc
 
 
+@njit(inline="always")
+def _backward_rows_6(lo_ptr, lo_col, lhat, r, y, r0, r1):
+    """:func:`_backward_rows_d` for 6 x 6 blocks, row ``i``'s solution held in scalars (1.5x faster,
+    measured; bit for bit the same result)."""
+    for k in range(6 * r0, 6 * r1):
+        y[k] = r[k]
+    for i in range(r1 - 1, r0 - 1, -1):
+        e = 6 * i
+        y0, y1, y2, y3, y4, y5 = y[e], y[e + 1], y[e + 2], y[e + 3], y[e + 4], y[e + 5]
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            k = 6 * lo_col[q]
+            for b in range(6):
+                y[k + b] -= _col6(lhat, q, b, y0, y1, y2, y3, y4, y5)
+
+
 @njit(cache=True)
 def backward_rows(lo_ptr, lo_col, lhat, r, y, r0, r1):
     """:func:`unit_backward` on rows ``r0 .. r1-1`` (whose lower pairs lie in that range)."""
     d = lhat.shape[1]
     if d == 6:
-        _backward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, 6)
+        _backward_rows_6(lo_ptr, lo_col, lhat, r, y, r0, r1)
     elif d == 3:
         _backward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, 3)
     else:
@@ -362,11 +446,132 @@ def _lower_tri_mul(blocks, x, y, transpose):
 
 
 @njit(cache=True)
-def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, tol, max_iter):
+def translation_deflation(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat):
+    """The deflation space of :func:`pcg_dilu`: the three rigid translations of all particles
+    together, ``Z`` (n d, 3) with ``Z[i d + a, a] = 1``, carried into the unit-pivot system.
+
+    Lubrication and contact springs resist only relative motion, so ``Z`` feels the Stokes drag
+    alone: ``Z^T A Z = sum 6 pi a`` is thousands of times smaller than the pair blocks (``Z`` spans
+    the smallest eigenvalues of ``A``), and an incomplete factorisation, being local, cannot
+    represent a motion of the whole box. Returns ``(zt, c, einv)``: ``zt = Phat^T S^T Z``,
+    ``c = A' zt = Phat^-1 S^-1 A Z`` and ``einv = (Z^T A Z)^-1``, each of the three columns in one
+    pass over the blocks; empty (n d, 0) arrays when ``Z^T A Z`` is not positive definite (no drag),
+    so that :func:`pcg_dilu` runs undeflated."""
+    n, d = diag.shape[0], diag.shape[1]
+    size = n * d
+    az = np.empty((size, 3))  # A Z: the translation columns of A, row sums over the pairs
+    for i in range(n):
+        for r in range(d):
+            for a in range(3):
+                az[i * d + r, a] = diag[i, r, a]
+    for q in range(pi.shape[0]):
+        i, j = pi[q] * d, pj[q] * d
+        for r in range(d):
+            for a in range(3):
+                az[i + r, a] += off[q, r, a]
+                az[j + r, a] += off[q, a, r]
+    c = np.empty((size, 3))  # Phat^-1 S^-1 A Z, rows ascending
+    w = np.empty((d, 3))
+    for i in range(n):
+        for r in range(d):
+            for a in range(3):
+                acc = 0.0
+                for b in range(r + 1):
+                    acc += cinv[i, r, b] * az[i * d + b, a]
+                w[r, a] = acc
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            k = lo_col[q] * d
+            for r in range(d):
+                for b in range(d):
+                    blk = lhat[q, r, b]
+                    for a in range(3):
+                        w[r, a] -= blk * c[k + b, a]
+        for r in range(d):
+            for a in range(3):
+                c[i * d + r, a] = w[r, a]
+    zt = np.zeros((size, 3))  # (I + Lhat^T) S^T Z: S^T Z has C_i[a, :] in column a of block i
+    for i in range(n):
+        for a in range(3):
+            for r in range(a + 1):
+                zt[i * d + r, a] = chol[i, a, r]
+    for i in range(n):
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            k = lo_col[q] * d
+            for b in range(d):
+                for r in range(3):  # C_i[a, r] = 0 for r > a
+                    blk = lhat[q, r, b]
+                    for a in range(r, 3):
+                        zt[k + b, a] += blk * chol[i, a, r]
+    e = np.zeros((3, 3))
+    for i in range(n):
+        for a in range(3):
+            for b in range(3):
+                e[a, b] += az[i * d + a, b]
+    e = 0.5 * (e + e.T)
+    # positive definite: leading minors (Sylvester), then the inverse
+    if not (e[0, 0] > 0.0 and e[0, 0] * e[1, 1] - e[0, 1] * e[1, 0] > 0.0 and np.linalg.det(e) > 0.0):
+        return np.empty((size, 0)), np.empty((size, 0)), np.empty((0, 0))
+    return zt, c, np.linalg.inv(e)
+
+
+@njit(cache=True)
+def _coarse(einv, basis, v):
+    """``einv basis^T v`` for a deflation space of three columns."""
+    g0 = g1 = g2 = 0.0
+    for k in range(v.shape[0]):
+        g0 += basis[k, 0] * v[k]
+        g1 += basis[k, 1] * v[k]
+        g2 += basis[k, 2] * v[k]
+    return (einv[0, 0] * g0 + einv[0, 1] * g1 + einv[0, 2] * g2,
+            einv[1, 0] * g0 + einv[1, 1] * g1 + einv[1, 2] * g2,
+            einv[2, 0] * g0 + einv[2, 1] * g1 + einv[2, 2] * g2)
+
+
+@njit(cache=True)
+def deflated_start(einv, zt, c, rp, y):
+    """Start deflated CG on ``A' y = rp`` in the deflation space: ``y = zt mu``, ``rp -= c mu``
+    with ``mu = E^-1 zt^T rp`` (then ``zt^T rp = 0``)."""
+    m0, m1, m2 = _coarse(einv, zt, rp)
+    for k in range(rp.shape[0]):
+        y[k] = m0 * zt[k, 0] + m1 * zt[k, 1] + m2 * zt[k, 2]
+        rp[k] -= m0 * c[k, 0] + m1 * c[k, 1] + m2 * c[k, 2]
+
+
+@njit(cache=True)
+def deflated_residual(einv, zt, c, rp, w):
+    """``w = rp - zt E^-1 c^T rp``: the residual with its part along ``A' zt`` projected out, from
+    which deflated CG takes its next direction (``p = w + beta p``)."""
+    m0, m1, m2 = _coarse(einv, c, rp)
+    for k in range(rp.shape[0]):
+        w[k] = rp[k] - (m0 * zt[k, 0] + m1 * zt[k, 1] + m2 * zt[k, 2])
+
+
+@njit(cache=True)
+def _minus_block_apply(blocks, t, p, u):
+    """``u_i = p_i - blocks[i] t_i`` (6 x 6 blocks written out, as :func:`.blocks.block_apply`
+    then the difference: the same result bit for bit)."""
+    d = blocks.shape[1]
+    if d == 6:
+        for i in range(blocks.shape[0]):
+            e = 6 * i
+            t0, t1, t2, t3, t4, t5 = t[e], t[e + 1], t[e + 2], t[e + 3], t[e + 4], t[e + 5]
+            for a in range(6):
+                u[e + a] = p[e + a] - _row6(blocks, i, a, t0, t1, t2, t3, t4, t5)
+    else:
+        block_apply(blocks, t, u)
+        for k in range(u.shape[0]):
+            u[k] = p[k] - u[k]
+
+
+@njit(cache=True)
+def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, tol, max_iter, zt, c, einv):
     """Solve ``A x = b`` in place from the initial guess ``x``, preconditioned by ``M`` (its
     unit-pivot form from :func:`dilu_factor`), by CG with Eisenstat's trick (module docstring): for the correction of the residual ``r``, CG on
     ``A' y = Phat^-1 S^-1 r`` with ``A' v = t + Phat^-1 (v - Khat t)``, ``t = Phat^-T v``, and
-    ``dx = S^-T Phat^-T y``.
+    ``dx = S^-T Phat^-T y``. Deflated by the columns ``zt`` (``c = A' zt``, ``einv = (zt^T c)^-1``;
+    :func:`translation_deflation`; (n d, 0) arrays for none): CG starts at ``y = zt einv zt^T g``,
+    so that ``zt^T r' = 0``, and takes its directions ``p = r' + beta p - zt einv c^T r'``,
+    A'-orthogonal to ``zt`` (Saad, Yeung, Erhel & Guyomarc'h 2000, deflated CG).
 
     Stops when the true residual ``|b - A x| <= tol |b|``: it equals ``|S Phat r'|`` for CG's own
     residual ``r'``, computed (a half mat-vec) once ``|r'|`` is as small as twice (then once) the
@@ -381,6 +586,7 @@ def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, to
     t = np.empty(size)
     u = np.empty(size)
     y = np.empty(size)
+    kz = zt.shape[1]
     bnorm = np.sqrt(_dot(b, b))
     if bnorm == 0.0:
         x[:] = 0.0
@@ -396,25 +602,38 @@ def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, to
             break
         _lower_tri_mul(cinv, r, u, False)
         unit_forward(lo_ptr, lo_col, lhat, u, rp)
+        guard = 2.0 * target * np.sqrt(_dot(rp, rp)) / rnorm
+        if kz == 0:
+            y[:] = 0.0
+            p[:] = rp
+        else:
+            deflated_start(einv, zt, c, rp, y)
+            deflated_residual(einv, zt, c, rp, p)
         rr = _dot(rp, rp)
-        guard = 2.0 * target * np.sqrt(rr) / rnorm
-        y[:] = 0.0
-        p[:] = rp
         while it < max_iter:
             it += 1
             unit_backward(lo_ptr, lo_col, lhat, p, t)
-            block_apply(khat, t, u)
-            for k in range(size):
-                u[k] = p[k] - u[k]
+            _minus_block_apply(khat, t, p, u)
             unit_forward(lo_ptr, lo_col, lhat, u, q)
+            pq = 0.0
             for k in range(size):
                 q[k] += t[k]
-            alpha = rr / _dot(p, q)
-            rr_new = 0.0
-            for k in range(size):
-                y[k] += alpha * p[k]
-                rp[k] -= alpha * q[k]
-                rr_new += rp[k] * rp[k]
+                pq += p[k] * q[k]
+            alpha = rr / pq
+            rr_new = g0 = g1 = g2 = 0.0
+            if kz == 0:
+                for k in range(size):
+                    y[k] += alpha * p[k]
+                    rp[k] -= alpha * q[k]
+                    rr_new += rp[k] * rp[k]
+            else:  # with c^T r' for the next direction's projection
+                for k in range(size):
+                    y[k] += alpha * p[k]
+                    rp[k] -= alpha * q[k]
+                    rr_new += rp[k] * rp[k]
+                    g0 += c[k, 0] * rp[k]
+                    g1 += c[k, 1] * rp[k]
+                    g2 += c[k, 2] * rp[k]
             if np.sqrt(rr_new) <= guard:
                 _unit_lower_mul(lo_ptr, lo_col, lhat, rp, u)
                 _lower_tri_mul(chol, u, t, False)
@@ -424,8 +643,15 @@ def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, to
                 guard = np.sqrt(rr_new) * target / true
             beta = rr_new / rr
             rr = rr_new
-            for k in range(size):
-                p[k] = rp[k] + beta * p[k]
+            if kz == 0:
+                for k in range(size):
+                    p[k] = rp[k] + beta * p[k]
+            else:  # the next direction A'-orthogonal to the deflation space: p -= zt E^-1 c^T r'
+                m0 = einv[0, 0] * g0 + einv[0, 1] * g1 + einv[0, 2] * g2
+                m1 = einv[1, 0] * g0 + einv[1, 1] * g1 + einv[1, 2] * g2
+                m2 = einv[2, 0] * g0 + einv[2, 1] * g1 + einv[2, 2] * g2
+                for k in range(size):
+                    p[k] = rp[k] + beta * p[k] - (m0 * zt[k, 0] + m1 * zt[k, 1] + m2 * zt[k, 2])
         unit_backward(lo_ptr, lo_col, lhat, y, t)
         _lower_tri_mul(cinv, t, u, True)
         for k in range(size):

@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit, prange
 
 from .blocks import block_matvec
-from .dilu import _lower_tri_mul, _unit_lower_mul, factor_rows, pair_rows
+from .dilu import _lower_tri_mul, _unit_lower_mul, deflated_residual, deflated_start, factor_rows, pair_rows
 
 
 def slab_levels(x: np.ndarray, box_x: float, pi: np.ndarray, pj: np.ndarray, sep_x: np.ndarray,
@@ -248,9 +248,9 @@ def _cg_update(alpha, p, q, y, rp, part, bounds, d):
 
 @njit(cache=True)
 def pcg_dilu_levels(diag, off, pi, pj, lo_ptr, lo_col, up_ptr, up_row, lup, chol, cinv, lhat, khat,
-                    bounds, parts, b, x, tol, max_iter):
-    """:func:`.dilu.pcg_dilu` (same preconditioner form, stopping rule and return value) with
-    level-scheduled sweeps and range-ordered dot products (module docstring)."""
+                    bounds, parts, b, x, tol, max_iter, zt, c, einv):
+    """:func:`.dilu.pcg_dilu` (same preconditioner form, deflation, stopping rule and return
+    value) with level-scheduled sweeps and range-ordered dot products (module docstring)."""
     size = b.shape[0]
     d = diag.shape[1]
     r = np.empty(size)
@@ -261,6 +261,8 @@ def pcg_dilu_levels(diag, off, pi, pj, lo_ptr, lo_col, up_ptr, up_row, lup, chol
     u = np.empty(size)
     z = np.empty(size)
     y = np.empty(size)
+    w = np.empty(size)
+    kz = zt.shape[1]
     part = np.empty(bounds.shape[0] - 1)
     bnorm = np.sqrt(dot_ranges(b, b, bounds, d))
     if bnorm == 0.0:
@@ -277,14 +279,21 @@ def pcg_dilu_levels(diag, off, pi, pj, lo_ptr, lo_col, up_ptr, up_row, lup, chol
             break
         _lower_tri_mul(cinv, r, u, False)
         forward_levels(lo_ptr, lo_col, lhat, u, rp, bounds, parts)
+        guard = 2.0 * target * np.sqrt(dot_ranges(rp, rp, bounds, d)) / rnorm
+        if kz == 0:
+            y[:] = 0.0
+        else:
+            deflated_start(einv, zt, c, rp, y)
         rr = dot_ranges(rp, rp, bounds, d)
-        guard = 2.0 * target * np.sqrt(rr) / rnorm
-        y[:] = 0.0
         beta = 0.0
         first = True
+        src = rp
         while it < max_iter:
             it += 1
-            _cg_backward(up_ptr, up_row, lup, rp, beta, first, p, t, bounds, parts)
+            if kz > 0:
+                deflated_residual(einv, zt, c, rp, w)
+                src = w
+            _cg_backward(up_ptr, up_row, lup, src, beta, first, p, t, bounds, parts)
             _cg_forward(lo_ptr, lo_col, lhat, khat, p, t, u, z, q, part, bounds, parts)
             first = False
             alpha = rr / _sum_ordered(part)

@@ -6,7 +6,8 @@ engine offers (``run.solver``) — one place, so ``shearloop bench solver`` time
   list; it makes the incomplete factor stronger and the sweeps cache-friendly); block Jacobi if a
   pivot is not positive definite. Between the passes of the stick/slip active set only the rows
   whose blocks changed, and their later neighbours, are factorised again
-  (:func:`.dilu.refactor_rows`; ``similar``).
+  (:func:`.dilu.refactor_rows`; ``similar``). Solves to a tolerance below :data:`DEFLATE_BELOW`
+  are deflated by the particles' common translation (:func:`.dilu.translation_deflation`).
 * ``"cg-jacobi"``: PCG preconditioned by block Jacobi (the engine's solver before issue 14).
 * ``"ldl"``: exact sparse LDL^T (qdldl) over all listed pairs; its ordering and elimination tree
   are kept while the pair list is unchanged and only the numbers are refactorised each solve.
@@ -19,13 +20,18 @@ from __future__ import annotations
 import numpy as np
 
 from .blocks import block_inverse, pcg, to_csc
-from .dilu import dilu_factor, pair_rows, pcg_dilu, refactor_rows
+from .dilu import changed_rows, column_lists, dilu_factor, pair_rows, pcg_dilu, refactor_rows, translation_deflation
 from .dilu_parts import factor_levels_all, pcg_dilu_levels, slab_levels
 
 #: the methods, as the scene key ``run.solver`` names them
 SOLVERS = ("cg", "cg-jacobi", "ldl", "direct")
 #: the methods that stop at a tolerance (the others solve exactly)
 ITERATIVE = ("cg", "cg-jacobi")
+#: D-ILU PCG deflates the particles' common translation (:func:`.dilu.translation_deflation`) in
+#: solves to a relative residual below this (the shipped 1e-6). Looser ones stop before that mode
+#: shows and would only pay its set-up (measured: the active set's trials at 1e-2, 12 iterations
+#: with and without; ``extruder-live`` at 1e-4, 13.0 against 13.7; docs/performance.md)
+DEFLATE_BELOW = 1e-5
 
 
 def pcg_jacobi(f, x: np.ndarray, tol: float, max_iter: int, dinv: np.ndarray | None = None) -> tuple[int, float]:
@@ -52,9 +58,10 @@ class PcgDilu:
     graph (kept while the pair list is unchanged; ``orderings`` counts them). ``order=False``
     keeps the particles' own order (for the benchmark). ``parts`` > 1 (with the particles'
     positions in ``f.pos``): the slab-level order of :mod:`.dilu_parts` (reverse Cuthill-McKee
-    inside each range), whose factorisation and sweeps run ``parts`` ranges at once."""
+    inside each range), whose factorisation and sweeps run ``parts`` ranges at once.
+    ``deflate=False``: no deflation (for the benchmark)."""
 
-    def __init__(self, order: bool = True, parts: int = 1):
+    def __init__(self, order: bool = True, parts: int = 1, deflate: bool = True):
         if parts < 1:
             raise ValueError(f"parts must be at least 1, got {parts}")
         self.parts = int(parts)
@@ -62,6 +69,8 @@ class PcgDilu:
         self._pi = self._pj = None
         self._perm = self._inv = None
         self.order = order
+        self.deflate = deflate
+        self._deflation = None  # the last system's deflation space (:func:`.dilu.translation_deflation`)
         self._system = None  # the last solve's ordered system and preconditioner
         self._pattern = None  # its coupled pairs and row / column lists (for refactor_rows)
         self._scratch = {}  # name -> array the factorisation refills (fresh arrays cost page faults)
@@ -71,11 +80,13 @@ class PcgDilu:
     def __getstate__(self) -> dict:
         """Pickled (engine checkpoints) without the scratch arrays and the last system: caches
         refilled by the next solve."""
-        return {**self.__dict__, "_scratch": {}, "_system": None, "_pattern": None}
+        return {**self.__dict__, "_scratch": {}, "_system": None, "_pattern": None, "_deflation": None}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self.__dict__.setdefault("_scratch", {})  # checkpoints written before the scratch arrays
+        self.__dict__.setdefault("deflate", True)
+        self.__dict__.setdefault("_deflation", None)
 
     def _ordering(self, f) -> None:
         if _same_pairs(self, f) and self._perm is not None:
@@ -110,18 +121,28 @@ class PcgDilu:
         (:func:`.dilu.refactor_rows`)."""
         if self._system is None or not (reuse or similar):
             self._system = self._factor(f)
+            self._deflation = None
         elif similar and not reuse:
             self._system = self._update(f)
+            self._deflation = None
         if self._system is None:
             self.fallbacks += 1
             return pcg_jacobi(f, x, tol, max_iter)
         n, d = f.diag.shape[0], f.diag.shape[1]
         system, pre = self._system
         xp = x.reshape(n, d)[self._perm].ravel()
-        if self._bounds is not None:
-            it, res = pcg_dilu_levels(*system[:4], *pre, self._bounds, self.parts, system[4], xp, tol, max_iter)
+        if self.deflate and tol < DEFLATE_BELOW:
+            if self._deflation is None:  # once per factorisation
+                lo_ptr, lo_col, chol, cinv, lhat = pre[:5] if self._bounds is None else (pre[0], pre[1], *pre[5:8])
+                self._deflation = translation_deflation(*system[:4], lo_ptr, lo_col, chol, cinv, lhat)
+            deflation = self._deflation
         else:
-            it, res = pcg_dilu(*system[:4], *pre, system[4], xp, tol, max_iter)
+            deflation = np.empty((xp.size, 0)), np.empty((xp.size, 0)), np.empty((0, 0))
+        if self._bounds is not None:
+            it, res = pcg_dilu_levels(*system[:4], *pre, self._bounds, self.parts, system[4], xp, tol, max_iter,
+                                      *deflation)
+        else:
+            it, res = pcg_dilu(*system[:4], *pre, system[4], xp, tol, max_iter, *deflation)
         x.reshape(n, d)[self._perm] = xp.reshape(n, d)
         return it, res
 
@@ -153,11 +174,7 @@ class PcgDilu:
         lhat = self._buffer("lhat", off.shape)
         if dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat) >= 0:
             return None
-        up_q = np.argsort(lo_col, kind="stable")
-        up_ptr = np.zeros(n + 1, np.int64)
-        np.cumsum(np.bincount(lo_col, minlength=n), out=up_ptr[1:])
-        q_row = np.repeat(np.arange(n, dtype=np.int64), np.diff(lo_ptr))
-        self._pattern = (act, lo_pair, up_ptr, up_q, q_row)
+        self._pattern = (act, lo_pair, *column_lists(lo_ptr, lo_col, n))
         return system, (lo_ptr, lo_col, chol, cinv, lhat, khat)
 
     def _update(self, f):
@@ -170,12 +187,7 @@ class PcgDilu:
             return self._factor(f)
         (diag, off, pi, pj, _), pre = self._system
         lo_ptr, lo_col, chol, cinv, lhat, khat = pre
-        new_diag, new_off = f.diag[self._perm], f.off[act]
-        changed = (new_diag != diag).any(axis=(1, 2))
-        changed[np.maximum(pi, pj)[(new_off != off).any(axis=(1, 2))]] = True
-        changed[pattern[4][changed[lo_col]]] = True  # and their later neighbours, whose pivots they feed
-        diag[:], off[:] = new_diag, new_off
-        rows = np.flatnonzero(changed)
+        rows = changed_rows(f.diag, self._perm, f.off, act, diag, off, pi, pj, lo_col, pattern[4])
         if refactor_rows(diag, off, pi, lo_ptr, lo_col, *pattern[1:], rows, chol, cinv, lhat, khat) >= 0:
             return self._factor(f)
         n, d = diag.shape[0], diag.shape[1]

@@ -10,6 +10,8 @@ solved by every method below, each timed on identical matrices, in one run:
 * ``cg warm`` / ``cold`` / ``extrap``: PCG preconditioned by block D-ILU(0) in reverse
   Cuthill-McKee order (:mod:`sim_server.kernels.dilu`, the engine's default since issue 14)
 * ``cg-natural warm``: the same in the particles' own order (what the ordering is worth)
+* ``cg-undeflated warm``: the same without deflating the particles' common translation
+  (:func:`sim_server.kernels.dilu.translation_deflation`; what the deflation is worth)
 * ``ldl reuse``: qdldl sparse LDL^T, symbolic analysis once per pair list, numbers refactorised
   each solve (its median hides the analyses; the mean counts them)
 * ``direct``: scipy's SuperLU, factorised from scratch (``run.solver = "direct"``)
@@ -20,8 +22,9 @@ solved ``--repeat`` times per method. The table gives the median over matrices o
 repeat (the machine is shared with other work: the fastest repeat is the least disturbed), the
 mean of the first repeats (which carries the once-per-pair-list work: ordering, symbolic analysis),
 the median iterations, the worst relative residual ``|b - A x| / |b|`` and the ratio of medians to
-``cg-jacobi warm`` measured in the same run. ``--steps K`` adds whole engine steps per
-``run.solver`` (block Jacobi, D-ILU) from the same start, alternating, at ``--steps-n``.
+``cg-jacobi warm`` measured in the same run. ``--steps K`` adds whole engine steps of each
+solver (block Jacobi, D-ILU, D-ILU undeflated) from copies of one state, alternating, at
+``--steps-n``, after ``--steps-strain`` of shear from rest (50 steps if 0).
 """
 from __future__ import annotations
 
@@ -34,7 +37,9 @@ import numpy as np
 
 
 METHODS = ("cg-jacobi warm", "cg-jacobi cold", "cg-jacobi extrap", "cg warm", "cg cold", "cg extrap",
-           "cg-natural warm", "ldl reuse", "direct")
+           "cg-natural warm", "cg-undeflated warm", "ldl reuse", "direct")
+#: the whole-step variants of ``--steps``: (``run.solver``, deflation of the D-ILU PCG)
+STEP_VARIANTS = {"cg-jacobi": ("cg-jacobi", True), "cg": ("cg", True), "cg-undeflated": ("cg", False)}
 REFERENCE = "cg-jacobi warm"
 DIRECT = ("ldl reuse", "direct")
 
@@ -67,7 +72,8 @@ def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS, rep
         eng.step()
     t_last = eng.time
     eng.step()
-    ldl, dilu, natural = ReusedLDL(), PcgDilu(), PcgDilu(order=False)
+    ldl = ReusedLDL()
+    pcgs = {"cg": PcgDilu(), "cg-natural": PcgDilu(order=False), "cg-undeflated": PcgDilu(deflate=False)}
     rec = {k: {"t": [], "first": [], "it": [], "res": []} for k in methods}
     hist = [(t_last, eng.vel.reshape(-1).copy())]  # (step start time, velocities solved there)
     for _ in range(snapshots):
@@ -91,7 +97,7 @@ def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS, rep
                     if kind == "cg-jacobi":
                         it, _ = pcg_jacobi(f, x, tol, 20000)
                     else:
-                        it, _ = (dilu if kind == "cg" else natural).solve(f, x, tol, 20000)
+                        it, _ = pcgs[kind].solve(f, x, tol, 20000)
                     it = abs(it)
                 elif kind == "ldl":
                     x, it = ldl.solve(f), 1
@@ -109,33 +115,43 @@ def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS, rep
     ref = next(r["median_ms"] for r in rows if r["method"] == REFERENCE)
     for r in rows:
         r["ratio"] = r["median_ms"] / ref
-    rows.append({"n": n, "method": "(info)", "analyses": ldl.analyses, "orderings": dilu.orderings,
-                 "fallbacks": dilu.fallbacks, "pairs": int(eng.frame.pi.size),
+    rows.append({"n": n, "method": "(info)", "analyses": ldl.analyses, "orderings": pcgs["cg"].orderings,
+                 "fallbacks": pcgs["cg"].fallbacks, "pairs": int(eng.frame.pi.size),
                  "coupled": int(eng.frame.coupled.sum()), "dof": int(eng.frame.rhs.size)})
     return rows
 
 
-def measure_steps(n: int, phi: float, steps: int, rounds: int = 2, solvers=("cg-jacobi", "cg")) -> list[dict]:
-    """Whole engine steps per ``run.solver``: from the same presheared start (50 untimed steps),
-    ``steps`` timed steps, the solvers alternating for ``rounds`` rounds; CPU and wall ms per step
-    (medians over rounds) and solver iterations per step (all passes of the step)."""
+def measure_steps(n: int, phi: float, steps: int, rounds: int = 2, strain: float = 0.0,
+                  variants=tuple(STEP_VARIANTS)) -> list[dict]:
+    """Whole engine steps of each of ``variants`` (:data:`STEP_VARIANTS`) from copies of one state:
+    the steady-shear scene sheared from rest (no preshear) by ``strain`` (50 steps if 0), then
+    ``steps`` timed steps per variant, the variants alternating for ``rounds`` rounds; CPU and wall
+    ms per step (medians over rounds) and solver iterations per step (all passes of the step)."""
+    import copy
+    import dataclasses
+
     from sim_server.scene import load_scene
     from sim_server.simulation import build_engine
 
-    rec = {s: {"cpu": [], "wall": [], "its": 0.0} for s in solvers}
-    for _ in range(rounds):
-        for solver in solvers:
-            eng = build_engine(load_scene("steady-shear", [f"system.n={n}", f"system.phi={phi}",
-                                                           f"run.solver={solver}"]))
-            for _ in range(50):
-                eng.step()
+    base = build_engine(load_scene("steady-shear", [f"system.n={n}", f"system.phi={phi}", "run.preshear=0"]))
+    for _ in range(50):
+        base.step()
+    while abs(base.strain_xy) + abs(base.strain_zy) < strain:
+        base.step()
+    rec = {v: {"cpu": [], "wall": [], "its": 0.0} for v in variants}
+    for r in range(rounds):
+        for name in (variants if r % 2 == 0 else variants[::-1]):
+            solver, deflate = STEP_VARIANTS[name]
+            eng = copy.deepcopy(base)
+            eng.settings = dataclasses.replace(eng.settings, solver=solver)
+            eng._pcg.deflate = deflate  # the engine's D-ILU PCG (no scene key: the variant is for this bench)
             c0, w0, its = time.process_time(), time.perf_counter(), 0
             for _ in range(steps):
                 its += eng.step()[1].iterations
-            rec[solver]["cpu"].append((time.process_time() - c0) / steps)
-            rec[solver]["wall"].append((time.perf_counter() - w0) / steps)
-            rec[solver]["its"] = its / steps
-    ref = statistics.median(rec[solvers[0]]["cpu"])
+            rec[name]["cpu"].append((time.process_time() - c0) / steps)
+            rec[name]["wall"].append((time.perf_counter() - w0) / steps)
+            rec[name]["its"] = its / steps
+    ref = statistics.median(rec[variants[0]]["cpu"])
     return [{"solver": k, "cpu_ms": 1e3 * statistics.median(v["cpu"]), "wall_ms": 1e3 * statistics.median(v["wall"]),
              "its": v["its"], "ratio": statistics.median(v["cpu"]) / ref} for k, v in rec.items()]
 
@@ -159,10 +175,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"{r['n']:>6} {r['method']:>17} {r['median_ms']:>10.2f} {r['mean_ms']:>9.2f} "
                   f"{r['iterations']:>6.0f} {r['residual']:>10.1e} {r['ratio']:>16.2f}")
     if args.steps:
-        print(f"engine steps, N={args.steps_n}: {args.steps} steps per solver from the same start, 2 rounds")
-        print(f"{'run.solver':>12} {'CPU ms/step':>12} {'wall ms/step':>13} {'iters/step':>11} {'CPU x first':>12}")
-        for r in measure_steps(args.steps_n, args.phi, args.steps):
-            print(f"{r['solver']:>12} {r['cpu_ms']:>12.2f} {r['wall_ms']:>13.2f} {r['its']:>11.1f} {r['ratio']:>12.2f}")
+        start = f"after {args.steps_strain:g} strain from rest" if args.steps_strain else "after 50 steps from rest"
+        print(f"engine steps, N={args.steps_n}: {args.steps} steps per solver from copies of one state "
+              f"({start}), {args.rounds} rounds")
+        print(f"{'solver':>14} {'CPU ms/step':>12} {'wall ms/step':>13} {'iters/step':>11} {'CPU x first':>12}")
+        for r in measure_steps(args.steps_n, args.phi, args.steps, args.rounds, args.steps_strain):
+            print(f"{r['solver']:>14} {r['cpu_ms']:>12.2f} {r['wall_ms']:>13.2f} {r['its']:>11.1f} {r['ratio']:>12.2f}")
     print(f"load average {os.getloadavg()[0]:.1f} at end")
     return 0
 
@@ -177,6 +195,9 @@ def register(subparsers) -> None:
     p.add_argument("--repeat", type=int, default=3, help="solves of each matrix per method (fastest kept)")
     p.add_argument("--steps", type=int, default=0, help="also time this many whole engine steps per run.solver")
     p.add_argument("--steps-n", type=int, default=500, help="N for --steps")
+    p.add_argument("--steps-strain", type=float, default=0.0,
+                   help="strain sheared from rest before --steps are timed (0: 50 steps)")
+    p.add_argument("--rounds", type=int, default=2, help="rounds of --steps (the variants alternate)")
     p.add_argument("--direct-max-n", type=int, default=1000,
                    help="skip the direct solves above this N (their fill makes them seconds to minutes)")
     p.set_defaults(func=run)

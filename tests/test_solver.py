@@ -91,15 +91,20 @@ def test_dilu_factor_and_sweeps_match_the_numpy_twin(small_frame):
 
 
 def test_unrolled_6x6_kernels_are_the_generic_loops_bit_for_bit(small_frame):
-    """The mat-vec and the sweeps written out for 6 x 6 blocks do the generic loops' sums in the
-    same order: equal results, not merely close ones (a trajectory does not move with them)."""
+    """The factorisation, the mat-vec and the sweeps written out for 6 x 6 blocks do the generic
+    loops' sums in the same order: equal results, not merely close ones (a trajectory does not
+    move with them)."""
     from sim_server.kernels.blocks import _block_matvec_d, block_apply
-    from sim_server.kernels.dilu import _backward_rows_d, _forward_rows_d, _minus_block_apply
+    from sim_server.kernels.dilu import _backward_rows_d, _factor_rows_d, _forward_rows_d, _minus_block_apply
 
     f, act = small_frame
     n, d = f.diag.shape[0], f.dof
     assert d == 6
-    _, (lo_ptr, lo_col, _), chol, cinv, lhat, khat = _factor(f, act)
+    _, (lo_ptr, lo_col, lo_pair), chol, cinv, lhat, khat = _factor(f, act)
+    generic_parts = [np.empty_like(a) for a in (chol, cinv, lhat, khat)]
+    assert _factor_rows_d(f.diag, f.off[act], f.pi[act], lo_ptr, lo_col, lo_pair, *generic_parts, 0, n, d) == -1
+    for fast_part, generic_part in zip((chol, cinv, lhat, khat), generic_parts):
+        assert np.array_equal(fast_part, generic_part)
     r = np.random.default_rng(5).normal(size=n * d)
     fast, generic = np.empty_like(r), np.empty_like(r)
     block_matvec(f.diag, f.off[act], f.pi[act], f.pj[act], r, fast)

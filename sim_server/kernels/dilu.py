@@ -162,12 +162,84 @@ def _factor_row_d(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, k
 
 
 @njit(inline="always")
+def _lower_row6(m, b, y0, y1, y2, y3, y4, y5):
+    """``sum_{c <= b} m[b, c] y_c`` for a 6 x 6 ``m`` (its lower triangle), summed in index order."""
+    acc = m[b, 0] * y0
+    if b >= 1:
+        acc += m[b, 1] * y1
+    if b >= 2:
+        acc += m[b, 2] * y2
+    if b >= 3:
+        acc += m[b, 3] * y3
+    if b >= 4:
+        acc += m[b, 4] * y4
+    if b >= 5:
+        acc += m[b, 5] * y5
+    return acc
+
+
+@njit(inline="always")
+def _factor_row_6(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, s, t):
+    """:func:`_factor_row_d` for 6 x 6 blocks, each block's row or column held in scalars (the
+    same sums in the same order)."""
+    s[:, :] = diag[i]
+    for q in range(lo_ptr[i], lo_ptr[i + 1]):
+        p = lo_pair[q]
+        blk, lk, w = off[p], cinv[lo_col[q]], lhat[q]
+        forward = pi[p] == i
+        for a in range(6):  # W = A_ik C_k^-T
+            if forward:
+                y0, y1, y2, y3, y4, y5 = blk[a, 0], blk[a, 1], blk[a, 2], blk[a, 3], blk[a, 4], blk[a, 5]
+            else:
+                y0, y1, y2, y3, y4, y5 = blk[0, a], blk[1, a], blk[2, a], blk[3, a], blk[4, a], blk[5, a]
+            for b in range(6):
+                w[a, b] = _lower_row6(lk, b, y0, y1, y2, y3, y4, y5)
+        for a in range(6):  # s -= W W^T, upper triangle
+            y0, y1, y2, y3, y4, y5 = w[a, 0], w[a, 1], w[a, 2], w[a, 3], w[a, 4], w[a, 5]
+            for b in range(a, 6):
+                s[a, b] -= _row6(lhat, q, b, y0, y1, y2, y3, y4, y5)
+    for a in range(6):
+        for b in range(a + 1, 6):
+            s[b, a] = s[a, b]
+    li = cinv[i]
+    if not _chol_inv(s, chol[i], li):
+        return False
+    for q in range(lo_ptr[i], lo_ptr[i + 1]):  # lhat = C_i^-1 W
+        w = lhat[q]
+        for b in range(6):
+            y0, y1, y2, y3, y4, y5 = w[0, b], w[1, b], w[2, b], w[3, b], w[4, b], w[5, b]
+            for a in range(6):
+                w[a, b] = _lower_row6(li, a, y0, y1, y2, y3, y4, y5)
+    di = diag[i]
+    for b in range(6):  # t = C_i^-1 A_ii
+        y0, y1, y2, y3, y4, y5 = di[0, b], di[1, b], di[2, b], di[3, b], di[4, b], di[5, b]
+        for a in range(6):
+            t[a, b] = _lower_row6(li, a, y0, y1, y2, y3, y4, y5)
+    for a in range(6):  # khat = 2 I - t C_i^-T
+        y0, y1, y2, y3, y4, y5 = t[a, 0], t[a, 1], t[a, 2], t[a, 3], t[a, 4], t[a, 5]
+        for b in range(6):
+            khat[i, a, b] = (2.0 if a == b else 0.0) - _lower_row6(li, b, y0, y1, y2, y3, y4, y5)
+    return True
+
+
+@njit(inline="always")
 def _factor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, d):
     """:func:`factor_rows` with the block size ``d`` as an argument (constant where inlined)."""
     s = np.empty((d, d))
     t = np.empty((d, d))
     for i in range(r0, r1):
         if not _factor_row_d(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, s, t, d):
+            return i
+    return -1
+
+
+@njit(inline="always")
+def _factor_rows_6(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1):
+    """:func:`_factor_rows_d` with 6 x 6 blocks written out (:func:`_factor_row_6`)."""
+    s = np.empty((6, 6))
+    t = np.empty((6, 6))
+    for i in range(r0, r1):
+        if not _factor_row_6(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, s, t):
             return i
     return -1
 
@@ -182,7 +254,7 @@ def factor_rows(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, 
     not positive definite, or -1."""
     d = diag.shape[1]
     if d == 6:
-        return _factor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, 6)
+        return _factor_rows_6(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1)
     if d == 3:
         return _factor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, 3)
     return _factor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, r0, r1, d)
@@ -194,7 +266,11 @@ def _refactor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, up_ptr, up_q, q_row
     s = np.empty((d, d))
     t = np.empty((d, d))
     for i in rows:
-        if not _factor_row_d(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, s, t, d):
+        if d == 6:
+            ok = _factor_row_6(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, s, t)
+        else:
+            ok = _factor_row_d(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, s, t, d)
+        if not ok:
             return i
         for u in range(up_ptr[i], up_ptr[i + 1]):  # the pairs (j, i), j > i: rescaled by the new C_i
             q = up_q[u]

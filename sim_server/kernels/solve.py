@@ -72,7 +72,7 @@ class PcgDilu:
         self.deflate = deflate
         self._deflation = None  # the last system's deflation space (:func:`.dilu.translation_deflation`)
         self._system = None  # the last solve's ordered system and preconditioner
-        self._pattern = None  # its coupled pairs and row / column lists (for refactor_rows)
+        self._pattern = None  # its coupled pairs and row lists, column lists once a pass needs them (refactor_rows)
         self._scratch = {}  # name -> array the factorisation refills (fresh arrays cost page faults)
         self.orderings = 0
         self.fallbacks = 0  # solves where a pivot was not positive definite (block Jacobi used)
@@ -174,7 +174,7 @@ class PcgDilu:
         lhat = self._buffer("lhat", off.shape)
         if dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat) >= 0:
             return None
-        self._pattern = (act, lo_pair, *column_lists(lo_ptr, lo_col, n))
+        self._pattern = (act, lo_pair, None)
         return system, (lo_ptr, lo_col, chol, cinv, lhat, khat)
 
     def _update(self, f):
@@ -187,10 +187,14 @@ class PcgDilu:
             return self._factor(f)
         (diag, off, pi, pj, _), pre = self._system
         lo_ptr, lo_col, chol, cinv, lhat, khat = pre
-        rows = changed_rows(f.diag, self._perm, f.off, act, diag, off, pi, pj, lo_col, pattern[4])
-        if refactor_rows(diag, off, pi, lo_ptr, lo_col, *pattern[1:], rows, chol, cinv, lhat, khat) >= 0:
-            return self._factor(f)
         n, d = diag.shape[0], diag.shape[1]
+        if pattern[2] is None:  # the first pass since the factorisation
+            pattern = self._pattern = (act, pattern[1], column_lists(lo_ptr, lo_col, n))
+        up_ptr, up_q, q_row = pattern[2]
+        rows = changed_rows(f.diag, self._perm, f.off, act, diag, off, pi, pj, lo_col, q_row)
+        if refactor_rows(diag, off, pi, lo_ptr, lo_col, pattern[1], up_ptr, up_q, q_row, rows, chol, cinv, lhat,
+                         khat) >= 0:
+            return self._factor(f)
         return (diag, off, pi, pj, f.rhs.reshape(n, d)[self._perm].ravel()), pre
 
 

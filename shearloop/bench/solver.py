@@ -35,6 +35,8 @@ import time
 
 import numpy as np
 
+from ..args import nonneg_float, positive_int
+
 
 METHODS = ("cg-jacobi warm", "cg-jacobi cold", "cg-jacobi extrap", "cg warm", "cg cold", "cg extrap",
            "cg-natural warm", "cg-undeflated warm", "ldl reuse", "direct")
@@ -124,7 +126,7 @@ def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS, rep
 def measure_steps(n: int, phi: float, steps: int, rounds: int = 2, strain: float = 0.0,
                   variants=tuple(STEP_VARIANTS)) -> list[dict]:
     """Whole engine steps of each of ``variants`` (:data:`STEP_VARIANTS`) from copies of one state:
-    the steady-shear scene sheared from rest (no preshear) by ``strain`` (50 steps if 0), then
+    the steady-shear scene from rest (no preshear), 50 steps and on to ``strain``, then
     ``steps`` timed steps per variant, the variants alternating for ``rounds`` rounds; CPU and wall
     ms per step (medians over rounds) and solver iterations per step (all passes of the step)."""
     import copy
@@ -195,9 +197,9 @@ def register(subparsers) -> None:
     p.add_argument("--repeat", type=int, default=3, help="solves of each matrix per method (fastest kept)")
     p.add_argument("--steps", type=int, default=0, help="also time this many whole engine steps per run.solver")
     p.add_argument("--steps-n", type=int, default=500, help="N for --steps")
-    p.add_argument("--steps-strain", type=float, default=0.0,
+    p.add_argument("--steps-strain", type=nonneg_float, default=0.0,
                    help="strain sheared from rest before --steps are timed (0: 50 steps)")
-    p.add_argument("--rounds", type=int, default=2, help="rounds of --steps (the variants alternate)")
+    p.add_argument("--rounds", type=positive_int, default=2, help="rounds of --steps (the variants alternate)")
     p.add_argument("--direct-max-n", type=int, default=1000,
                    help="skip the direct solves above this N (their fill makes them seconds to minutes)")
     p.set_defaults(func=run)

@@ -23,8 +23,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .blocks import block_matvec
-from .dilu import _lower_tri_mul, _unit_lower_mul, deflated_residual, deflated_start, factor_rows, pair_rows
+from .blocks import _row6, block_matvec
+from .dilu import (_lower_tri_mul, _unit_lower_mul, deflated_residual, deflated_start, factor_rows, forward_rows,
+                   pair_rows)
 
 
 def slab_levels(x: np.ndarray, box_x: float, pi: np.ndarray, pj: np.ndarray, sep_x: np.ndarray,
@@ -112,41 +113,52 @@ def factor_levels(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat
     return -1
 
 
-@njit(cache=True)
-def _forward_range(r0, r1, d, lo_ptr, lo_col, lhat, r, y):
-    """Rows ``r0 .. r1-1`` of ``(I + Lhat) y = r`` (their lower rows solved already)."""
-    for i in range(r0, r1):
-        for a in range(d):
-            acc = r[i * d + a]
-            for q in range(lo_ptr[i], lo_ptr[i + 1]):
-                k = lo_col[q] * d
-                for b in range(d):
-                    acc -= lhat[q, a, b] * y[k + b]
-            y[i * d + a] = acc
+@njit(inline="always")
+def _backward_range_6(r0, r1, up_ptr, up_row, lup, r, y):
+    """:func:`_backward_range` for 6 x 6 blocks, row ``k``'s sums and each upper row's solution
+    held in scalars."""
+    for k in range(r1 - 1, r0 - 1, -1):
+        e6 = 6 * k
+        w0, w1, w2, w3, w4, w5 = r[e6], r[e6 + 1], r[e6 + 2], r[e6 + 3], r[e6 + 4], r[e6 + 5]
+        for e in range(up_ptr[k], up_ptr[k + 1]):
+            i = 6 * up_row[e]
+            y0, y1, y2, y3, y4, y5 = y[i], y[i + 1], y[i + 2], y[i + 3], y[i + 4], y[i + 5]
+            w0 -= _row6(lup, e, 0, y0, y1, y2, y3, y4, y5)
+            w1 -= _row6(lup, e, 1, y0, y1, y2, y3, y4, y5)
+            w2 -= _row6(lup, e, 2, y0, y1, y2, y3, y4, y5)
+            w3 -= _row6(lup, e, 3, y0, y1, y2, y3, y4, y5)
+            w4 -= _row6(lup, e, 4, y0, y1, y2, y3, y4, y5)
+            w5 -= _row6(lup, e, 5, y0, y1, y2, y3, y4, y5)
+        y[e6], y[e6 + 1], y[e6 + 2], y[e6 + 3], y[e6 + 4], y[e6 + 5] = w0, w1, w2, w3, w4, w5
 
 
 @njit(cache=True)
 def _backward_range(r0, r1, d, up_ptr, up_row, lup, r, y):
     """Rows ``r1-1 .. r0`` of ``(I + Lhat^T) y = r``, gathering over their upper blocks (the
-    higher rows solved already)."""
+    higher rows solved already): each block's product summed, then subtracted, in the order of
+    the upper lists."""
+    if d == 6:
+        _backward_range_6(r0, r1, up_ptr, up_row, lup, r, y)
+        return
     for k in range(r1 - 1, r0 - 1, -1):
         for b in range(d):
             acc = r[k * d + b]
             for e in range(up_ptr[k], up_ptr[k + 1]):
                 i = up_row[e] * d
+                s = 0.0
                 for a in range(d):
-                    acc -= lup[e, b, a] * y[i + a]
+                    s += lup[e, b, a] * y[i + a]
+                acc -= s
             y[k * d + b] = acc
 
 
 @njit(parallel=True, cache=True)
 def forward_levels(lo_ptr, lo_col, lhat, r, y, bounds, parts):
     """Solve ``(I + Lhat) y = r``, levels ascending, the ranges of a level at once."""
-    d = lhat.shape[1]
     for lev in range((bounds.shape[0] - 1) // parts):
         for c in prange(parts):
             g = lev * parts + c
-            _forward_range(bounds[g], bounds[g + 1], d, lo_ptr, lo_col, lhat, r, y)
+            forward_rows(lo_ptr, lo_col, lhat, r, y, bounds[g], bounds[g + 1])  # lower rows solved already
 
 
 @njit(parallel=True, cache=True)
@@ -212,7 +224,7 @@ def _cgf_range(g, lo_ptr, lo_col, lhat, khat, p, t, u, z, q, part, bounds):
             for b in range(d):
                 s -= khat[i, a, b] * t[i * d + b]
             u[i * d + a] = s
-    _forward_range(r0, r1, d, lo_ptr, lo_col, lhat, u, z)
+    forward_rows(lo_ptr, lo_col, lhat, u, z, r0, r1)
     acc = 0.0
     for e in range(r0 * d, r1 * d):
         q[e] = z[e] + t[e]

@@ -290,6 +290,19 @@ def column_lists(lo_ptr: np.ndarray, lo_col: np.ndarray, n: int) -> tuple[np.nda
     return up_ptr, np.argsort(lo_col, kind="stable"), np.repeat(np.arange(n, dtype=np.int64), np.diff(lo_ptr))
 
 
+@njit(inline="always")
+def _refresh_block(src, s, dst, k):
+    """Copy block ``src[s]`` into ``dst[k]`` where they differ; whether any entry did."""
+    changed = False
+    for a in range(dst.shape[1]):
+        for b in range(dst.shape[2]):
+            v = src[s, a, b]
+            if v != dst[k, a, b]:
+                dst[k, a, b] = v
+                changed = True
+    return changed
+
+
 @njit(cache=True)
 def changed_rows(src_diag, perm, src_off, act, diag, off, pi, pj, lo_col, q_row):
     """Bring the ordered system ``(diag, off)`` (row ``i`` is particle ``perm[i]``, pair ``q`` is
@@ -297,24 +310,14 @@ def changed_rows(src_diag, perm, src_off, act, diag, off, pi, pj, lo_col, q_row)
     those that differ, and return the rows :func:`refactor_rows` must factorise again (ascending):
     those whose diagonal block or a pair's block (at the pair's higher row) changed, and their
     later neighbours, whose pivots they feed (``q_row[q]`` of each pair with such a ``lo_col[q]``)."""
-    n, d = diag.shape[0], diag.shape[1]
+    n = diag.shape[0]
     changed = np.zeros(n, np.bool_)
     for i in range(n):
-        src = perm[i]
-        for a in range(d):
-            for b in range(d):
-                v = src_diag[src, a, b]
-                if v != diag[i, a, b]:
-                    diag[i, a, b] = v
-                    changed[i] = True
+        if _refresh_block(src_diag, perm[i], diag, i):
+            changed[i] = True
     for q in range(act.shape[0]):
-        src = act[q]
-        for a in range(d):
-            for b in range(d):
-                v = src_off[src, a, b]
-                if v != off[q, a, b]:
-                    off[q, a, b] = v
-                    changed[max(pi[q], pj[q])] = True
+        if _refresh_block(src_off, act[q], off, q):
+            changed[max(pi[q], pj[q])] = True
     direct = changed.copy()
     for q in range(lo_col.shape[0]):
         if direct[lo_col[q]]:
@@ -388,22 +391,31 @@ def _forward_rows_d(lo_ptr, lo_col, lhat, r, y, r0, r1, d):
 
 
 @njit(inline="always")
+def gather_row_6(ptr, col, blocks, r, y, i):
+    """``y_i = r_i - sum_q blocks[q] y_col[q]`` over row ``i``'s list ``q = ptr[i] .. ptr[i+1]-1``
+    (6 x 6 blocks; each block's product summed, then subtracted, in list order), row ``i``'s sums
+    and each partner's solution held in scalars: a row of the forward sweep (lower lists) and of
+    the threaded backward gather (upper lists, :mod:`.dilu_parts`)."""
+    e = 6 * i
+    w0, w1, w2, w3, w4, w5 = r[e], r[e + 1], r[e + 2], r[e + 3], r[e + 4], r[e + 5]
+    for q in range(ptr[i], ptr[i + 1]):
+        k = 6 * col[q]
+        y0, y1, y2, y3, y4, y5 = y[k], y[k + 1], y[k + 2], y[k + 3], y[k + 4], y[k + 5]
+        w0 -= _row6(blocks, q, 0, y0, y1, y2, y3, y4, y5)
+        w1 -= _row6(blocks, q, 1, y0, y1, y2, y3, y4, y5)
+        w2 -= _row6(blocks, q, 2, y0, y1, y2, y3, y4, y5)
+        w3 -= _row6(blocks, q, 3, y0, y1, y2, y3, y4, y5)
+        w4 -= _row6(blocks, q, 4, y0, y1, y2, y3, y4, y5)
+        w5 -= _row6(blocks, q, 5, y0, y1, y2, y3, y4, y5)
+    y[e], y[e + 1], y[e + 2], y[e + 3], y[e + 4], y[e + 5] = w0, w1, w2, w3, w4, w5
+
+
+@njit(inline="always")
 def _forward_rows_6(lo_ptr, lo_col, lhat, r, y, r0, r1):
     """:func:`_forward_rows_d` for 6 x 6 blocks, unrolled into scalars (1.5x faster, measured;
     the same sums in the same order, so bit for bit the same result)."""
     for i in range(r0, r1):
-        e = 6 * i
-        w0, w1, w2, w3, w4, w5 = r[e], r[e + 1], r[e + 2], r[e + 3], r[e + 4], r[e + 5]
-        for q in range(lo_ptr[i], lo_ptr[i + 1]):
-            k = 6 * lo_col[q]
-            y0, y1, y2, y3, y4, y5 = y[k], y[k + 1], y[k + 2], y[k + 3], y[k + 4], y[k + 5]
-            w0 -= _row6(lhat, q, 0, y0, y1, y2, y3, y4, y5)
-            w1 -= _row6(lhat, q, 1, y0, y1, y2, y3, y4, y5)
-            w2 -= _row6(lhat, q, 2, y0, y1, y2, y3, y4, y5)
-            w3 -= _row6(lhat, q, 3, y0, y1, y2, y3, y4, y5)
-            w4 -= _row6(lhat, q, 4, y0, y1, y2, y3, y4, y5)
-            w5 -= _row6(lhat, q, 5, y0, y1, y2, y3, y4, y5)
-        y[e], y[e + 1], y[e + 2], y[e + 3], y[e + 4], y[e + 5] = w0, w1, w2, w3, w4, w5
+        gather_row_6(lo_ptr, lo_col, lhat, r, y, i)
 
 
 @njit(cache=True)
@@ -590,6 +602,14 @@ def translation_deflation(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat):
     return zt, c, np.linalg.inv(e)
 
 
+@njit(inline="always")
+def _times3(m, g0, g1, g2):
+    """``m g`` for a 3 x 3 ``m``."""
+    return (m[0, 0] * g0 + m[0, 1] * g1 + m[0, 2] * g2,
+            m[1, 0] * g0 + m[1, 1] * g1 + m[1, 2] * g2,
+            m[2, 0] * g0 + m[2, 1] * g1 + m[2, 2] * g2)
+
+
 @njit(cache=True)
 def _coarse(einv, basis, v):
     """``einv basis^T v`` for a deflation space of three columns."""
@@ -598,9 +618,7 @@ def _coarse(einv, basis, v):
         g0 += basis[k, 0] * v[k]
         g1 += basis[k, 1] * v[k]
         g2 += basis[k, 2] * v[k]
-    return (einv[0, 0] * g0 + einv[0, 1] * g1 + einv[0, 2] * g2,
-            einv[1, 0] * g0 + einv[1, 1] * g1 + einv[1, 2] * g2,
-            einv[2, 0] * g0 + einv[2, 1] * g1 + einv[2, 2] * g2)
+    return _times3(einv, g0, g1, g2)
 
 
 @njit(cache=True)
@@ -723,9 +741,7 @@ def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, to
                 for k in range(size):
                     p[k] = rp[k] + beta * p[k]
             else:  # the next direction A'-orthogonal to the deflation space: p -= zt E^-1 c^T r'
-                m0 = einv[0, 0] * g0 + einv[0, 1] * g1 + einv[0, 2] * g2
-                m1 = einv[1, 0] * g0 + einv[1, 1] * g1 + einv[1, 2] * g2
-                m2 = einv[2, 0] * g0 + einv[2, 1] * g1 + einv[2, 2] * g2
+                m0, m1, m2 = _times3(einv, g0, g1, g2)
                 for k in range(size):
                     p[k] = rp[k] + beta * p[k] - (m0 * zt[k, 0] + m1 * zt[k, 1] + m2 * zt[k, 2])
         unit_backward(lo_ptr, lo_col, lhat, y, t)

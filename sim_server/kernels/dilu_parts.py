@@ -23,9 +23,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .blocks import _row6, block_matvec
+from .blocks import block_matvec
 from .dilu import (_lower_tri_mul, _unit_lower_mul, deflated_residual, deflated_start, factor_rows, forward_rows,
-                   pair_rows)
+                   gather_row_6, pair_rows)
 
 
 def slab_levels(x: np.ndarray, box_x: float, pi: np.ndarray, pj: np.ndarray, sep_x: np.ndarray,
@@ -113,32 +113,14 @@ def factor_levels(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat
     return -1
 
 
-@njit(inline="always")
-def _backward_range_6(r0, r1, up_ptr, up_row, lup, r, y):
-    """:func:`_backward_range` for 6 x 6 blocks, row ``k``'s sums and each upper row's solution
-    held in scalars."""
-    for k in range(r1 - 1, r0 - 1, -1):
-        e6 = 6 * k
-        w0, w1, w2, w3, w4, w5 = r[e6], r[e6 + 1], r[e6 + 2], r[e6 + 3], r[e6 + 4], r[e6 + 5]
-        for e in range(up_ptr[k], up_ptr[k + 1]):
-            i = 6 * up_row[e]
-            y0, y1, y2, y3, y4, y5 = y[i], y[i + 1], y[i + 2], y[i + 3], y[i + 4], y[i + 5]
-            w0 -= _row6(lup, e, 0, y0, y1, y2, y3, y4, y5)
-            w1 -= _row6(lup, e, 1, y0, y1, y2, y3, y4, y5)
-            w2 -= _row6(lup, e, 2, y0, y1, y2, y3, y4, y5)
-            w3 -= _row6(lup, e, 3, y0, y1, y2, y3, y4, y5)
-            w4 -= _row6(lup, e, 4, y0, y1, y2, y3, y4, y5)
-            w5 -= _row6(lup, e, 5, y0, y1, y2, y3, y4, y5)
-        y[e6], y[e6 + 1], y[e6 + 2], y[e6 + 3], y[e6 + 4], y[e6 + 5] = w0, w1, w2, w3, w4, w5
-
-
 @njit(cache=True)
 def _backward_range(r0, r1, d, up_ptr, up_row, lup, r, y):
     """Rows ``r1-1 .. r0`` of ``(I + Lhat^T) y = r``, gathering over their upper blocks (the
     higher rows solved already): each block's product summed, then subtracted, in the order of
     the upper lists."""
     if d == 6:
-        _backward_range_6(r0, r1, up_ptr, up_row, lup, r, y)
+        for k in range(r1 - 1, r0 - 1, -1):
+            gather_row_6(up_ptr, up_row, lup, r, y, k)
         return
     for k in range(r1 - 1, r0 - 1, -1):
         for b in range(d):

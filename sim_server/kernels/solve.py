@@ -133,6 +133,7 @@ class PcgDilu:
         xp = x.reshape(n, d)[self._perm].ravel()
         if self.deflate and tol < DEFLATE_BELOW:
             if self._deflation is None:  # once per factorisation
+                # pre: (lo_ptr, lo_col, chol, cinv, lhat, khat), the levels' with (up_ptr, up_row, lup) after lo_col
                 lo_ptr, lo_col, chol, cinv, lhat = pre[:5] if self._bounds is None else (pre[0], pre[1], *pre[5:8])
                 self._deflation = translation_deflation(*system[:4], lo_ptr, lo_col, chol, cinv, lhat)
             deflation = self._deflation

@@ -3,7 +3,8 @@ engine offers (``run.solver``) — one place, so ``shearloop bench solver`` time
 
 * ``"cg"`` (default): PCG preconditioned by the block D-ILU(0) of :mod:`.dilu` over the coupled
   pairs, the particles in reverse Cuthill-McKee order of the pair graph (computed once per pair
-  list; it makes the incomplete factor stronger and the sweeps cache-friendly); block Jacobi if a
+  list; it makes the incomplete factor stronger and the sweeps cache-friendly), the coupled pairs'
+  blocks copied in the factorisation's row order (read in sequence); block Jacobi if a
   pivot is not positive definite. Between the passes of the stick/slip active set only the rows
   whose blocks changed, and their later neighbours, are factorised again
   (:func:`.dilu.refactor_rows`; ``similar``). Solves to a tolerance below :data:`DEFLATE_BELOW`
@@ -164,18 +165,20 @@ class PcgDilu:
         perm, inv = self._perm, self._inv
         act = np.flatnonzero(f.coupled)
         diag = np.take(f.diag, perm, axis=0, out=self._buffer("diag", f.diag.shape))
-        off = np.take(f.off, act, axis=0, out=self._buffer("off", (act.size,) + f.off.shape[1:]))
         pi, pj = inv[f.pi[act]], inv[f.pj[act]]
+        lo_ptr, lo_col, lo_pair = pair_rows(pi, pj, n)
+        sel, pi, pj = act[lo_pair], pi[lo_pair], pj[lo_pair]  # the pairs in row order
+        lo_pair = np.arange(act.size)
+        off = np.take(f.off, sel, axis=0, out=self._buffer("off", (act.size,) + f.off.shape[1:]))
         system = (diag, off, pi, pj, f.rhs.reshape(n, d)[perm].ravel())
         if self._bounds is not None:
             pre = factor_levels_all(diag, off, pi, pj, self._bounds, self.parts)
             return None if pre is None else (system, pre)
-        lo_ptr, lo_col, lo_pair = pair_rows(pi, pj, n)
         chol, cinv, khat = (self._buffer(name, diag.shape) for name in ("chol", "cinv", "khat"))
         lhat = self._buffer("lhat", off.shape)
         if dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat) >= 0:
             return None
-        self._pattern = (act, lo_pair, None)
+        self._pattern = (act, sel, lo_pair, None)
         return system, (lo_ptr, lo_col, chol, cinv, lhat, khat)
 
     def _update(self, f):
@@ -189,11 +192,11 @@ class PcgDilu:
         (diag, off, pi, pj, _), pre = self._system
         lo_ptr, lo_col, chol, cinv, lhat, khat = pre
         n, d = diag.shape[0], diag.shape[1]
-        if pattern[2] is None:  # the first pass since the factorisation
-            pattern = self._pattern = (act, pattern[1], column_lists(lo_ptr, lo_col, n))
-        up_ptr, up_q, q_row = pattern[2]
-        rows = changed_rows(f.diag, self._perm, f.off, act, diag, off, pi, pj, lo_col, q_row)
-        if refactor_rows(diag, off, pi, lo_ptr, lo_col, pattern[1], up_ptr, up_q, q_row, rows, chol, cinv, lhat,
+        if pattern[3] is None:  # the first pass since the factorisation
+            pattern = self._pattern = (*pattern[:3], column_lists(lo_ptr, lo_col, n))
+        up_ptr, up_q, q_row = pattern[3]
+        rows = changed_rows(f.diag, self._perm, f.off, pattern[1], diag, off, pi, pj, lo_col, q_row)
+        if refactor_rows(diag, off, pi, lo_ptr, lo_col, pattern[2], up_ptr, up_q, q_row, rows, chol, cinv, lhat,
                          khat) >= 0:
             return self._factor(f)
         return (diag, off, pi, pj, f.rhs.reshape(n, d)[self._perm].ravel()), pre

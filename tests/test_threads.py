@@ -104,9 +104,9 @@ def test_parallel_solve_is_bit_identical_for_one_and_two_threads(sheared, thread
 
 @two_threads
 def test_assembly_is_bit_identical_across_thread_counts_and_matches_the_twin(threads):
-    """``assemble_modes`` on a random cluster with enough pairs for its parallel form: 1 thread
-    (the sequential loop) and 2 threads give the same bits, and the dense matrix is the sum of the
-    pairs' numpy-twin resistances."""
+    """``assemble_modes`` and ``mode_forces`` on a random cluster with enough pairs for their
+    parallel forms: 1 thread (the sequential loops) and 2 threads give the same bits, and the dense
+    matrix, forces, stresslets and dissipation are the pairs' numpy-twin values summed."""
     rng = np.random.default_rng(11)
     n, dof = 120, 6
     pos = rng.uniform(0, 8, size=(n, 3))
@@ -119,13 +119,17 @@ def test_assembly_is_bit_identical_across_thread_counts_and_matches_the_twin(thr
                             rng.uniform(0.5, 1.2, pi.size), rng.uniform(0.5, 1.2, pi.size)])
     coef[::7, :3] = 0.0  # skipped pairs
     assert pi.size >= 2 * CHUNK
-    out = []
+    vel = rng.normal(size=(n, dof))
+    out, forces = [], []
     for t in (1, 2):
         threads(t)
         diag, off, rhs = np.zeros((n, dof, dof)), np.zeros((pi.size, dof, dof)), np.zeros(n * dof)
         assemble_modes(pi, pj, sep, dist, coef, dof, 0.7, -0.2, diag, off, rhs)
         out.append((diag, off, rhs))
-    for a, b in zip(*out):
+        stress, force = np.zeros((3, 3)), np.zeros((pi.size, 3))
+        diss = mode_forces(pi, pj, sep, dist, coef, dof, 0.7, -0.2, vel, stress, force)
+        forces.append((np.array([diss]), stress, force))
+    for a, b in [*zip(*out), *zip(*forces)]:
         assert np.array_equal(a, b)
     dense, rhs_np = np.zeros((n * dof, n * dof)), np.zeros(n * dof)
     strain_rate = np.array([[0, 0.35, 0], [0.35, 0, -0.1], [0, -0.1, 0]])  # E of rates (0.7, -0.2)
@@ -140,9 +144,7 @@ def test_assembly_is_bit_identical_across_thread_counts_and_matches_the_twin(thr
     assert np.abs(to_dense_np(diag, off, pi, pj) - dense).max() <= 1e-12 * np.abs(dense).max()
     assert np.abs(rhs - rhs_np).max() <= 1e-12 * np.abs(rhs_np).max()
     # the pair forces, stresslets and dissipation at random velocities, against the same twin
-    vel = rng.normal(size=(n, dof))
-    stress, force = np.zeros((3, 3)), np.zeros((pi.size, 3))
-    diss = mode_forces(pi, pj, sep, dist, coef, dof, 0.7, -0.2, vel, stress, force)
+    (diss,), stress, force = forces[0]
     stress_np, diss_np = np.zeros((3, 3)), 0.0
     for p, (i, j) in enumerate(zip(pi, pj)):
         m = mode_matrix_np(sep[p], coef[p], dof)

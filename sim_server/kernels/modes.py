@@ -198,76 +198,117 @@ def _assemble_parallel(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, diag, off
                     diag[i, a, b] += own[p, side, a, b]
 
 
-@njit(cache=True)
-def _pair_forces(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, force_i):
-    """Pair ``p``'s force on i (added to ``force_i[p]``) and stresslet (added to ``stress``);
-    returns its dissipated power. In closed form: the mode velocities ``v_X = n.dU + l n.E.n``,
+@njit(inline="always")
+def _range_forces(p0, p1, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, force_i):
+    """Pairs ``p0 .. p1-1``: their forces on i added to ``force_i``; returns their dissipated power
+    and stresslet sum ``(diss, s_xx, s_yy, s_zz, s_xy, s_xz, s_yz)``, summed in pair order in
+    scalars. In closed form: the mode velocities ``v_X = n.dU + l n.E.n``,
     ``v_Y = P dU + c_i n x Omega_i + c_j n x Omega_j + l P E n`` (``dU = U_j - U_i``, ``v_Y`` is
-    normal to ``n``), ``v_R = P (Omega_i - Omega_j)``; the force on i is ``bx v_X n + by v_Y``."""
-    i, j = pi[p], pj[p]
-    r = dist[p]
-    nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
-    bx, by, br, ci, cj = coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4]
-    ell = ci + cj
-    enx = 0.5 * rate_xy * ny
-    eny = 0.5 * (rate_xy * nx + rate_zy * nz)
-    enz = 0.5 * rate_zy * ny
-    nen = nx * enx + ny * eny + nz * enz
-    dx, dy, dz = vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2]
-    ndu = nx * dx + ny * dy + nz * dz
-    vx = ndu + ell * nen
-    y0 = dx - ndu * nx + ell * (enx - nen * nx)
-    y1 = dy - ndu * ny + ell * (eny - nen * ny)
-    y2 = dz - ndu * nz + ell * (enz - nen * nz)
-    vr2 = 0.0
-    if dof == 6:
-        wx, wy, wz = ci * vel[i, 3] + cj * vel[j, 3], ci * vel[i, 4] + cj * vel[j, 4], ci * vel[i, 5] + cj * vel[j, 5]
-        y0 += ny * wz - nz * wy
-        y1 += nz * wx - nx * wz
-        y2 += nx * wy - ny * wx
-        if br != 0.0:
-            ox, oy, oz = vel[i, 3] - vel[j, 3], vel[i, 4] - vel[j, 4], vel[i, 5] - vel[j, 5]
-            no = nx * ox + ny * oy + nz * oz
-            vr2 = (ox - no * nx) ** 2 + (oy - no * ny) ** 2 + (oz - no * nz) ** 2
-    f0 = bx * vx * nx + by * y0
-    f1 = bx * vx * ny + by * y1
-    f2 = bx * vx * nz + by * y2
-    force_i[p, 0] += f0
-    force_i[p, 1] += f1
-    force_i[p, 2] += f2
-    f = (f0, f1, f2)
-    d = (ell * nx, ell * ny, ell * nz)
-    for a in range(3):
-        for b in range(3):
-            stress[a, b] += 0.5 * (f[a] * d[b] + f[b] * d[a])
-    return bx * vx * vx + by * (y0 * y0 + y1 * y1 + y2 * y2) + br * vr2
+    normal to ``n``), ``v_R = P (Omega_i - Omega_j)``; the force on i is ``F = bx v_X n + by v_Y``,
+    the stresslet ``sym(F (x) l n)``, the power ``bx v_X^2 + by |v_Y|^2 + br |v_R|^2``."""
+    diss = sxx = syy = szz = sxy = sxz = syz = 0.0
+    for p in range(p0, p1):
+        bx, by, br = coef[p, 0], coef[p, 1], coef[p, 2]
+        if bx == 0.0 and by == 0.0 and br == 0.0:
+            continue
+        ci, cj = coef[p, 3], coef[p, 4]
+        i, j = pi[p], pj[p]
+        r = dist[p]
+        nx, ny, nz = sep[p, 0] / r, sep[p, 1] / r, sep[p, 2] / r
+        ell = ci + cj
+        enx = 0.5 * rate_xy * ny
+        eny = 0.5 * (rate_xy * nx + rate_zy * nz)
+        enz = 0.5 * rate_zy * ny
+        nen = nx * enx + ny * eny + nz * enz
+        dx, dy, dz = vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2]
+        ndu = nx * dx + ny * dy + nz * dz
+        vx = ndu + ell * nen
+        y0 = dx - ndu * nx + ell * (enx - nen * nx)
+        y1 = dy - ndu * ny + ell * (eny - nen * ny)
+        y2 = dz - ndu * nz + ell * (enz - nen * nz)
+        vr2 = 0.0
+        if dof == 6:
+            wx = ci * vel[i, 3] + cj * vel[j, 3]
+            wy = ci * vel[i, 4] + cj * vel[j, 4]
+            wz = ci * vel[i, 5] + cj * vel[j, 5]
+            y0 += ny * wz - nz * wy
+            y1 += nz * wx - nx * wz
+            y2 += nx * wy - ny * wx
+            if br != 0.0:
+                ox, oy, oz = vel[i, 3] - vel[j, 3], vel[i, 4] - vel[j, 4], vel[i, 5] - vel[j, 5]
+                no = nx * ox + ny * oy + nz * oz
+                vr2 = (ox - no * nx) ** 2 + (oy - no * ny) ** 2 + (oz - no * nz) ** 2
+        f0 = bx * vx * nx + by * y0
+        f1 = bx * vx * ny + by * y1
+        f2 = bx * vx * nz + by * y2
+        force_i[p, 0] += f0
+        force_i[p, 1] += f1
+        force_i[p, 2] += f2
+        d0, d1, d2 = ell * nx, ell * ny, ell * nz
+        sxx += 0.5 * (f0 * d0 + f0 * d0)
+        syy += 0.5 * (f1 * d1 + f1 * d1)
+        szz += 0.5 * (f2 * d2 + f2 * d2)
+        sxy += 0.5 * (f0 * d1 + f1 * d0)
+        sxz += 0.5 * (f0 * d2 + f2 * d0)
+        syz += 0.5 * (f1 * d2 + f2 * d1)
+        diss += bx * vx * vx + by * (y0 * y0 + y1 * y1 + y2 * y2) + br * vr2
+    return diss, sxx, syy, szz, sxy, sxz, syz
+
+
+@njit(inline="always")
+def _add_stresslet(stress, t):
+    """Add the sums ``t`` of :func:`_range_forces` to the symmetric ``stress`` (3, 3)."""
+    stress[0, 0] += t[1]
+    stress[1, 1] += t[2]
+    stress[2, 2] += t[3]
+    stress[0, 1] += t[4]
+    stress[1, 0] += t[4]
+    stress[0, 2] += t[5]
+    stress[2, 0] += t[5]
+    stress[1, 2] += t[6]
+    stress[2, 1] += t[6]
+
+
+@njit(cache=True)
+def _forces_sequential(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, force_i):
+    """:func:`mode_forces` in one thread, the same chunks summed in the same order (the same bits)."""
+    bounds = chunk_bounds(pi.shape[0], CHUNK)
+    diss = 0.0
+    for c in range(bounds.shape[0] - 1):
+        t = _range_forces(bounds[c], bounds[c + 1], pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, force_i)
+        diss += t[0]
+        _add_stresslet(stress, t)
+    return diss
 
 
 @njit(parallel=True, cache=True)
-def mode_forces(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, force_i):
-    """Pair forces, stresslets and dissipation from the solved non-affine velocities ``vel`` (n, dof).
-
-    Adds ``sym(F_i (x) l n)`` (``l = c_i + c_j``, see the module docstring) to ``stress`` (3, 3) (divide by the volume outside), adds the
-    force on i to ``force_i`` (m, 3) (the force on j is its negative) and returns the dissipated
-    power ``sum_k beta_k v_k^2`` in total velocities. Sums run over fixed chunks of pairs, added
-    in chunk order (deterministic whatever the thread count)."""
+def _forces_parallel(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, force_i):
+    """:func:`mode_forces` with the chunks in parallel, their sums then added in chunk order."""
     bounds = chunk_bounds(pi.shape[0], CHUNK)
     nc = bounds.shape[0] - 1
-    part_s = np.zeros((nc, 3, 3))
-    part_d = np.zeros(nc)
+    part = np.zeros((nc, 7))
     for c in prange(nc):
-        acc = 0.0
-        for p in range(bounds[c], bounds[c + 1]):
-            if not _skip(coef, p):
-                acc += _pair_forces(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, part_s[c], force_i)
-        part_d[c] = acc
+        t = _range_forces(bounds[c], bounds[c + 1], pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, force_i)
+        for k in range(7):
+            part[c, k] = t[k]
     diss = 0.0
     for c in range(nc):
-        diss += part_d[c]
-        for a in range(3):
-            for b in range(3):
-                stress[a, b] += part_s[c, a, b]
+        diss += part[c, 0]
+        _add_stresslet(stress, part[c])
     return diss
+
+
+def mode_forces(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, force_i) -> float:
+    """Pair forces, stresslets and dissipation from the solved non-affine velocities ``vel`` (n, dof).
+
+    Adds ``sym(F_i (x) l n)`` (``l = c_i + c_j``, see the module docstring) to ``stress`` (3, 3)
+    (divide by the volume outside), adds the force on i to ``force_i`` (m, 3) (the force on j is
+    its negative) and returns the dissipated power ``sum_k beta_k v_k^2`` in total velocities.
+    Pairs with all three ``beta`` zero are skipped. Sums run over fixed chunks of pairs, added in
+    chunk order: the same bits whatever the thread count (:func:`_forces_parallel` with several
+    numba threads and enough pairs, else :func:`_forces_sequential`)."""
+    kernel = _forces_parallel if get_num_threads() > 1 and pi.shape[0] >= 2 * CHUNK else _forces_sequential
+    return kernel(pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, stress, force_i)
 
 
 def mode_matrix_np(sep, coef, dof=6) -> np.ndarray:

@@ -48,6 +48,7 @@ class Lubrication(Effect):
         self.active = np.zeros(0, dtype=np.int8)  # (m,) 1 for pairs inside the cut-off
         self._coef = np.zeros((0, 5))
         self._dash = np.zeros((0, 5))
+        self._resist = np.zeros((0, 5))  # coef + dash (the betas), assembled in one pass
         self._force = np.zeros((0, 3))
 
     @property
@@ -71,11 +72,15 @@ class Lubrication(Effect):
         cx, cy = self._dashpot_coefficients()
         k.lubrication_coefficients(f.pi, f.pj, f.dist, f.gap, f.radii, self.delta, self.cutoff, self.full,
                                    self._coef, self.active, self.rigid, cx, cy, self._dash)
-        assemble_modes(f.pi, f.pj, f.sep, f.dist, self._coef, f.dof, f.rate_xy, f.rate_zy, f.diag, f.off, f.rhs)
+        resistance = self._coef
+        if cx > 0.0 or cy > 0.0:  # lubrication and dashpot in one pass: the resistance is linear in the betas
+            if getattr(self, "_resist", None) is None or self._resist.shape != self._coef.shape:  # sized to the pairs (absent from older checkpoints)
+                self._resist = np.empty_like(self._coef)
+            resistance = self._resist
+            resistance[:] = self._coef
+            resistance[:, :3] += self._dash[:, :3]
+        assemble_modes(f.pi, f.pj, f.sep, f.dist, resistance, f.dof, f.rate_xy, f.rate_zy, f.diag, f.off, f.rhs)
         np.maximum(f.coupled, self.active, out=f.coupled)
-        if cx > 0.0 or cy > 0.0:
-            assemble_modes(f.pi, f.pj, f.sep, f.dist, self._dash, f.dof, f.rate_xy, f.rate_zy,
-                           f.diag, f.off, f.rhs)
 
     def measure(self, f: Frame, vel: np.ndarray) -> Measurement:
         """Add the hydrodynamic pair stresslets to ``f.stress_hydro`` (the dashpot's to

@@ -77,8 +77,7 @@ class Lubrication(Effect):
             if getattr(self, "_resist", None) is None or self._resist.shape != self._coef.shape:  # sized to the pairs (absent from older checkpoints)
                 self._resist = np.empty_like(self._coef)
             resistance = self._resist
-            resistance[:] = self._coef
-            resistance[:, :3] += self._dash[:, :3]
+            k.with_dashpot(self._coef, self._dash, resistance)
         assemble_modes(f.pi, f.pj, f.sep, f.dist, resistance, f.dof, f.rate_xy, f.rate_zy, f.diag, f.off, f.rhs)
         np.maximum(f.coupled, self.active, out=f.coupled)
 

@@ -143,6 +143,17 @@ def lubrication_coefficients(pi, pj, dist, gap, radii, delta, cutoff, full, coef
         coef[p, 4] = cj
 
 
+@njit(cache=True)
+def with_dashpot(coef, dash, out):
+    """``out`` (m, 5) = ``coef`` with the betas of ``dash`` added: the pair's whole resistance
+    (lubrication and dashpot share the lever arms, and the resistance is linear in the betas)."""
+    for p in range(coef.shape[0]):
+        for k in range(3):
+            out[p, k] = coef[p, k] + dash[p, k]
+        out[p, 3] = coef[p, 3]
+        out[p, 4] = coef[p, 4]
+
+
 # --- numpy twins (reference for tests) -------------------------------------------------------------
 
 

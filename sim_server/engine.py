@@ -48,6 +48,7 @@ from .evaluation import Evaluation, average, merge
 from .geometry import le_shift, pair_geometry, wrap_positions
 from .kernels.blocks import block_apply, block_inverse
 from .kernels.solve import ITERATIVE, SOLVERS, PcgDilu, ReusedLDL, direct_solve, pcg_jacobi
+from .kernels.speeds import speed_stats
 from .neighbours import PairList
 
 #: a step is redone when its solved speeds move something farther than REJECT x disp_max
@@ -268,10 +269,8 @@ class Engine:
             f.restore_system(fixed)
             assemble = True
         records = [e.measure(f, vel) for e in self.effects]
-        vmax = float(np.sqrt(np.einsum("ij,ij->i", vel[:, :3], vel[:, :3]).max()))
-        if self.dof == 6:
-            vmax = max(vmax, float(np.sqrt((self.radii**2 * np.einsum("ij,ij->i", vel[:, 3:], vel[:, 3:])).max())))
-        vmax = max([vmax] + [r.speed for r in records])
+        umax, wmax, _, _ = speed_stats(vel, self.radii)
+        vmax = max([umax, wmax] + [r.speed for r in records])
         v = self.volume
         diss, elastic, counts = merge(records, v)
         return Evaluation(
@@ -394,7 +393,7 @@ class Engine:
             ev.book_unpaid(unpaid / (dt * self.volume))
         wrap_positions(self.pos, self.box, self.shift)
         if self.pairs is not None:
-            self.pairs.advance(float(np.sqrt(np.einsum("ij,ij->i", ev.vel[:, :3], ev.vel[:, :3]).max())) * dt,
+            self.pairs.advance(speed_stats(ev.vel, self.radii)[0] * dt,
                                (abs(ev.rate_xy) + abs(ev.rate_zy)) * dt)
         self.time += dt
         self.steps += 1

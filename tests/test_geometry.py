@@ -146,3 +146,22 @@ def test_block_matvec_and_pcg_against_dense(d):
     it, res = pcg(diag, off, pi, pj, dinv, b, sol, 1e-10, 500)
     assert it > 0 and res <= 1e-10
     np.testing.assert_allclose(sol, np.linalg.solve(a, b), rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("dof", [3, 6])
+def test_speed_stats_match_the_twin_and_the_definitions(dof):
+    """The step control's largest speeds and the drag's sums, against numpy and against the
+    particle that sets each maximum."""
+    from sim_server.kernels.speeds import speed_stats, speed_stats_np
+
+    vel = RNG.normal(size=(300, dof))
+    radii = RNG.uniform(1.0, 1.4, 300)
+    vel[17, :3] = [5.0, -4.0, 3.0]  # the fastest translation, |U| = sqrt(50)
+    out = speed_stats(vel, radii)
+    np.testing.assert_allclose(out, speed_stats_np(vel, radii), rtol=1e-13)
+    assert out[0] == pytest.approx(np.sqrt(50.0), rel=1e-15)
+    if dof == 6:
+        k = int(np.argmax(radii * np.linalg.norm(vel[:, 3:], axis=1)))
+        assert out[1] == pytest.approx(radii[k] * np.linalg.norm(vel[k, 3:]), rel=1e-14)
+    else:
+        assert out[1] == 0.0 and out[3] == 0.0

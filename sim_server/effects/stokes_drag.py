@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 
+from ..kernels.speeds import speed_stats
 from .base import Effect, Frame, Measurement
 
 
@@ -34,8 +35,6 @@ class StokesDrag(Effect):
 
     def measure(self, f: Frame, vel: np.ndarray) -> Measurement:
         """Power dissipated by the drag, ``sum 6 pi a |U'|^2 + 8 pi a^3 |Omega'|^2``."""
-        a = f.radii
-        d = 6.0 * math.pi * self.weight * float(np.sum(a * np.einsum("ij,ij->i", vel[:, :3], vel[:, :3])))
-        if f.dof == 6:
-            d += 8.0 * math.pi * self.weight * float(np.sum(a**3 * np.einsum("ij,ij->i", vel[:, 3:], vel[:, 3:])))
+        _, _, su, sw = speed_stats(vel, f.radii)
+        d = 6.0 * math.pi * self.weight * su + 8.0 * math.pi * self.weight * sw
         return Measurement(dissipation={"drag": d})

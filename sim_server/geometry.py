@@ -45,7 +45,7 @@ def minimum_image_np(d: np.ndarray, box: np.ndarray, shift: np.ndarray) -> np.nd
     return d
 
 
-@njit(cache=True)
+@njit(inline="always")
 def wrap_into_box(pos, lx, ly, lz, sx, sz):
     """Bring positions (n, 3) back into [0, L) in place, applying the Lees-Edwards shift (sx, sz) on y
     crossings. A coordinate that round-off leaves at L or below 0 is set to 0."""

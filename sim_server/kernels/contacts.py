@@ -47,7 +47,7 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True)
+@njit(inline="always")
 def _pair_stiffness(kn, kt, ai, aj, scaled):
     """``(kn, kt)`` of one pair: as given, or (``scaled``, LF_DEM's convention) times
     ``(a_i + a_j) / 2``. The Coulomb cone ``kt |u| <= mu kn delta`` does not change."""
@@ -262,7 +262,7 @@ def slip_velocities(pi, pj, sep, dist, radii, dof, vel, omega_inf, rate_xy, rate
     return vmax
 
 
-@njit(cache=True)
+@njit(inline="always")
 def _trial(p, sep, dist, spring, slip, dt):
     """The spring of contact ``p`` advanced by ``dt`` as if it stuck: ``u + (v_slip + w_n n x u) dt``."""
     r = dist[p]

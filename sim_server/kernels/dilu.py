@@ -54,7 +54,7 @@ def pair_rows(pi, pj, n):
     return lo_ptr, lo_col, lo_pair
 
 
-@njit(cache=True)
+@njit(inline="always")
 def _chol_inv(s, lch, linv):
     """``s = lch lch^T`` and ``linv = lch^-1`` (lower triangular, d x d); False if ``s`` is not
     positive definite."""

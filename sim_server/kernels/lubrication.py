@@ -50,32 +50,32 @@ from numba import njit, prange
 # --- Jeffrey-Onishi leading-order functions (lambda = a_j / a_i) -----------------------------------
 
 
-@njit(cache=True)
+@njit(inline="always")
 def g1_xa(lam):
     return 2.0 * lam * lam / (1.0 + lam) ** 3
 
 
-@njit(cache=True)
+@njit(inline="always")
 def g2_ya(lam):
     return (4.0 / 15.0) * lam * (2.0 + lam + 2.0 * lam * lam) / (1.0 + lam) ** 3
 
 
-@njit(cache=True)
+@njit(inline="always")
 def g2_yb(lam):
     return -(1.0 / 5.0) * lam * (4.0 + lam) / (1.0 + lam) ** 2
 
 
-@njit(cache=True)
+@njit(inline="always")
 def g2_yc(lam):
     return (2.0 / 5.0) * lam / (1.0 + lam)
 
 
-@njit(cache=True)
+@njit(inline="always")
 def g4_yc(lam):
     return (4.0 / 5.0) * lam * lam / (1.0 + lam) ** 4
 
 
-@njit(cache=True)
+@njit(inline="always")
 def pair_coefficients(ai, aj, r, gap, delta, full, rigid=False, contact_x=0.0, contact_y=0.0):
     """Return ``(beta_X, beta_Y, beta_R, c_i, c_j)`` for one pair.
 

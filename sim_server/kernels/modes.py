@@ -56,12 +56,12 @@ def chunk_bounds(m, size):
 CHUNK = 256
 
 
-@njit(cache=True)
+@njit(inline="always")
 def _skip(coef, p):
     return coef[p, 0] == 0.0 and coef[p, 1] == 0.0 and coef[p, 2] == 0.0
 
 
-@njit(cache=True)
+@njit(inline="always")
 def pair_resistance(nx, ny, nz, bx, by, br, ci, cj, dof, ell, rate_xy, rate_zy, mi, mj, mo, v):
     """One pair's resistance ``M = sum_k beta_k g_k^T g_k`` in closed form, by blocks: ``mi`` (i-i),
     ``mj`` (j-j), ``mo`` (i-j), each (dof, dof) and written, and ``v`` (2, dof) its ``M U_inf`` on
@@ -110,7 +110,7 @@ def pair_resistance(nx, ny, nz, bx, by, br, ci, cj, dof, ell, rate_xy, rate_zy, 
         v[1, 3 + a] = -by * cj * ell * cross[a]
 
 
-@njit(cache=True)
+@njit(inline="always")
 def _pair_blocks(p, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, mo, off, own, vec):
     """Pair ``p``'s resistance: its i-j block added to ``off[p]``, its i-i and j-j blocks to
     ``own[p, 0]``, ``own[p, 1]`` and its ``M U_inf`` to ``vec[p, 0]``, ``vec[p, 1]`` (written)."""

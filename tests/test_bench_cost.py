@@ -28,12 +28,13 @@ def test_cases_start_from_one_state_and_step_with_their_own_settings():
     costs = measure(engine, 1.0, cases, 0.02, 0.04, 0.01)
     assert (engine.time, engine.steps) == (t_start, steps_start)
     same, again, loose, euler = costs
-    assert all(abs(c.strain - 0.02) < 1e-9 and c.cpu_s > 0 for c in costs)
+    assert all(abs(c.strain - 0.02) < 1e-9 and c.cpu_s > 0 and c.wall_s >= 0.5 * c.cpu_s for c in costs)
     assert (same.steps, same.iterations) == (again.steps, again.iterations) and same.steps > 0
     assert loose.iterations < same.iterations
     assert euler.steps < same.steps  # twice the step
     text = table(costs, against=300.0)
     assert "midpoint 0.001 tol 0.001" in text and "euler 0.002" in text and "fewer than 300" in text
+    assert "wall s/strain" in text.splitlines()[0]
     # a case that an interrupt stopped before its first slice prints nan, not a ZeroDivisionError
     assert "nan" in table([costs[0], CaseCost(Case("euler", 1e-3))]).splitlines()[-1]
 

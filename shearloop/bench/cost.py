@@ -11,10 +11,11 @@ strain ``--from`` once, with the scene's own settings and untimed. Each case
 state, and the copies are stepped **in turn**, ``--slice`` strain each, up to ``--to``: every
 case sees the same machine load at nearly the same moment, so their ratios hold even on a busy
 machine (a benchmark run after another compares two different moments). The time is the
-process's CPU time of the engine's steps (all of its ``run.threads``; one by default).
+process's CPU time of the engine's steps (all of its ``run.threads``; one by default), and the
+wall time of the same steps beside it.
 
-Printed per case: steps per strain, CPU ms per step, CG iterations per step, CPU seconds per unit
-strain and its ratio to the first case; with ``--against`` (e.g. LF_DEM's CPU seconds per strain
+Printed per case: steps per strain, CPU ms per step, CG iterations per step, CPU and wall seconds
+per unit strain and the CPU time's ratio to the first case; with ``--against`` (e.g. LF_DEM's CPU seconds per strain
 over the same window of the same configuration, measured beside this run on the other core) also
 how many times fewer CPU seconds each case takes. Which cases are equally accurate is measured by
 ``bench step-error``.
@@ -44,6 +45,7 @@ class CaseCost:
     case: Case
     strain: float = 0.0
     cpu_s: float = 0.0
+    wall_s: float = 0.0
     steps: int = 0
     iterations: int = 0
 
@@ -86,12 +88,13 @@ def measure(engine, rate: float, cases: Sequence[Case], start: float, stop: floa
         while edge < stop * (1 - 1e-14):
             edge = min(edge + slice_, stop)
             for e, cost in runs:
-                s0, c0 = e.time * rate, time.process_time()
+                s0, c0, w0 = e.time * rate, time.process_time(), time.perf_counter()
                 while e.time * rate < edge * (1 - 1e-14):
                     _, ev, _ = e.step(t_limit=edge / rate)
                     cost.steps += 1
                     cost.iterations += ev.iterations
                 cost.cpu_s += time.process_time() - c0
+                cost.wall_s += time.perf_counter() - w0
                 cost.strain += e.time * rate - s0
             if progress is not None:
                 progress(len(runs) * slice_)
@@ -103,14 +106,14 @@ def measure(engine, rate: float, cases: Sequence[Case], start: float, stop: floa
 def table(costs: Sequence[CaseCost], against: float | None = None) -> str:
     """The printed table, ratios against the first case (and ``against`` CPU s per strain)."""
     head = (f"{'case':<26} {'steps/strain':>12} {'CPU ms/step':>11} {'CG it/step':>10} {'CPU s/strain':>12} "
-            f"{'x first':>7}" + (f" {'fewer than ' + format(against, 'g'):>16}" if against else ""))
+            f"{'wall s/strain':>13} {'x first':>7}" + (f" {'fewer than ' + format(against, 'g'):>16}" if against else ""))
     lines = [head, "-" * len(head)]
     first = costs[0].cpu_per_strain
     for c in costs:
         per_step = c.cpu_s / max(c.steps, 1)
         lines.append(f"{c.case.label:<26} {c.per_strain(c.steps):>12.0f} {1e3 * per_step:>11.2f} "
                      f"{c.iterations / max(c.steps, 1):>10.1f} {c.cpu_per_strain:>12.1f} "
-                     f"{c.cpu_per_strain / first:>7.3f}" + (f" {against / c.cpu_per_strain:>15.1f}x" if against else ""))
+                     f"{c.per_strain(c.wall_s):>13.1f} {c.cpu_per_strain / first:>7.3f}" + (f" {against / c.cpu_per_strain:>15.1f}x" if against else ""))
     return "\n".join(lines)
 
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from sim_server.kernels.blocks import block_matvec, to_dense_np
-from sim_server.kernels.dilu import (changed_rows, column_lists, dilu_factor, dilu_dense_np, pair_rows, pcg_dilu,
-                                     refactor_rows, translation_deflation, unit_backward, unit_forward)
+from sim_server.kernels.dilu import (changed_rows, column_lists, column_lists_np, dilu_factor, dilu_dense_np, pair_rows,
+                                     pcg_dilu, refactor_rows, translation_deflation, unit_backward, unit_forward)
 from sim_server.kernels.solve import SOLVERS, PcgDilu, ReusedLDL, direct_solve
 from sim_server.simulation import build_engine, simulate
 
@@ -182,6 +182,20 @@ def _switched(f, act, p: int):
     diag[j] += k
     off[p] -= k
     return diag, off
+
+
+def test_column_lists_match_the_twin(small_frame):
+    """The counting sort gives the stable argsort's column lists, and each list names its column."""
+    f, act = small_frame
+    n = f.diag.shape[0]
+    _, (lo_ptr, lo_col, lo_pair), *_ = _factor(f, act)
+    lists = column_lists(lo_ptr, lo_col, n)
+    for a, b in zip(lists, column_lists_np(lo_ptr, lo_col, n)):
+        assert np.array_equal(a, b)
+    up_ptr, up_q, q_row = lists
+    for k in range(n):
+        assert np.all(lo_col[up_q[up_ptr[k]:up_ptr[k + 1]]] == k)
+    assert np.all((lo_ptr[q_row] <= np.arange(lo_col.size)) & (np.arange(lo_col.size) < lo_ptr[q_row + 1]))
 
 
 def test_refactor_rows_over_every_row_is_the_full_factorisation(small_frame):

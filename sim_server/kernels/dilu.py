@@ -281,10 +281,33 @@ def _refactor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, up_ptr, up_q, q_row
     return -1
 
 
-def column_lists(lo_ptr: np.ndarray, lo_col: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+@njit(cache=True)
+def column_lists(lo_ptr, lo_col, n):
     """The column view of :func:`pair_rows`' lists that :func:`refactor_rows` needs: ``up_ptr``
     (n + 1,) and ``up_q``, the pairs ``q`` with ``lo_col[q] = k`` at ``up_q[up_ptr[k]:up_ptr[k+1]]``
-    (ascending), and ``q_row`` (the row of each pair)."""
+    (ascending), and ``q_row`` (the row of each pair). A counting sort (twin:
+    :func:`column_lists_np`)."""
+    m = lo_col.shape[0]
+    up_ptr = np.zeros(n + 1, np.int64)
+    for q in range(m):
+        up_ptr[lo_col[q] + 1] += 1
+    for k in range(n):
+        up_ptr[k + 1] += up_ptr[k]
+    fill = up_ptr[:-1].copy()
+    up_q = np.empty(m, np.int64)
+    for q in range(m):  # ascending q within each column
+        k = lo_col[q]
+        up_q[fill[k]] = q
+        fill[k] += 1
+    q_row = np.empty(m, np.int64)
+    for i in range(n):
+        for q in range(lo_ptr[i], lo_ptr[i + 1]):
+            q_row[q] = i
+    return up_ptr, up_q, q_row
+
+
+def column_lists_np(lo_ptr: np.ndarray, lo_col: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Numpy twin of :func:`column_lists` (a stable argsort)."""
     up_ptr = np.zeros(n + 1, np.int64)
     np.cumsum(np.bincount(lo_col, minlength=n), out=up_ptr[1:])
     return up_ptr, np.argsort(lo_col, kind="stable"), np.repeat(np.arange(n, dtype=np.int64), np.diff(lo_ptr))

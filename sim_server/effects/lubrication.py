@@ -74,8 +74,8 @@ class Lubrication(Effect):
                                    self._coef, self.active, self.rigid, cx, cy, self._dash)
         resistance = self._coef
         if cx > 0.0 or cy > 0.0:  # lubrication and dashpot in one pass: the resistance is linear in the betas
-            if getattr(self, "_resist", None) is None or self._resist.shape != self._coef.shape:  # sized to the pairs (absent from older checkpoints)
-                self._resist = np.empty_like(self._coef)
+            if getattr(self, "_resist", None) is None or self._resist.shape != self._coef.shape:
+                self._resist = np.empty_like(self._coef)  # sized to the pairs (absent from older checkpoints)
             resistance = self._resist
             k.with_dashpot(self._coef, self._dash, resistance)
         assemble_modes(f.pi, f.pj, f.sep, f.dist, resistance, f.dof, f.rate_xy, f.rate_zy, f.diag, f.off, f.rhs)

@@ -245,9 +245,9 @@ def _range_forces(p0, p1, pi, pj, sep, dist, coef, dof, rate_xy, rate_zy, vel, f
         force_i[p, 1] += f1
         force_i[p, 2] += f2
         d0, d1, d2 = ell * nx, ell * ny, ell * nz
-        sxx += 0.5 * (f0 * d0 + f0 * d0)
-        syy += 0.5 * (f1 * d1 + f1 * d1)
-        szz += 0.5 * (f2 * d2 + f2 * d2)
+        sxx += f0 * d0
+        syy += f1 * d1
+        szz += f2 * d2
         sxy += 0.5 * (f0 * d1 + f1 * d0)
         sxz += 0.5 * (f0 * d2 + f2 * d0)
         syz += 0.5 * (f1 * d2 + f2 * d1)

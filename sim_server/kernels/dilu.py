@@ -281,6 +281,18 @@ def _refactor_rows_d(diag, off, pi, lo_ptr, lo_col, lo_pair, up_ptr, up_q, q_row
     return -1
 
 
+@njit(inline="always")
+def column_ptr(lo_col, n):
+    """``up_ptr`` (n + 1,): column ``k``'s pairs (``lo_col[q] = k``) are ``up_ptr[k] .. up_ptr[k+1]-1``
+    of a list sorted by column."""
+    up_ptr = np.zeros(n + 1, np.int64)
+    for q in range(lo_col.shape[0]):
+        up_ptr[lo_col[q] + 1] += 1
+    for k in range(n):
+        up_ptr[k + 1] += up_ptr[k]
+    return up_ptr
+
+
 @njit(cache=True)
 def column_lists(lo_ptr, lo_col, n):
     """The column view of :func:`pair_rows`' lists that :func:`refactor_rows` needs: ``up_ptr``
@@ -288,11 +300,7 @@ def column_lists(lo_ptr, lo_col, n):
     (ascending), and ``q_row`` (the row of each pair). A counting sort (twin:
     :func:`column_lists_np`)."""
     m = lo_col.shape[0]
-    up_ptr = np.zeros(n + 1, np.int64)
-    for q in range(m):
-        up_ptr[lo_col[q] + 1] += 1
-    for k in range(n):
-        up_ptr[k + 1] += up_ptr[k]
+    up_ptr = column_ptr(lo_col, n)
     fill = up_ptr[:-1].copy()
     up_q = np.empty(m, np.int64)
     for q in range(m):  # ascending q within each column

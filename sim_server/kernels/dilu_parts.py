@@ -24,8 +24,8 @@ import numpy as np
 from numba import njit, prange
 
 from .blocks import block_matvec
-from .dilu import (_lower_tri_mul, _unit_lower_mul, deflated_residual, deflated_start, factor_rows, forward_rows,
-                   gather_row_6, pair_rows)
+from .dilu import (_lower_tri_mul, _unit_lower_mul, column_ptr, deflated_residual, deflated_start, factor_rows,
+                   forward_rows, gather_row_6, pair_rows)
 
 
 def slab_levels(x: np.ndarray, box_x: float, pi: np.ndarray, pj: np.ndarray, sep_x: np.ndarray,
@@ -66,11 +66,7 @@ def upper_rows(lo_ptr, lo_col, lhat):
     ``lup[e] = Lhat_ik^T`` for the rows ``i = up_row[e] > k`` paired with ``k``,
     ``e = up_ptr[k] .. up_ptr[k+1]-1`` (ascending ``i``)."""
     n, m, d = lo_ptr.shape[0] - 1, lo_col.shape[0], lhat.shape[1]
-    up_ptr = np.zeros(n + 1, np.int64)
-    for q in range(m):
-        up_ptr[lo_col[q] + 1] += 1
-    for k in range(n):
-        up_ptr[k + 1] += up_ptr[k]
+    up_ptr = column_ptr(lo_col, n)
     fill = up_ptr[:-1].copy()
     up_row = np.empty(m, np.int64)
     lup = np.empty_like(lhat)

@@ -283,14 +283,15 @@ def test_a_similar_solve_refactorises_part_and_needs_about_the_iterations_of_a_f
     tol = sheared.settings.tol
     pcg = PcgDilu()
     assert pcg.solve(f, np.zeros(f.rhs.size), tol, 2000)[0] > 0
-    old_cinv = pcg._system[1][3].copy()
+    pivots = 4 if pcg._in_modes else 3  # cinv's place in the preconditioner tuple
+    old_cinv = pcg._system[1][pivots].copy()
     diag, off = _switched(f, act, int(np.argmin(f.gap[act])))
     f.diag[:], f.off[act] = diag, off
     x_fresh, x_similar = np.zeros(f.rhs.size), np.zeros(f.rhs.size)
     it_fresh, _ = PcgDilu().solve(f, x_fresh, tol, 2000)
     it_similar, res = pcg.solve(f, x_similar, tol, 2000, similar=True)
     assert 0 < it_similar <= it_fresh + 5 and res <= tol and _residual(f, x_similar) <= tol
-    moved = (pcg._system[1][3] != old_cinv).any(axis=(1, 2))
+    moved = (pcg._system[1][pivots] != old_cinv).any(axis=(1, 2))
     assert 2 <= moved.sum() < f.diag.shape[0] // 10
     other = deepcopy(f)  # the same matrix over the pairs listed in reverse
     for name in ("pi", "pj", "off", "coupled"):

@@ -9,6 +9,8 @@ solved by every method below, each timed on identical matrices, in one run:
 * ``cg-jacobi extrap``: the same from the previous two steps' velocities extrapolated in time
 * ``cg warm`` / ``cold`` / ``extrap``: PCG preconditioned by block D-ILU(0) in reverse
   Cuthill-McKee order (:mod:`sim_server.kernels.dilu`, the engine's default since issue 14)
+* ``cg-dense warm``: the same with the dense scaled pair blocks instead of the mode form
+  (:mod:`sim_server.kernels.dilu_modes`; what the mode form is worth)
 * ``cg-natural warm``: the same in the particles' own order (what the ordering is worth)
 * ``cg-undeflated warm``: the same without deflating the particles' common translation
   (:func:`sim_server.kernels.dilu.translation_deflation`; what the deflation is worth)
@@ -39,7 +41,7 @@ from ..args import nonneg_float, positive_int
 
 
 METHODS = ("cg-jacobi warm", "cg-jacobi cold", "cg-jacobi extrap", "cg warm", "cg cold", "cg extrap",
-           "cg-natural warm", "cg-undeflated warm", "ldl reuse", "direct")
+           "cg-dense warm", "cg-natural warm", "cg-undeflated warm", "ldl reuse", "direct")
 #: the whole-step variants of ``--steps``: (``run.solver``, deflation of the D-ILU PCG)
 STEP_VARIANTS = {"cg-jacobi": ("cg-jacobi", True), "cg": ("cg", True), "cg-undeflated": ("cg", False)}
 REFERENCE = "cg-jacobi warm"
@@ -75,7 +77,8 @@ def measure(n: int, phi: float, snapshots: int, tol: float, methods=METHODS, rep
     t_last = eng.time
     eng.step()
     ldl = ReusedLDL()
-    pcgs = {"cg": PcgDilu(), "cg-natural": PcgDilu(order=False), "cg-undeflated": PcgDilu(deflate=False)}
+    pcgs = {"cg": PcgDilu(), "cg-dense": PcgDilu(modes=False), "cg-natural": PcgDilu(order=False),
+            "cg-undeflated": PcgDilu(deflate=False)}
     rec = {k: {"t": [], "first": [], "it": [], "res": []} for k in methods}
     hist = [(t_last, eng.vel.reshape(-1).copy())]  # (step start time, velocities solved there)
     for _ in range(snapshots):

@@ -179,37 +179,37 @@ def _lower_row6(m, b, y0, y1, y2, y3, y4, y5):
 
 
 @njit(inline="always")
-def _factor_row_6(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, s, t):
-    """:func:`_factor_row_d` for 6 x 6 blocks, each block's row or column held in scalars (the
-    same sums in the same order)."""
-    s[:, :] = diag[i]
-    for q in range(lo_ptr[i], lo_ptr[i + 1]):
-        p = lo_pair[q]
-        blk, lk, w = off[p], cinv[lo_col[q]], lhat[q]
-        forward = pi[p] == i
-        for a in range(6):  # W = A_ik C_k^-T
-            if forward:
-                y0, y1, y2, y3, y4, y5 = blk[a, 0], blk[a, 1], blk[a, 2], blk[a, 3], blk[a, 4], blk[a, 5]
-            else:
-                y0, y1, y2, y3, y4, y5 = blk[0, a], blk[1, a], blk[2, a], blk[3, a], blk[4, a], blk[5, a]
-            for b in range(6):
-                w[a, b] = _lower_row6(lk, b, y0, y1, y2, y3, y4, y5)
-        for a in range(6):  # s -= W W^T, upper triangle
-            y0, y1, y2, y3, y4, y5 = w[a, 0], w[a, 1], w[a, 2], w[a, 3], w[a, 4], w[a, 5]
-            for b in range(a, 6):
-                s[a, b] -= _row6(lhat, q, b, y0, y1, y2, y3, y4, y5)
+def _scaled_lower_6(blk, forward, lk, w):
+    """``w = A_ik C_k^-T`` for 6 x 6 blocks (``A_ik = blk`` when ``forward``, else ``blk^T``;
+    ``lk = C_k^-1``), each of the block's rows held in scalars."""
+    for a in range(6):
+        if forward:
+            y0, y1, y2, y3, y4, y5 = blk[a, 0], blk[a, 1], blk[a, 2], blk[a, 3], blk[a, 4], blk[a, 5]
+        else:
+            y0, y1, y2, y3, y4, y5 = blk[0, a], blk[1, a], blk[2, a], blk[3, a], blk[4, a], blk[5, a]
+        for b in range(6):
+            w[a, b] = _lower_row6(lk, b, y0, y1, y2, y3, y4, y5)
+
+
+@njit(inline="always")
+def _subtract_outer_6(s, w):
+    """``s -= W W^T`` on the upper triangle of the 6 x 6 ``s``."""
+    for a in range(6):
+        y0, y1, y2, y3, y4, y5 = w[a, 0], w[a, 1], w[a, 2], w[a, 3], w[a, 4], w[a, 5]
+        for b in range(a, 6):
+            s[a, b] -= w[b, 0] * y0 + w[b, 1] * y1 + w[b, 2] * y2 + w[b, 3] * y3 + w[b, 4] * y4 + w[b, 5] * y5
+
+
+@njit(inline="always")
+def _pivot_6(i, diag, chol, cinv, khat, s, t):
+    """Row ``i``'s pivot from ``s`` (its upper triangle, ``A_ii - sum W W^T``): ``chol[i]``,
+    ``cinv[i]`` and ``khat[i] = 2 I - C_i^-1 A_ii C_i^-T``; False if it is not positive definite."""
     for a in range(6):
         for b in range(a + 1, 6):
             s[b, a] = s[a, b]
     li = cinv[i]
     if not _chol_inv(s, chol[i], li):
         return False
-    for q in range(lo_ptr[i], lo_ptr[i + 1]):  # lhat = C_i^-1 W
-        w = lhat[q]
-        for b in range(6):
-            y0, y1, y2, y3, y4, y5 = w[0, b], w[1, b], w[2, b], w[3, b], w[4, b], w[5, b]
-            for a in range(6):
-                w[a, b] = _lower_row6(li, a, y0, y1, y2, y3, y4, y5)
     di = diag[i]
     for b in range(6):  # t = C_i^-1 A_ii
         y0, y1, y2, y3, y4, y5 = di[0, b], di[1, b], di[2, b], di[3, b], di[4, b], di[5, b]
@@ -220,6 +220,39 @@ def _factor_row_6(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, k
         for b in range(6):
             khat[i, a, b] = (2.0 if a == b else 0.0) - _lower_row6(li, b, y0, y1, y2, y3, y4, y5)
     return True
+
+
+@njit(inline="always")
+def _factor_row_6(i, diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat, s, t):
+    """:func:`_factor_row_d` for 6 x 6 blocks, each block's row or column held in scalars (the
+    same sums in the same order)."""
+    s[:, :] = diag[i]
+    for q in range(lo_ptr[i], lo_ptr[i + 1]):
+        p = lo_pair[q]
+        w = lhat[q]
+        _scaled_lower_6(off[p], pi[p] == i, cinv[lo_col[q]], w)
+        _subtract_outer_6(s, w)
+    if not _pivot_6(i, diag, chol, cinv, khat, s, t):
+        return False
+    li = cinv[i]
+    for q in range(lo_ptr[i], lo_ptr[i + 1]):  # lhat = C_i^-1 W
+        w = lhat[q]
+        for b in range(6):
+            y0, y1, y2, y3, y4, y5 = w[0, b], w[1, b], w[2, b], w[3, b], w[4, b], w[5, b]
+            for a in range(6):
+                w[a, b] = _lower_row6(li, a, y0, y1, y2, y3, y4, y5)
+    return True
+
+
+@njit(inline="always")
+def pivot_row_6(i, diag, off, pi, lo_ptr, lo_col, chol, cinv, khat, s, t, w):
+    """Row ``i``'s pivot as :func:`_factor_row_6` forms it (pair ``q``'s block ``off[q]``: the pairs
+    in row order), without the scaled blocks (``w`` scratch): for :mod:`.dilu_modes`."""
+    s[:, :] = diag[i]
+    for q in range(lo_ptr[i], lo_ptr[i + 1]):
+        _scaled_lower_6(off[q], pi[q] == i, cinv[lo_col[q]], w)
+        _subtract_outer_6(s, w)
+    return _pivot_6(i, diag, chol, cinv, khat, s, t)
 
 
 @njit(inline="always")
@@ -578,17 +611,10 @@ def translation_deflation(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat):
     so that :func:`pcg_dilu` runs undeflated."""
     n, d = diag.shape[0], diag.shape[1]
     size = n * d
-    az = np.empty((size, 3))  # A Z: the translation columns of A, row sums over the pairs
-    for i in range(n):
-        for r in range(d):
-            for a in range(3):
-                az[i * d + r, a] = diag[i, r, a]
-    for q in range(pi.shape[0]):
-        i, j = pi[q] * d, pj[q] * d
-        for r in range(d):
-            for a in range(3):
-                az[i + r, a] += off[q, r, a]
-                az[j + r, a] += off[q, a, r]
+    az = drag_columns(diag, off, pi, pj)
+    einv = coarse_inverse(az, d)
+    if einv.shape[0] == 0:
+        return np.empty((size, 0)), np.empty((size, 0)), einv
     c = np.empty((size, 3))  # Phat^-1 S^-1 A Z, rows ascending
     w = np.empty((d, 3))
     for i in range(n):
@@ -621,16 +647,42 @@ def translation_deflation(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat):
                     blk = lhat[q, r, b]
                     for a in range(r, 3):
                         zt[k + b, a] += blk * chol[i, a, r]
-    e = np.zeros((3, 3))
+    return zt, c, einv
+
+
+@njit(cache=True)
+def drag_columns(diag, off, pi, pj):
+    """``A Z`` (n d, 3): the translation columns of ``A`` (row sums over the pairs), with ``Z``
+    the three rigid translations of all particles (:func:`translation_deflation`)."""
+    n, d = diag.shape[0], diag.shape[1]
+    az = np.empty((n * d, 3))
     for i in range(n):
+        for r in range(d):
+            for a in range(3):
+                az[i * d + r, a] = diag[i, r, a]
+    for q in range(pi.shape[0]):
+        i, j = pi[q] * d, pj[q] * d
+        for r in range(d):
+            for a in range(3):
+                az[i + r, a] += off[q, r, a]
+                az[j + r, a] += off[q, a, r]
+    return az
+
+
+@njit(cache=True)
+def coarse_inverse(az, d):
+    """``(Z^T A Z)^-1`` from :func:`drag_columns` (``d`` unknowns a particle; symmetrised), or a
+    (0, 0) array when ``Z^T A Z`` is not positive definite (no drag)."""
+    e = np.zeros((3, 3))
+    for i in range(az.shape[0] // d):
         for a in range(3):
             for b in range(3):
                 e[a, b] += az[i * d + a, b]
     e = 0.5 * (e + e.T)
     # positive definite: leading minors (Sylvester), then the inverse
     if not (e[0, 0] > 0.0 and e[0, 0] * e[1, 1] - e[0, 1] * e[1, 0] > 0.0 and np.linalg.det(e) > 0.0):
-        return np.empty((size, 0)), np.empty((size, 0)), np.empty((0, 0))
-    return zt, c, np.linalg.inv(e)
+        return np.empty((0, 0))
+    return np.linalg.inv(e)
 
 
 @njit(inline="always")

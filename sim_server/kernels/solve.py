@@ -22,6 +22,7 @@ import numpy as np
 
 from .blocks import block_inverse, pcg, to_csc
 from .dilu import changed_rows, column_lists, dilu_factor, pair_rows, pcg_dilu, refactor_rows, translation_deflation
+from .dilu_modes import MODE_RTOL, factor_modes, mode_blocks, pcg_modes, translation_deflation_modes
 from .dilu_parts import factor_levels_all, pcg_dilu_levels, slab_levels
 
 #: the methods, as the scene key ``run.solver`` names them
@@ -60,9 +61,12 @@ class PcgDilu:
     keeps the particles' own order (for the benchmark). ``parts`` > 1 (with the particles'
     positions in ``f.pos``): the slab-level order of :mod:`.dilu_parts` (reverse Cuthill-McKee
     inside each range), whose factorisation and sweeps run ``parts`` ranges at once.
-    ``deflate=False``: no deflation (for the benchmark)."""
+    ``deflate=False``: no deflation (for the benchmark). With 6 x 6 blocks and one range the
+    sweeps read the pair blocks in mode form (:mod:`.dilu_modes`), unless ``modes=False`` (the
+    dense scaled blocks of :mod:`.dilu`, for the benchmark) or a block is not of that form
+    (``dense_blocks`` counts those factorisations)."""
 
-    def __init__(self, order: bool = True, parts: int = 1, deflate: bool = True):
+    def __init__(self, order: bool = True, parts: int = 1, deflate: bool = True, modes: bool = True):
         if parts < 1:
             raise ValueError(f"parts must be at least 1, got {parts}")
         self.parts = int(parts)
@@ -75,8 +79,11 @@ class PcgDilu:
         self._system = None  # the last solve's ordered system and preconditioner
         self._pattern = None  # its coupled pairs and row lists, column lists once a pass needs them (refactor_rows)
         self._scratch = {}  # name -> array the factorisation refills (fresh arrays cost page faults)
+        self.modes = modes
+        self._in_modes = False  # whether the last factorisation is in mode form
         self.orderings = 0
         self.fallbacks = 0  # solves where a pivot was not positive definite (block Jacobi used)
+        self.dense_blocks = 0  # factorisations that found a block not in mode form
 
     def __getstate__(self) -> dict:
         """Pickled (engine checkpoints) without the scratch arrays and the last system: caches
@@ -88,6 +95,9 @@ class PcgDilu:
         self.__dict__.setdefault("_scratch", {})  # checkpoints written before the scratch arrays
         self.__dict__.setdefault("deflate", True)
         self.__dict__.setdefault("_deflation", None)
+        self.__dict__.setdefault("modes", True)
+        self.__dict__.setdefault("_in_modes", False)
+        self.__dict__.setdefault("dense_blocks", 0)
 
     def _ordering(self, f) -> None:
         if _same_pairs(self, f) and self._perm is not None:
@@ -134,15 +144,21 @@ class PcgDilu:
         xp = x.reshape(n, d)[self._perm].ravel()
         if self.deflate and tol < DEFLATE_BELOW:
             if self._deflation is None:  # once per factorisation
-                # pre: (lo_ptr, lo_col, chol, cinv, lhat, khat), the levels' with (up_ptr, up_row, lup) after lo_col
-                lo_ptr, lo_col, chol, cinv, lhat = pre[:5] if self._bounds is None else (pre[0], pre[1], *pre[5:8])
-                self._deflation = translation_deflation(*system[:4], lo_ptr, lo_col, chol, cinv, lhat)
+                # pre: (lo_ptr, lo_col, chol, cinv, lhat, khat), in mode form (lo_ptr, lo_col, modes, chol,
+                # cinv, khat), the levels' with (up_ptr, up_row, lup) after lo_col
+                if self._in_modes:
+                    self._deflation = translation_deflation_modes(*system[:4], *pre[:5])
+                else:
+                    lo_ptr, lo_col, chol, cinv, lhat = pre[:5] if self._bounds is None else (pre[0], pre[1], *pre[5:8])
+                    self._deflation = translation_deflation(*system[:4], lo_ptr, lo_col, chol, cinv, lhat)
             deflation = self._deflation
         else:
             deflation = np.empty((xp.size, 0)), np.empty((xp.size, 0)), np.empty((0, 0))
         if self._bounds is not None:
             it, res = pcg_dilu_levels(*system[:4], *pre, self._bounds, self.parts, system[4], xp, tol, max_iter,
                                       *deflation)
+        elif self._in_modes:
+            it, res = pcg_modes(*system[:4], *pre, system[4], xp, tol, max_iter, *deflation)
         else:
             it, res = pcg_dilu(*system[:4], *pre, system[4], xp, tol, max_iter, *deflation)
         x.reshape(n, d)[self._perm] = xp.reshape(n, d)
@@ -171,14 +187,24 @@ class PcgDilu:
         lo_pair = np.arange(act.size)
         off = np.take(f.off, sel, axis=0, out=self._buffer("off", (act.size,) + f.off.shape[1:]))
         system = (diag, off, pi, pj, f.rhs.reshape(n, d)[perm].ravel())
+        self._in_modes = False
         if self._bounds is not None:
             pre = factor_levels_all(diag, off, pi, pj, self._bounds, self.parts)
             return None if pre is None else (system, pre)
         chol, cinv, khat = (self._buffer(name, diag.shape) for name in ("chol", "cinv", "khat"))
+        self._pattern = (act, sel, lo_pair, None)
+        if self.modes and d == 6:
+            modes = self._buffer("modes", (act.size, 8))
+            rows = np.arange(n)
+            if mode_blocks(off, pi, lo_ptr, f.sep, f.dist, sel, modes, rows, MODE_RTOL) < 0:
+                if factor_modes(diag, off, pi, lo_ptr, lo_col, rows, chol, cinv, khat) >= 0:
+                    return None
+                self._in_modes = True
+                return system, (lo_ptr, lo_col, modes, chol, cinv, khat)
+            self.dense_blocks += 1
         lhat = self._buffer("lhat", off.shape)
         if dilu_factor(diag, off, pi, lo_ptr, lo_col, lo_pair, chol, cinv, lhat, khat) >= 0:
             return None
-        self._pattern = (act, sel, lo_pair, None)
         return system, (lo_ptr, lo_col, chol, cinv, lhat, khat)
 
     def _update(self, f):
@@ -190,15 +216,22 @@ class PcgDilu:
                 or not (np.array_equal(self._pi, f.pi) and np.array_equal(self._pj, f.pj))):
             return self._factor(f)
         (diag, off, pi, pj, _), pre = self._system
-        lo_ptr, lo_col, chol, cinv, lhat, khat = pre
+        lo_ptr, lo_col = pre[:2]
         n, d = diag.shape[0], diag.shape[1]
         if pattern[3] is None:  # the first pass since the factorisation
             pattern = self._pattern = (*pattern[:3], column_lists(lo_ptr, lo_col, n))
         up_ptr, up_q, q_row = pattern[3]
         rows = changed_rows(f.diag, self._perm, f.off, pattern[1], diag, off, pi, pj, lo_col, q_row)
-        if refactor_rows(diag, off, pi, lo_ptr, lo_col, pattern[2], up_ptr, up_q, q_row, rows, chol, cinv, lhat,
-                         khat) >= 0:
-            return self._factor(f)
+        if self._in_modes:
+            modes, chol, cinv, khat = pre[2:]
+            if (mode_blocks(off, pi, lo_ptr, f.sep, f.dist, pattern[1], modes, rows, MODE_RTOL) >= 0
+                    or factor_modes(diag, off, pi, lo_ptr, lo_col, rows, chol, cinv, khat) >= 0):
+                return self._factor(f)
+        else:
+            chol, cinv, lhat, khat = pre[2:]
+            if refactor_rows(diag, off, pi, lo_ptr, lo_col, pattern[2], up_ptr, up_q, q_row, rows, chol, cinv,
+                             lhat, khat) >= 0:
+                return self._factor(f)
         return (diag, off, pi, pj, f.rhs.reshape(n, d)[self._perm].ravel()), pre
 
 

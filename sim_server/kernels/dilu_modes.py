@@ -103,46 +103,69 @@ def _mode_apply(m, q, transpose, u0, u1, u2, w0, w1, w2):
 
 
 @njit(inline="always")
-def _unscale_row(li, e, r, acc0, acc1, acc2, acc3, acc4, acc5, y, s):
-    """``y_i = r_i - C_i^-1 acc`` and ``s_i = C_i^-T y_i`` at ``e = 6 i`` (``li = C_i^-1``, lower)."""
-    acc = (acc0, acc1, acc2, acc3, acc4, acc5)
+def _unscale_row(li, e, r0, r1, r2, r3, r4, r5, a0, a1, a2, a3, a4, a5, y, s):
+    """``y_i = r_i - C_i^-1 a`` and ``s_i = C_i^-T y_i`` at ``e = 6 i`` (``li = C_i^-1``, lower),
+    written out in scalars; returns ``y_i``."""
+    y0 = r0 - li[0, 0] * a0
+    y1 = r1 - (li[1, 0] * a0 + li[1, 1] * a1)
+    y2 = r2 - (li[2, 0] * a0 + li[2, 1] * a1 + li[2, 2] * a2)
+    y3 = r3 - (li[3, 0] * a0 + li[3, 1] * a1 + li[3, 2] * a2 + li[3, 3] * a3)
+    y4 = r4 - (li[4, 0] * a0 + li[4, 1] * a1 + li[4, 2] * a2 + li[4, 3] * a3 + li[4, 4] * a4)
+    y5 = r5 - (li[5, 0] * a0 + li[5, 1] * a1 + li[5, 2] * a2 + li[5, 3] * a3 + li[5, 4] * a4 + li[5, 5] * a5)
+    y[e], y[e + 1], y[e + 2], y[e + 3], y[e + 4], y[e + 5] = y0, y1, y2, y3, y4, y5
+    s[e] = li[0, 0] * y0 + li[1, 0] * y1 + li[2, 0] * y2 + li[3, 0] * y3 + li[4, 0] * y4 + li[5, 0] * y5
+    s[e + 1] = li[1, 1] * y1 + li[2, 1] * y2 + li[3, 1] * y3 + li[4, 1] * y4 + li[5, 1] * y5
+    s[e + 2] = li[2, 2] * y2 + li[3, 2] * y3 + li[4, 2] * y4 + li[5, 2] * y5
+    s[e + 3] = li[3, 3] * y3 + li[4, 3] * y4 + li[5, 3] * y5
+    s[e + 4] = li[4, 4] * y4 + li[5, 4] * y5
+    s[e + 5] = li[5, 5] * y5
+    return y0, y1, y2, y3, y4, y5
+
+
+@njit(inline="always")
+def _lower_sum(lo_ptr, lo_col, modes, s, i):
+    """``sum_k A_ik s_k`` over row ``i``'s lower pairs."""
+    a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+    for q in range(lo_ptr[i], lo_ptr[i + 1]):
+        k = 6 * lo_col[q]
+        o = _mode_apply(modes, q, False, s[k], s[k + 1], s[k + 2], s[k + 3], s[k + 4], s[k + 5])
+        a0, a1, a2, a3, a4, a5 = a0 + o[0], a1 + o[1], a2 + o[2], a3 + o[3], a4 + o[4], a5 + o[5]
+    return a0, a1, a2, a3, a4, a5
+
+
+@njit(inline="always")
+def _backward_row(lo_ptr, lo_col, modes, cinv, r, y, s, z, i):
+    """Row ``i`` of :func:`backward_modes`: ``y_i``, ``s_i`` from ``z_i`` (then zeroed), and row
+    ``i``'s ``A_ik^T s_i`` added to its lower partners' ``z_k``."""
+    e = 6 * i
+    _unscale_row(cinv[i], e, r[e], r[e + 1], r[e + 2], r[e + 3], r[e + 4], r[e + 5],
+                 z[e], z[e + 1], z[e + 2], z[e + 3], z[e + 4], z[e + 5], y, s)
     for a in range(6):
-        v = 0.0
-        for c in range(a + 1):
-            v += li[a, c] * acc[c]
-        y[e + a] = r[e + a] - v
-    for a in range(6):
-        v = 0.0
-        for c in range(a, 6):
-            v += li[c, a] * y[e + c]
-        s[e + a] = v
+        z[e + a] = 0.0
+    s0, s1, s2, s3, s4, s5 = s[e], s[e + 1], s[e + 2], s[e + 3], s[e + 4], s[e + 5]
+    for q in range(lo_ptr[i], lo_ptr[i + 1]):
+        k = 6 * lo_col[q]
+        o = _mode_apply(modes, q, True, s0, s1, s2, s3, s4, s5)
+        for a in range(6):
+            z[k + a] += o[a]
 
 
 @njit(cache=True)
 def forward_modes(lo_ptr, lo_col, modes, cinv, r, y, s):
     """Solve ``(I + Lhat) y = r`` (module docstring); ``s = S^-T y`` on return."""
     for i in range(lo_ptr.shape[0] - 1):
-        a0 = a1 = a2 = a3 = a4 = a5 = 0.0
-        for q in range(lo_ptr[i], lo_ptr[i + 1]):
-            k = 6 * lo_col[q]
-            o = _mode_apply(modes, q, False, s[k], s[k + 1], s[k + 2], s[k + 3], s[k + 4], s[k + 5])
-            a0, a1, a2, a3, a4, a5 = a0 + o[0], a1 + o[1], a2 + o[2], a3 + o[3], a4 + o[4], a5 + o[5]
-        _unscale_row(cinv[i], 6 * i, r, a0, a1, a2, a3, a4, a5, y, s)
+        e = 6 * i
+        a0, a1, a2, a3, a4, a5 = _lower_sum(lo_ptr, lo_col, modes, s, i)
+        _unscale_row(cinv[i], e, r[e], r[e + 1], r[e + 2], r[e + 3], r[e + 4], r[e + 5], a0, a1, a2, a3, a4, a5, y, s)
 
 
 @njit(cache=True)
 def backward_modes(lo_ptr, lo_col, modes, cinv, r, y, s, z):
-    """Solve ``(I + Lhat^T) y = r`` (module docstring; ``z`` scratch); ``s = S^-T y`` on return."""
+    """Solve ``(I + Lhat^T) y = r`` (module docstring; ``z`` scratch, all zero on return);
+    ``s = S^-T y`` on return."""
     z[:] = 0.0
     for i in range(lo_ptr.shape[0] - 2, -1, -1):
-        e = 6 * i
-        _unscale_row(cinv[i], e, r, z[e], z[e + 1], z[e + 2], z[e + 3], z[e + 4], z[e + 5], y, s)
-        s0, s1, s2, s3, s4, s5 = s[e], s[e + 1], s[e + 2], s[e + 3], s[e + 4], s[e + 5]
-        for q in range(lo_ptr[i], lo_ptr[i + 1]):
-            k = 6 * lo_col[q]
-            o = _mode_apply(modes, q, True, s0, s1, s2, s3, s4, s5)
-            for a in range(6):
-                z[k + a] += o[a]
+        _backward_row(lo_ptr, lo_col, modes, cinv, r, y, s, z, i)
 
 
 @njit(cache=True)

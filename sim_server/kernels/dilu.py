@@ -23,7 +23,9 @@ Storage: the pairs are grouped by row (:func:`pair_rows`): row ``i``'s pairs wit
 particle ``k < i`` are ``q = lo_ptr[i] .. lo_ptr[i+1]-1`` (``lo_col[q] = k``), and ``lhat[q]``
 holds the scaled block ``Lhat_ik``; the upper blocks are their transposes, used column-wise (so
 each block is stored once). Pair orientation is free: the ``(pi[p], pj[p])`` block is ``off[p]``,
-the other one its transpose.
+the other one its transpose. :mod:`.dilu_modes` runs the same PCG without ``lhat``, from the pair
+blocks' mode form (8 numbers a pair) and the pivot factors: what the engine uses for 6 x 6 blocks
+on one thread.
 """
 from __future__ import annotations
 

@@ -4,7 +4,8 @@ engine offers (``run.solver``) — one place, so ``shearloop bench solver`` time
 * ``"cg"`` (default): PCG preconditioned by the block D-ILU(0) of :mod:`.dilu` over the coupled
   pairs, the particles in reverse Cuthill-McKee order of the pair graph (computed once per pair
   list; it makes the incomplete factor stronger and the sweeps cache-friendly), the coupled pairs'
-  blocks copied in the factorisation's row order (read in sequence); block Jacobi if a
+  blocks copied in the factorisation's row order (read in sequence), its sweeps reading the
+  pair blocks in mode form (:mod:`.dilu_modes`; 6 x 6 blocks, one thread); block Jacobi if a
   pivot is not positive definite. Between the passes of the stick/slip active set only the rows
   whose blocks changed, and their later neighbours, are factorised again
   (:func:`.dilu.refactor_rows`; ``similar``). Solves to a tolerance below :data:`DEFLATE_BELOW`

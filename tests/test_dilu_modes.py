@@ -48,7 +48,7 @@ def _a_ik(system, lo_ptr, i, q):
 def test_assembled_blocks_are_in_mode_form_and_a_twist_is_not(ordered):
     """Every coupled block (lubrication, dashpot, normal and tangential springs) is rebuilt from
     its eight numbers to rounding; a twisting resistance (``n n`` in the rotation block, no mode
-    of the model) is refused, by its pair's index."""
+    of the model) and a NaN are refused, by the pair's index."""
     f, sel, system, lo_ptr, _ = ordered
     bad, modes = _modes(f, sel, system, lo_ptr)
     assert bad == -1
@@ -61,6 +61,9 @@ def test_assembled_blocks_are_in_mode_form_and_a_twist_is_not(ordered):
     twisted[1] = system[1].copy()
     n_ij = f.sep[sel[q]] / f.dist[sel[q]]
     twisted[1][q, 3:, 3:] += 1e-6 * np.abs(system[1][q]).max() * np.outer(n_ij, n_ij)
+    assert _modes(f, sel, twisted, lo_ptr)[0] == q
+    twisted[1][q] = system[1][q]
+    twisted[1][q, 0, 0] = np.nan  # not finite: refused, not passed on
     assert _modes(f, sel, twisted, lo_ptr)[0] == q
 
 

@@ -46,7 +46,7 @@ def mode_blocks(off, pi, lo_ptr, sep, dist, sel, modes, rows, rtol):
     """``modes[q] = (nx, ny, nz, t_n, t_p, g_tr, g_rt, r_p)`` of ``A_ik`` for each lower pair ``q`` of
     the rows ``rows`` (module docstring; ``A_ik = off[q]`` when ``pi[q] == i``, else its transpose;
     ``n = sep[sel[q]] / dist[sel[q]]``). Returns the first pair whose block is not rebuilt from its
-    modes to ``rtol`` times its largest entry, or -1."""
+    modes to ``rtol`` times its largest entry (or is not finite), or -1."""
     for i in rows:
         for q in range(lo_ptr[i], lo_ptr[i + 1]):
             blk, forward = off[q], pi[q] == i
@@ -80,8 +80,10 @@ def mode_blocks(off, pi, lo_ptr, sep, dist, sel, modes, rows, rtol):
                         for w in range(2):
                             e = _entry(blk, forward, 3 * u + a, 3 * w + b)
                             big = max(big, abs(e))
-                            err = max(err, abs(e - rebuilt[u][w]))
-            if err > rtol * big:
+                            miss = abs(e - rebuilt[u][w])
+                            if miss > err or np.isnan(miss):  # a NaN, once seen, stays
+                                err = miss
+            if not err <= rtol * big:  # NaN fails too
                 return q
     return -1
 

@@ -230,6 +230,7 @@ class Engine:
         s = self.settings
         iterations = passes = 0
         assemble, refine = True, False
+        switched = None  # the pairs the last revision changed (None: unknown)
         while True:
             passes += 1
             # trial solves (iterative solvers only) while the states move; none when the first
@@ -241,15 +242,18 @@ class Engine:
                 for e in self.effects:
                     if e.iterates:
                         e.assemble(f, dt_matrix)
-            vel, it = self._solve(f, tol, reuse=not assemble, similar=passes > 1)
+            vel, it = self._solve(f, tol, reuse=not assemble, similar=passes > 1, changed=switched)
             iterations += it
             if not active_set:
                 break
             switches = states = 0
+            lists = []
             for e in self.effects:
                 if e.iterates:
                     sw, m = e.revise(f, vel, dt)
                     switches, states = switches + sw, states + m
+                    lists.append(e.switched())
+            switched = None if any(x is None for x in lists) else np.concatenate(lists)
             settled = switches <= s.friction_tolerance * states
             if passes == 1:
                 self._first_solve_settles = settled
@@ -279,14 +283,15 @@ class Engine:
             rate_xy=f.rate_xy, rate_zy=f.rate_zy, motions=[r.motion for r in records],
             sliding_energy=prepared, passes=passes)
 
-    def _solve(self, f: Frame, tol: float, reuse: bool = False, similar: bool = False) -> tuple[np.ndarray, int]:
+    def _solve(self, f: Frame, tol: float, reuse: bool = False, similar: bool = False,
+               changed: np.ndarray | None = None) -> tuple[np.ndarray, int]:
         """The non-affine velocities (n, dof) of the assembled system and the solver iterations:
         block-diagonal inversion when no effect couples particles, else the ``solver`` of the
         settings (:mod:`.kernels.solve`): ``"cg"`` D-ILU(0) PCG, ``"cg-jacobi"`` block-Jacobi PCG,
         both warm-started from the last velocities; ``"ldl"`` reused sparse LDL^T; ``"direct"``
         SuperLU (also the fallback when PCG does not converge). ``reuse`` and ``similar``: the
-        system is the last solve's, or the last solve's with some contacts switched
-        (:meth:`.kernels.solve.PcgDilu.solve`)."""
+        system is the last solve's, or the last solve's with some contacts switched (``changed``:
+        those pairs, when the effects know them; :meth:`.kernels.solve.PcgDilu.solve`)."""
         x = np.empty(self.n * self.dof)
         if not self.implicit:
             block_inverse(f.diag, self._dinv)
@@ -303,7 +308,7 @@ class Engine:
         if s.solver == "cg-jacobi":
             it, _ = pcg_jacobi(f, x, tol, s.max_iter, self._dinv)
         elif s.solver == "cg":
-            it, _ = self._pcg.solve(f, x, tol, s.max_iter, reuse, similar)
+            it, _ = self._pcg.solve(f, x, tol, s.max_iter, reuse, similar, changed)
         else:
             raise ValueError(f"unknown solver {s.solver!r}: one of {', '.join(SOLVERS)}")
         if it < 0:

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from sim_server.kernels.blocks import block_matvec, to_dense_np
-from sim_server.kernels.dilu import (changed_rows, column_lists, column_lists_np, dilu_factor, dilu_dense_np, pair_rows,
-                                     pcg_dilu, refactor_rows, translation_deflation, unit_backward, unit_forward)
+from sim_server.kernels.dilu import (changed_rows, changed_rows_listed, column_lists, column_lists_np, dilu_factor,
+                                     dilu_dense_np, pair_rows, pcg_dilu, refactor_rows, translation_deflation,
+                                     unit_backward, unit_forward)
 from sim_server.kernels.solve import SOLVERS, PcgDilu, ReusedLDL, direct_solve
 from sim_server.simulation import build_engine, simulate
 
@@ -272,6 +273,16 @@ def test_changed_rows_copies_the_changed_blocks_and_lists_the_rows_to_refactoris
     assert np.array_equal(rows, np.flatnonzero(expected)) and rows.size > 2
     assert np.array_equal(diag, new_diag[perm]) and np.array_equal(off, new_off)
     assert changed_rows(new_diag, perm, full_off, act, diag, off, pi, pj, lo_col, q_row).size == 0
+    # the same when only the switched pair is named (plus a pair outside the ordered system)
+    diag, off = f.diag[perm].copy(), f.off[act].copy()
+    q_of = np.full(f.pi.size, -1, np.int64)
+    q_of[act] = np.arange(act.size)
+    outside = np.setdiff1d(np.arange(f.pi.size), act)[:1]
+    listed = np.concatenate([[act[p]], outside]).astype(np.int64)
+    rows_listed = changed_rows_listed(new_diag, full_off, f.pi, f.pj, listed, perm, inv, q_of, diag, off, lo_col,
+                                      q_row)
+    assert np.array_equal(rows_listed, rows)
+    assert np.array_equal(diag, new_diag[perm]) and np.array_equal(off, new_off)
 
 
 def test_a_similar_solve_refactorises_part_and_needs_about_the_iterations_of_a_fresh_one(sheared):
@@ -513,3 +524,17 @@ def test_exact_solvers_take_no_trial_solves(sheared, solver):
         fr.restore(saved[0])
         fr._slip, eng.vel[:], eng.settings = saved[1], saved[2], saved[3]
     assert passes[1e-3] == passes[1e-6] >= 1
+
+
+def test_the_pairs_friction_names_are_all_the_blocks_a_pass_changes(sheared):
+    """Between the active set's passes the engine names the contacts that switched
+    (``Friction.switched``) and the solver compares only their blocks; comparing every block
+    instead takes the same steps bit for bit, so no changed block goes unseen."""
+    named, every = deepcopy(sheared), deepcopy(sheared)
+    every._pcg.listed = False
+    before = named._pcg.listed_updates, every._pcg.listed_updates
+    for _ in range(15):
+        named.step()
+        every.step()
+    assert named._pcg.listed_updates > before[0] and every._pcg.listed_updates == before[1]
+    assert np.array_equal(named.pos, every.pos) and np.array_equal(named.vel, every.vel)

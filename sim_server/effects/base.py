@@ -102,7 +102,9 @@ class Effect:
     ``assemble(f, dt)`` resistance blocks, forces and stresslets into ``f`` (``dt`` > 0: implicit
     springs integrate over that step, 0: explicit); ``revise(f, vel, dt)`` after a solve, the
     number of discrete states (e.g. stick/slip) that must switch — the engine re-assembles the
-    effects that :attr:`iterates` and solves again; ``settle()`` keep the states the last solve
+    effects that :attr:`iterates` and solves again; ``switched()`` the pairs whose blocks that
+    revision changes (None: not known, the solver then compares every block); ``settle()`` keep
+    the states the last solve
     used; ``measure(f, vel)`` the :class:`Measurement`; and once per step ``advance(f, dt, motion,
     paid)`` per-pair state in time, returning ``(dissipated, unpaid)`` energies (``rewind()``
 undoes it for the midpoint corrector).
@@ -129,6 +131,11 @@ undoes it for the midpoint corrector).
     def revise(self, f: Frame, vel: np.ndarray, dt: float) -> tuple[int, int]:
         """``(switches, states)``: how many discrete states must switch, out of how many."""
         return 0, 0
+
+    def switched(self) -> np.ndarray | None:
+        """The pairs whose resistance blocks the last :meth:`revise` changed (indices into the pair
+        list), or None when the effect does not know."""
+        return None
 
     def settle(self) -> None:
         pass

@@ -92,6 +92,11 @@ class Friction(Effect):
                                    self._slip, self.sliding, self.direction)
         return switches, self.material.n_contacts
 
+    def switched(self) -> np.ndarray:
+        """The contacts whose state the last :meth:`revise` switched: their blocks (``kt dt`` while
+        they stick, none while they slide) are the only ones it changes."""
+        return np.flatnonzero(self.sliding != self._solved_states[0])
+
     def settle(self) -> None:
         self.sliding[:], self.direction[:] = self._solved_states
 

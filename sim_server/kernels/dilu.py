@@ -384,20 +384,47 @@ def changed_rows(src_diag, perm, src_off, act, diag, off, pi, pj, lo_col, q_row)
     for q in range(act.shape[0]):
         if _refresh_block(src_off, act[q], off, q):
             changed[max(pi[q], pj[q])] = True
+    return _with_later_neighbours(changed, lo_col, q_row)
+
+
+@njit(inline="always")
+def _with_later_neighbours(changed, lo_col, q_row):
+    """The rows marked in ``changed`` and their later neighbours (the rows ``q_row[q]`` of the pairs
+    with ``lo_col[q]`` marked), ascending."""
     direct = changed.copy()
     for q in range(lo_col.shape[0]):
         if direct[lo_col[q]]:
             changed[q_row[q]] = True
     count = 0
-    for i in range(n):
+    for i in range(changed.shape[0]):
         count += changed[i]
     rows = np.empty(count, np.int64)
     count = 0
-    for i in range(n):
+    for i in range(changed.shape[0]):
         if changed[i]:
             rows[count] = i
             count += 1
     return rows
+
+
+@njit(cache=True)
+def changed_rows_listed(src_diag, src_off, src_pi, src_pj, listed, perm, inv, q_of, diag, off, lo_col, q_row):
+    """:func:`changed_rows` when only the pairs ``listed`` (indices into the source pair list
+    ``src_pi``, ``src_pj``, ``src_off``) can have changed: their blocks (pair ``q_of[p]`` of the
+    ordered system, -1 when it is not there) and their particles' diagonal blocks (row ``inv[i]``
+    holds particle ``i = perm[row]``) are compared and copied, and the rows to factorise again
+    returned."""
+    changed = np.zeros(diag.shape[0], np.bool_)
+    for p in listed:
+        ri, rj = inv[src_pi[p]], inv[src_pj[p]]
+        q = q_of[p]
+        if q >= 0 and _refresh_block(src_off, p, off, q):
+            changed[max(ri, rj)] = True
+        if _refresh_block(src_diag, perm[ri], diag, ri):
+            changed[ri] = True
+        if _refresh_block(src_diag, perm[rj], diag, rj):
+            changed[rj] = True
+    return _with_later_neighbours(changed, lo_col, q_row)
 
 
 @njit(cache=True)

@@ -22,7 +22,8 @@ from __future__ import annotations
 import numpy as np
 
 from .blocks import block_inverse, pcg, to_csc
-from .dilu import changed_rows, column_lists, dilu_factor, pair_rows, pcg_dilu, refactor_rows, translation_deflation
+from .dilu import (changed_rows, changed_rows_listed, column_lists, dilu_factor, pair_rows, pcg_dilu, refactor_rows,
+                   translation_deflation)
 from .dilu_modes import MODE_RTOL, factor_modes, mode_blocks, pcg_modes, translation_deflation_modes
 from .dilu_parts import factor_levels_all, pcg_dilu_levels, slab_levels
 
@@ -65,9 +66,11 @@ class PcgDilu:
     ``deflate=False``: no deflation (for the benchmark). With 6 x 6 blocks and one range the
     sweeps read the pair blocks in mode form (:mod:`.dilu_modes`), unless ``modes=False`` (the
     dense scaled blocks of :mod:`.dilu`, for the benchmark) or a block is not of that form
-    (``dense_blocks`` counts those factorisations)."""
+    (``dense_blocks`` counts those factorisations). ``listed=False`` compares every block between
+    passes even when the caller names the pairs that changed (for the tests)."""
 
-    def __init__(self, order: bool = True, parts: int = 1, deflate: bool = True, modes: bool = True):
+    def __init__(self, order: bool = True, parts: int = 1, deflate: bool = True, modes: bool = True,
+                 listed: bool = True):
         if parts < 1:
             raise ValueError(f"parts must be at least 1, got {parts}")
         self.parts = int(parts)
@@ -81,6 +84,8 @@ class PcgDilu:
         self._pattern = None  # its coupled pairs and row lists, column lists once a pass needs them (refactor_rows)
         self._scratch = {}  # name -> array the factorisation refills (fresh arrays cost page faults)
         self.modes = modes
+        self.listed = listed
+        self.listed_updates = 0  # partial refactorisations that compared only the named pairs
         self._in_modes = False  # whether the last factorisation is in mode form
         self.orderings = 0
         self.fallbacks = 0  # solves where a pivot was not positive definite (block Jacobi used)
@@ -99,6 +104,8 @@ class PcgDilu:
         self.__dict__.setdefault("modes", True)
         self.__dict__.setdefault("_in_modes", False)
         self.__dict__.setdefault("dense_blocks", 0)
+        self.__dict__.setdefault("listed", True)
+        self.__dict__.setdefault("listed_updates", 0)
 
     def _ordering(self, f) -> None:
         if _same_pairs(self, f) and self._perm is not None:
@@ -124,18 +131,19 @@ class PcgDilu:
         self.orderings += 1
 
     def solve(self, f, x: np.ndarray, tol: float, max_iter: int, reuse: bool = False,
-              similar: bool = False) -> tuple[int, float]:
+              similar: bool = False, changed: np.ndarray | None = None) -> tuple[int, float]:
         """Solve in place from the initial guess ``x``; as :func:`pcg_jacobi`. ``reuse``: ``f``
         holds the system of the last call unchanged (matrix and right-hand side), so its ordered
         copy and factorisation are reused (the refinement of a trial solve). ``similar``: ``f``
         holds the last call's pairs with some blocks changed (a pass of the stick/slip active set:
         the contacts that switched), so only the rows they touch are factorised again
-        (:func:`.dilu.refactor_rows`)."""
+        (:func:`.dilu.refactor_rows`); ``changed``, if given, lists the only pairs whose blocks can
+        differ from the last call's (the others are not compared)."""
         if self._system is None or not (reuse or similar):
             self._system = self._factor(f)
             self._deflation = None
         elif similar and not reuse:
-            self._system = self._update(f)
+            self._system = self._update(f, changed)
             self._deflation = None
         if self._system is None:
             self.fallbacks += 1
@@ -208,9 +216,10 @@ class PcgDilu:
             return None
         return system, (lo_ptr, lo_col, chol, cinv, lhat, khat)
 
-    def _update(self, f):
+    def _update(self, f, changed: np.ndarray | None = None):
         """The last factorisation updated to ``f``'s blocks where they changed (the same pair list
-        and coupled pairs), as :meth:`_factor` returns it; a fresh one otherwise."""
+        and coupled pairs; only the pairs ``changed`` compared, when given), as :meth:`_factor`
+        returns it; a fresh one otherwise."""
         act = np.flatnonzero(f.coupled)
         pattern = self._pattern
         if (self._system is None or pattern is None or self._bounds is not None or not np.array_equal(act, pattern[0])
@@ -220,9 +229,16 @@ class PcgDilu:
         lo_ptr, lo_col = pre[:2]
         n, d = diag.shape[0], diag.shape[1]
         if pattern[3] is None:  # the first pass since the factorisation
-            pattern = self._pattern = (*pattern[:3], column_lists(lo_ptr, lo_col, n))
-        up_ptr, up_q, q_row = pattern[3]
-        rows = changed_rows(f.diag, self._perm, f.off, pattern[1], diag, off, pi, pj, lo_col, q_row)
+            q_of = np.full(f.pi.shape[0], -1, np.int64)  # each listed pair's place in the ordered system
+            q_of[pattern[1]] = np.arange(pattern[1].size)
+            pattern = self._pattern = (*pattern[:3], (*column_lists(lo_ptr, lo_col, n), q_of))
+        up_ptr, up_q, q_row, q_of = pattern[3]
+        if changed is None or not self.listed:
+            rows = changed_rows(f.diag, self._perm, f.off, pattern[1], diag, off, pi, pj, lo_col, q_row)
+        else:
+            rows = changed_rows_listed(f.diag, f.off, f.pi, f.pj, np.asarray(changed, np.int64), self._perm,
+                                       self._inv, q_of, diag, off, lo_col, q_row)
+            self.listed_updates += 1
         if self._in_modes:
             modes, chol, cinv, khat = pre[2:]
             if (mode_blocks(off, pi, lo_ptr, f.sep, f.dist, pattern[1], modes, rows, MODE_RTOL) >= 0

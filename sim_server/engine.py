@@ -253,7 +253,7 @@ class Engine:
                     sw, m = e.revise(f, vel, dt)
                     switches, states = switches + sw, states + m
                     lists.append(e.switched())
-            switched = None if any(x is None for x in lists) else np.concatenate(lists)
+            switched = None if any(x is None for x in lists) else np.concatenate([np.empty(0, np.int64), *lists])
             settled = switches <= s.friction_tolerance * states
             if passes == 1:
                 self._first_solve_settles = settled

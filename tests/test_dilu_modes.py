@@ -82,7 +82,8 @@ def test_mode_sweeps_are_the_scaled_block_sweeps(ordered):
     for a, b in zip((chol, cinv, khat), dense):
         assert np.array_equal(a, b)
     r = np.random.default_rng(7).normal(size=6 * n)
-    for sweep, ref_sweep, extra in ((forward_modes, unit_forward, ()), (backward_modes, unit_backward, (np.empty(6 * n),))):
+    sweeps = ((forward_modes, unit_forward, ()), (backward_modes, unit_backward, (np.empty(6 * n),)))
+    for sweep, ref_sweep, extra in sweeps:
         y, s, ref = np.empty(6 * n), np.empty(6 * n), np.empty(6 * n)
         sweep(lo_ptr, lo_col, modes, cinv, r, y, s, *extra)
         ref_sweep(lo_ptr, lo_col, lhat, r, ref)

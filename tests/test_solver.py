@@ -526,11 +526,13 @@ def test_exact_solvers_take_no_trial_solves(sheared, solver):
     assert passes[1e-3] == passes[1e-6] >= 1
 
 
-def test_the_pairs_friction_names_are_all_the_blocks_a_pass_changes(sheared):
+def test_the_pairs_friction_names_are_all_the_blocks_a_pass_changes():
     """Between the active set's passes the engine names the contacts that switched
     (``Friction.switched``) and the solver compares only their blocks; comparing every block
-    instead takes the same steps bit for bit, so no changed block goes unseen."""
-    named, every = deepcopy(sheared), deepcopy(sheared)
+    instead takes the same steps bit for bit, so no changed block goes unseen (the shipped
+    steady-shear scene, N = 500, 40 steps from its packing, then 15 steps each way)."""
+    named = _sheared()
+    every = deepcopy(named)
     every._pcg.listed = False
     before = named._pcg.listed_updates, every._pcg.listed_updates
     for _ in range(15):

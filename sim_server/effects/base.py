@@ -104,10 +104,9 @@ class Effect:
     number of discrete states (e.g. stick/slip) that must switch — the engine re-assembles the
     effects that :attr:`iterates` and solves again; ``switched()`` the pairs whose blocks that
     revision changes (None: not known, the solver then compares every block); ``settle()`` keep
-    the states the last solve
-    used; ``measure(f, vel)`` the :class:`Measurement`; and once per step ``advance(f, dt, motion,
-    paid)`` per-pair state in time, returning ``(dissipated, unpaid)`` energies (``rewind()``
-undoes it for the midpoint corrector).
+    the states the last solve used; ``measure(f, vel)`` the :class:`Measurement`; and once per step
+    ``advance(f, dt, motion, paid)`` per-pair state in time, returning ``(dissipated, unpaid)``
+    energies (``rewind()`` undoes it for the midpoint corrector).
 
     Declarations: :attr:`reach` pair range in units of ``a_i + a_j`` (0: one-body); :attr:`couples`
     puts off-diagonal blocks into the solve by itself; :attr:`iterates` has discrete states revised

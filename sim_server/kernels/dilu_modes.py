@@ -15,11 +15,12 @@ blocks ``Lhat_ik = C_i^-1 A_ik C_k^-T``: with ``s_k = C_k^-T y_k``,
 * backward, ``(I + Lhat^T) y = r``: ``y_i = r_i - C_i^-1 z_i``, then ``z_k += A_ik^T s_i``, rows
   descending;
 
-so a CG iteration reads 64 bytes a pair (and the pivot factor ``C_i^-1`` once a row) where the
-scaled blocks take 288 bytes a pair twice: the memory traffic that bounds the PCG once the blocks
+so a sweep reads 64 bytes a pair (and the pivot factor ``C_i^-1`` once a row) where the scaled
+blocks take 288 bytes a pair, twice an iteration: the memory traffic that bounds the PCG once the blocks
 leave the caches (N in the thousands). The pivots are those of :func:`.dilu.factor_rows`, formed
 from the dense blocks; Eisenstat's identity holds for the pivots as they stand, so a partial
-refactorisation (:func:`refactor_modes`) only forms the changed rows' pivots again. 6 x 6 blocks
+refactorisation (:func:`mode_blocks` and :func:`factor_modes` over the changed rows) only forms
+their pivots again. 6 x 6 blocks
 (rotation) only; :class:`.solve.PcgDilu` uses the dense form otherwise, or when a block is not of
 this form.
 """
@@ -28,9 +29,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .dilu import _dot, _minus_block_apply, _times3, deflated_residual, deflated_start, drag_columns, \
-    coarse_inverse, pivot_row_6
 from .blocks import block_matvec
+from .dilu import (_dot, _minus_block_apply, _times3, coarse_inverse, deflated_residual, deflated_start, drag_columns,
+                   pivot_row_6)
 
 #: a block counts as mode form when rebuilt from its modes to this fraction of its largest entry
 MODE_RTOL = 1e-12

@@ -769,6 +769,69 @@ def _minus_block_apply(blocks, t, p, u):
             u[k] = p[k] - u[k]
 
 
+@njit(inline="always")
+def residual_norm(diag, off, pi, pj, b, x, q, r):
+    """``r = b - A x`` (``q`` scratch) and its norm: the true residual the PCGs stop on."""
+    block_matvec(diag, off, pi, pj, x, q)
+    for k in range(b.shape[0]):
+        r[k] = b[k] - q[k]
+    return np.sqrt(_dot(r, r))
+
+
+@njit(inline="always")
+def cg_start(einv, zt, c, rp, y, p):
+    """CG's start on ``A' y = rp``: ``y = 0``, ``p = rp``, or deflated (:func:`deflated_start`,
+    :func:`deflated_residual`) when ``zt`` has columns; returns ``rp . rp``."""
+    if zt.shape[1] == 0:
+        y[:] = 0.0
+        p[:] = rp
+    else:
+        deflated_start(einv, zt, c, rp, y)
+        deflated_residual(einv, zt, c, rp, p)
+    return _dot(rp, rp)
+
+
+@njit(inline="always")
+def cg_update(p, q, t, y, rp, c, rr):
+    """One CG update once ``q = Phat^-1 (p - Khat t)`` and ``t = Phat^-T p``: ``q += t`` (so
+    ``q = A' p``), ``y += alpha p``, ``r' -= alpha q``; returns ``(r'.r', c^T r')`` (the latter
+    zeros without deflation columns)."""
+    size = p.shape[0]
+    pq = 0.0
+    for k in range(size):
+        q[k] += t[k]
+        pq += p[k] * q[k]
+    alpha = rr / pq
+    rr_new = g0 = g1 = g2 = 0.0
+    if c.shape[1] == 0:
+        for k in range(size):
+            y[k] += alpha * p[k]
+            rp[k] -= alpha * q[k]
+            rr_new += rp[k] * rp[k]
+    else:  # with c^T r' for the next direction's projection
+        for k in range(size):
+            y[k] += alpha * p[k]
+            rp[k] -= alpha * q[k]
+            rr_new += rp[k] * rp[k]
+            g0 += c[k, 0] * rp[k]
+            g1 += c[k, 1] * rp[k]
+            g2 += c[k, 2] * rp[k]
+    return rr_new, g0, g1, g2
+
+
+@njit(inline="always")
+def cg_direction(p, rp, beta, einv, zt, g0, g1, g2):
+    """The next direction ``p = r' + beta p``, made A'-orthogonal to the deflation space
+    (``p -= zt E^-1 c^T r'``) when ``zt`` has columns."""
+    if zt.shape[1] == 0:
+        for k in range(p.shape[0]):
+            p[k] = rp[k] + beta * p[k]
+    else:
+        m0, m1, m2 = _times3(einv, g0, g1, g2)
+        for k in range(p.shape[0]):
+            p[k] = rp[k] + beta * p[k] - (m0 * zt[k, 0] + m1 * zt[k, 1] + m2 * zt[k, 2])
+
+
 @njit(cache=True)
 def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, tol, max_iter, zt, c, einv):
     """Solve ``A x = b`` in place from the initial guess ``x``, preconditioned by ``M`` (its
@@ -792,7 +855,6 @@ def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, to
     t = np.empty(size)
     u = np.empty(size)
     y = np.empty(size)
-    kz = zt.shape[1]
     bnorm = np.sqrt(_dot(b, b))
     if bnorm == 0.0:
         x[:] = 0.0
@@ -800,46 +862,19 @@ def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, to
     target = tol * bnorm
     it = 0
     while True:
-        block_matvec(diag, off, pi, pj, x, q)
-        for k in range(size):
-            r[k] = b[k] - q[k]
-        rnorm = np.sqrt(_dot(r, r))
+        rnorm = residual_norm(diag, off, pi, pj, b, x, q, r)
         if rnorm <= target or it >= max_iter:
             break
         _lower_tri_mul(cinv, r, u, False)
         unit_forward(lo_ptr, lo_col, lhat, u, rp)
         guard = 2.0 * target * np.sqrt(_dot(rp, rp)) / rnorm
-        if kz == 0:
-            y[:] = 0.0
-            p[:] = rp
-        else:
-            deflated_start(einv, zt, c, rp, y)
-            deflated_residual(einv, zt, c, rp, p)
-        rr = _dot(rp, rp)
+        rr = cg_start(einv, zt, c, rp, y, p)
         while it < max_iter:
             it += 1
             unit_backward(lo_ptr, lo_col, lhat, p, t)
             _minus_block_apply(khat, t, p, u)
             unit_forward(lo_ptr, lo_col, lhat, u, q)
-            pq = 0.0
-            for k in range(size):
-                q[k] += t[k]
-                pq += p[k] * q[k]
-            alpha = rr / pq
-            rr_new = g0 = g1 = g2 = 0.0
-            if kz == 0:
-                for k in range(size):
-                    y[k] += alpha * p[k]
-                    rp[k] -= alpha * q[k]
-                    rr_new += rp[k] * rp[k]
-            else:  # with c^T r' for the next direction's projection
-                for k in range(size):
-                    y[k] += alpha * p[k]
-                    rp[k] -= alpha * q[k]
-                    rr_new += rp[k] * rp[k]
-                    g0 += c[k, 0] * rp[k]
-                    g1 += c[k, 1] * rp[k]
-                    g2 += c[k, 2] * rp[k]
+            rr_new, g0, g1, g2 = cg_update(p, q, t, y, rp, c, rr)
             if np.sqrt(rr_new) <= guard:
                 _unit_lower_mul(lo_ptr, lo_col, lhat, rp, u)
                 _lower_tri_mul(chol, u, t, False)
@@ -847,15 +882,8 @@ def pcg_dilu(diag, off, pi, pj, lo_ptr, lo_col, chol, cinv, lhat, khat, b, x, to
                 if true <= target:
                     break
                 guard = np.sqrt(rr_new) * target / true
-            beta = rr_new / rr
+            cg_direction(p, rp, rr_new / rr, einv, zt, g0, g1, g2)
             rr = rr_new
-            if kz == 0:
-                for k in range(size):
-                    p[k] = rp[k] + beta * p[k]
-            else:  # the next direction A'-orthogonal to the deflation space: p -= zt E^-1 c^T r'
-                m0, m1, m2 = _times3(einv, g0, g1, g2)
-                for k in range(size):
-                    p[k] = rp[k] + beta * p[k] - (m0 * zt[k, 0] + m1 * zt[k, 1] + m2 * zt[k, 2])
         unit_backward(lo_ptr, lo_col, lhat, y, t)
         _lower_tri_mul(cinv, t, u, True)
         for k in range(size):

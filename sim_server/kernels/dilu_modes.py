@@ -29,9 +29,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .blocks import block_matvec
-from .dilu import (_dot, _minus_block_apply, _times3, coarse_inverse, deflated_residual, deflated_start, drag_columns,
-                   pivot_row_6)
+from .dilu import (_dot, _minus_block_apply, cg_direction, cg_start, cg_update, coarse_inverse, drag_columns,
+                   pivot_row_6, residual_norm)
 
 #: a block counts as mode form when rebuilt from its modes to this fraction of its largest entry
 MODE_RTOL = 1e-12
@@ -263,7 +262,6 @@ def pcg_modes(diag, off, pi, pj, lo_ptr, lo_col, modes, chol, cinv, khat, b, x, 
     size = b.shape[0]
     r, rp, p, q, t = np.empty(size), np.empty(size), np.empty(size), np.empty(size), np.empty(size)
     u, y, s, z = np.empty(size), np.empty(size), np.empty(size), np.empty(size)
-    kz = zt.shape[1]
     bnorm = np.sqrt(_dot(b, b))
     if bnorm == 0.0:
         x[:] = 0.0
@@ -271,10 +269,7 @@ def pcg_modes(diag, off, pi, pj, lo_ptr, lo_col, modes, chol, cinv, khat, b, x, 
     target = tol * bnorm
     it = 0
     while True:
-        block_matvec(diag, off, pi, pj, x, q)
-        for k in range(size):
-            r[k] = b[k] - q[k]
-        rnorm = np.sqrt(_dot(r, r))
+        rnorm = residual_norm(diag, off, pi, pj, b, x, q, r)
         if rnorm <= target or it >= max_iter:
             break
         for i in range(diag.shape[0]):  # u = S^-1 r
@@ -286,52 +281,21 @@ def pcg_modes(diag, off, pi, pj, lo_ptr, lo_col, modes, chol, cinv, khat, b, x, 
                 u[e + a] = acc
         forward_modes(lo_ptr, lo_col, modes, cinv, u, rp, s)
         guard = 2.0 * target * np.sqrt(_dot(rp, rp)) / rnorm
-        if kz == 0:
-            y[:] = 0.0
-            p[:] = rp
-        else:
-            deflated_start(einv, zt, c, rp, y)
-            deflated_residual(einv, zt, c, rp, p)
-        rr = _dot(rp, rp)
+        rr = cg_start(einv, zt, c, rp, y, p)
         while it < max_iter:
             it += 1
             backward_modes(lo_ptr, lo_col, modes, cinv, p, t, s, z)
             _minus_block_apply(khat, t, p, u)
             forward_modes(lo_ptr, lo_col, modes, cinv, u, q, s)
-            pq = 0.0
-            for k in range(size):
-                q[k] += t[k]
-                pq += p[k] * q[k]
-            alpha = rr / pq
-            rr_new = g0 = g1 = g2 = 0.0
-            if kz == 0:
-                for k in range(size):
-                    y[k] += alpha * p[k]
-                    rp[k] -= alpha * q[k]
-                    rr_new += rp[k] * rp[k]
-            else:  # with c^T r' for the next direction's projection
-                for k in range(size):
-                    y[k] += alpha * p[k]
-                    rp[k] -= alpha * q[k]
-                    rr_new += rp[k] * rp[k]
-                    g0 += c[k, 0] * rp[k]
-                    g1 += c[k, 1] * rp[k]
-                    g2 += c[k, 2] * rp[k]
+            rr_new, g0, g1, g2 = cg_update(p, q, t, y, rp, c, rr)
             if np.sqrt(rr_new) <= guard:
                 scaled_residual_modes(lo_ptr, lo_col, modes, chol, cinv, rp, s, t)
                 true = np.sqrt(_dot(t, t))
                 if true <= target:
                     break
                 guard = np.sqrt(rr_new) * target / true
-            beta = rr_new / rr
+            cg_direction(p, rp, rr_new / rr, einv, zt, g0, g1, g2)
             rr = rr_new
-            if kz == 0:
-                for k in range(size):
-                    p[k] = rp[k] + beta * p[k]
-            else:  # the next direction A'-orthogonal to the deflation space: p -= zt E^-1 c^T r'
-                m0, m1, m2 = _times3(einv, g0, g1, g2)
-                for k in range(size):
-                    p[k] = rp[k] + beta * p[k] - (m0 * zt[k, 0] + m1 * zt[k, 1] + m2 * zt[k, 2])
         backward_modes(lo_ptr, lo_col, modes, cinv, y, t, s, z)  # dx = S^-T Phat^-T y = s
         for k in range(size):
             x[k] += s[k]
